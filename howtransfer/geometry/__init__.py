@@ -1,0 +1,1 @@
+"""SE(3), quaternions, cameras, triangulation, IEKF-RTS smoothing and trajectory editing."""
