@@ -1,0 +1,153 @@
+"""Parameters of open-world contact localisation (paper App. B), one model per stage.
+
+Every value is fixed across demos and is never read from annotations. Windows and
+durations are in seconds and converted with the demo's fps; distances in metres unless
+the name says ``_px`` (pixels of the full-resolution image) or ``_rel`` (relative to a
+stated size). Where the paper gives no value, the comment says ``# design:`` and why.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class HandCuesConfig(_Section):
+    """Hand-centric cues κ, ν and the initial temporal pass (B.3, B.8)."""
+
+    closure_window_s: float = 0.2  # paper App. B.3: short SG window for closure (high-frequency cue)
+    visibility_window_s: float = 0.2  # paper App. B.3: ν = S(ν̄)
+    speed_window_s: float = 0.4  # paper App. B.2: longer window for slow motion cues (wrist speed)
+    savgol_order: int = 2  # design: quadratic SG keeps peaks of closure ramps
+    p_lo: float = 10.0  # paper App. B.2: robust normalisation lower percentile
+    p_hi: float = 90.0  # paper App. B.2: robust normalisation upper percentile
+    eps: float = 1e-6  # paper App. B.2: ε in R(x)
+    closure_min_range_rad: float = 0.35  # design: floor of P90-P10 so an always-open hand is not stretched to κ=1
+    speed_min_range_mps: float = 0.15  # design: same floor for wrist speed
+    min_valid_fraction: float = 0.2  # paper App. B.3: closure branch disabled without enough valid frames
+    active_on: float = 0.5  # design: initial-pass entry level of the activity score
+    active_off: float = 0.25  # design: initial-pass exit level
+    active_gap_s: float = 0.5  # design: initial-pass release gap
+    active_pad_s: float = 0.7  # design: ranges padded so approach and retreat are searched too
+
+
+class ObjectProposalsConfig(_Section):
+    """Class-agnostic object proposals per view (B.4)."""
+
+    backend: Literal["classical", "sam"] = "classical"  # DESIGN §2: offline default
+    scale: float = 0.5  # design: proposals run at half resolution
+    background_frames: int = 24  # design: frames sampled for the median background model
+    table_blur_rel: float = 0.12  # design: table appearance = median blur of the background, kernel × image width
+    color_threshold: float = 18.0  # design: Lab distance [units] that separates object from table/background
+    change_threshold: float = 22.0  # design: Lab distance for scene change against the background model
+    depth_min_height_m: float = 0.01  # design: depth points above the table by this much are object support
+    hand_dilate_rel: float = 0.25  # design: hand hull dilated by this × hand size (actor-negative region)
+    forearm_length_rel: float = 1.6  # design: forearm drawn from the wrist, × palm length (wrist→middle MCP)
+    min_area_px: float = 150.0  # design: smallest proposal (full-res px²)
+    max_area_rel: float = 0.15  # design: largest proposal, × image area (rejects table edges, walls)
+    seed_frames: int = 6  # design: seed frames per hand-active range (approach, closure peak, lift)
+    approach_roi_rel: float = 2.5  # design: proposals kept within this × hand size of the hand box
+    sam_checkpoint: str | None = None  # DESIGN §5: local SAM 2/3 checkpoint, never downloaded
+    sam_config: str | None = None  # DESIGN §5: SAM 2 model config name or path
+    sam_device: str = "cpu"  # DESIGN §5
+
+
+class ObjectCapsuleConfig(_Section):
+    """Cross-view late binding Φ_bind and mask tracking (B.4, B.5)."""
+
+    # hard constraints (feasible set F)
+    min_support_frames: int = 2  # paper App. B.5: minimum mask support
+    max_ray_distance_rel: float = 1.5  # paper App. B.5: centroid-ray gap ≤ this × object radius
+    max_ray_distance_m: float = 0.08  # design: absolute cap of the centroid-ray gap
+    max_actor_overlap: float = 0.5  # paper App. B.5: actor-overlap threshold
+    table_margin_m: float = 0.05  # design: triangulated centroid may lie at most this below the table
+    max_object_radius_m: float = 0.25  # design: size plausibility (hand-held objects)
+    # additive score weights (gated additive Φ_bind)
+    w_geometry: float = 1.0  # paper App. B.5: G_ij
+    w_approach: float = 2.0  # paper App. B.5: A_ij^app (interaction evidence dominates)
+    w_motion: float = 1.0  # paper App. B.5: U_ij^mot
+    w_quality: float = 0.5  # paper App. B.5: Q_ij
+    w_actor: float = 1.0  # paper App. B.5: penalty R_ij^act
+    approach_scale_m: float = 0.06  # design: A = exp(-(d/scale)²), d = closest 3D fingertip-to-centroid approach
+    approach_top_k: int = 5  # paper App. B.3: Agg_τ = mean of the k strongest approach responses
+    # tracking
+    flow_scale: float = 0.5  # design: DIS flow at half resolution
+    roi_pad_rel: float = 0.6  # design: flow ROI = object ∪ hand box padded by this × its size
+    reassoc_min_overlap: float = 0.3  # design: a foreground component re-associates above this overlap
+    max_area_growth: float = 2.0  # design: re-associated mask may not grow beyond this × reference area
+    flow_min_px: float = 0.5  # design: flow below this [px/frame] counts as static
+
+
+class SceneGeometryConfig(_Section):
+    """Sparse geometry and δ_t (B.6)."""
+
+    backend: Literal["auto", "depth", "stereo", "capsule", "da3"] = "auto"  # DESIGN §2
+    da3_checkpoint: str | None = None  # DESIGN §5: local Depth Anything 3 weights
+    da3_device: str = "cpu"  # DESIGN §5
+    depth_max_m: float = 3.0  # design: depth readings beyond this are ignored
+    keyframe_stride_s: float = 0.5  # paper App. B.6: sparse keyframes (plus event neighbourhoods)
+    cloud_points: int = 512  # design: points kept per object cloud
+    clearance_points: int = 1024  # design: points kept in the clearance cloud
+    clearance_extent_m: float = 0.3  # design: table patch around the object included in the clearance cloud
+    displacement_window_s: float = 0.3  # design: window of object-side displacement (Z_motion)
+    move_mid_m: float = 0.015  # design: logistic midpoint of object displacement over the window
+    lift_mid_m: float = 0.02  # design: logistic midpoint of height gained over the rest height
+    logistic_scale_rel: float = 0.3  # design: logistic width, × its midpoint
+    coupling_sigma_m: float = 0.02  # design: Z_reg = exp(-(Δ offset / σ)²), wrist-to-object offset drift
+    compact_sigma: float = 0.35  # design: Z_compact = exp(-(log extent ratio / σ)²)
+    ray_sigma_rel: float = 0.6  # design: Z_depth for triangulated capsules, ray gap / radius scale
+
+
+class EvidenceConfig(_Section):
+    """Frame-wise evidence α, μ, ξ, branches and χ (B.3, B.7, B.8)."""
+
+    proximity_near_rel: float = 0.15  # design: α=1 when fingertips are within this × object size of the mask
+    proximity_far_rel: float = 0.9  # design: α=0 beyond this × object size
+    single_view_discount: float = 0.85  # paper App. B.2: Fuse_n discount when only one view is valid
+    proximity_window_s: float = 0.2  # paper App. B.2: short window for proximity
+    motion_window_s: float = 0.3  # paper App. B.2: longer window for motion cues
+    motion_mid_px: float = 1.0  # design: logistic midpoint of object-side flow magnitude [px/frame, full res]
+    closure_mid: float = 0.45  # design: κ gate midpoint in F_hand
+    closure_width: float = 0.15  # design: κ gate width in F_hand
+    release_speed_mps: float = 0.12  # design: midpoint of hand-object separation speed in Z_release
+    decouple_speed_mps: float = 0.15  # design: midpoint of wrist speed in Z_decouple
+    actor_overlap_mid: float = 0.6  # design: midpoint of mask-in-hand-hull fraction in Z_actor
+    incons_mid_rel: float = 2.0  # design: midpoint of centroid-ray gap / radius in Z_incons
+    breaker_lo: float = 0.5  # design: B(ξ)=0 below (smoothstep), so weak breakers never touch χ
+    breaker_hi: float = 0.9  # design: B(ξ)=1 above
+    chi_window_s: float = 0.1  # paper App. B.2: χ smoothed by a rolling window before decoding
+
+
+class ContactsConfig(_Section):
+    """Decoding: hysteresis verifier, boundary refinement, Ψ_seg, phases Q (B.9)."""
+
+    method: Literal["ours", "threshold"] = "ours"  # paper §4.1: Threshold is the baseline
+    use_geometry: bool = True  # paper Table 1: "w/o DA3" ablation drops F_geo
+    use_motion: bool = True  # design: "w/o motion" ablation drops F_motion
+    tau_on: float = 0.55  # paper App. B.9: entry threshold (τ_on > τ_off)
+    tau_off: float = 0.35  # paper App. B.9: exit threshold
+    release_gap_s: float = 0.15  # paper App. B.9: χ must stay below τ_off this long to close
+    min_segment_s: float = 0.25  # design: shorter verifier spans are dropped
+    snap_level: float = 0.25  # design: boundary snapping walks out while χ stays above this
+    snap_max_s: float = 0.2  # design: boundary snapping moves a boundary at most this far
+    end_pad_frames: int = 0  # paper App. B.9: end padding
+    backbone_window_s: float = 0.5  # design: backbone C̃ = hysteresis of χ smoothed over this window
+    backbone_level_rel: float = 0.8  # design: ... at τ_on, τ_off scaled by this (the backbone is more permissive)
+    merge_gap_s: float = 0.4  # paper App. B.9: Ψ_seg merges spans closer than this ...
+    merge_max_breaker: float = 0.5  # paper App. B.9: ... when the breaker stays below this in the gap
+    merge_min_chi: float = 0.2  # paper App. B.9: ... and χ in the gap stays above this
+    split_min_cover: float = 0.6  # paper App. B.9: split a backbone covered this much by ≥2 verifier spans
+    add_min_s: float = 0.3  # paper App. B.9: phase-supported additions: minimum length
+    add_max_s: float = 1.5  # paper App. B.9: maximum length
+    add_min_chi: float = 0.45  # paper App. B.9: positive-evidence check of additions (mean χ)
+    add_max_breaker: float = 0.3  # paper App. B.9: breaker check of additions (max ξ)
+    phase_motion_level: float = 0.4  # design: contact frames with μ or δ above this are "object_motion"
+    # threshold baseline (thumb–index closure)
+    threshold_ratio: float = 0.75  # design: contact when thumb–index tip distance < this × palm length
+    threshold_window_s: float = 0.2  # design: SG smoothing of the distance
+    threshold_min_s: float = 0.2  # design: shorter closures are dropped

@@ -1,0 +1,140 @@
+"""Hand-centric temporal cues (paper App. B.2, B.3) and the initial temporal pass.
+
+R(x) = clip((x − P10) / (P90 − P10 + ε), 0, 1), R_dec = 1 − R; S = Savitzky–Golay.
+Design addition: the percentile range has a physical floor (``min_range``), so a cue that
+never changes (an always-open hand) is not stretched to the full [0, 1] by noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from howtransfer.contact.config import HandCuesConfig
+from howtransfer.contact.decode import Interval, frames, hysteresis
+
+#: thumb tip, index tip, wrist, middle MCP in the 21-joint order (CORPUS_FORMAT.md)
+THUMB_TIP, INDEX_TIP, WRIST, MIDDLE_MCP = 4, 8, 0, 9
+FINGERTIPS = (4, 8, 12, 16, 20)
+
+
+def fill_nan(x: np.ndarray) -> np.ndarray:
+    """Linear interpolation over NaN samples, edges held; all-NaN stays all-NaN."""
+    x = np.asarray(x, dtype=np.float64).copy()
+    ok = np.isfinite(x)
+    if ok.all() or not ok.any():
+        return x
+    idx = np.arange(len(x))
+    x[~ok] = np.interp(idx[~ok], idx[ok], x[ok])
+    return x
+
+
+def smooth(x: np.ndarray, window: int, order: int = 2) -> np.ndarray:
+    """S(x): Savitzky–Golay with an odd window ≤ len(x); NaN samples are interpolated first."""
+    x = fill_nan(x)
+    n = len(x)
+    w = min(window | 1, n if n % 2 else n - 1)
+    if w <= order or not np.isfinite(x).all():
+        return x
+    return savgol_filter(x, w, order, mode="interp")
+
+
+def robust_normalize(x: np.ndarray, p_lo: float = 10.0, p_hi: float = 90.0, eps: float = 1e-6, min_range: float = 0.0) -> np.ndarray:
+    """R(x) over the finite samples of x; NaN stays NaN. Output in [0, 1]."""
+    x = np.asarray(x, dtype=np.float64)
+    ok = np.isfinite(x)
+    if not ok.any():
+        return np.full_like(x, np.nan)
+    lo, hi = np.percentile(x[ok], [p_lo, p_hi])
+    rng = max(hi - lo, min_range)
+    return np.clip((x - lo) / (rng + eps), 0.0, 1.0)
+
+
+def robust_normalize_dec(x: np.ndarray, **kw) -> np.ndarray:
+    """R_dec(x) = 1 − R(x), for cues where smaller is stronger (distances)."""
+    return 1.0 - robust_normalize(x, **kw)
+
+
+def logistic(x: np.ndarray, mid: float, width: float) -> np.ndarray:
+    """Logistic gate σ((x − mid) / width), documented midpoint and width."""
+    return 1.0 / (1.0 + np.exp(-(np.asarray(x, dtype=np.float64) - mid) / max(width, 1e-12)))
+
+
+@dataclass(frozen=True)
+class HandCues:
+    """Per-frame hand cues, all (T,).
+
+    closure κ ∈ [0,1] (NaN-free; 0 when disabled); closure_raw = ‖θ‖/√D [rad] (NaN invalid);
+    visibility ν ∈ [0,1]; valid ν̄ (bool); wrist_speed [m/s], smoothed; activity a_t of
+    the initial pass; active_ranges: hand-active intervals (inclusive, padded).
+    """
+
+    closure: np.ndarray
+    closure_raw: np.ndarray
+    visibility: np.ndarray
+    valid: np.ndarray
+    wrist_speed: np.ndarray
+    activity: np.ndarray
+    active_ranges: list[Interval]
+    closure_enabled: bool
+
+
+def closure_raw(articulation: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(T, D) local articulation θ [rad] -> (T,) ‖θ‖/√D; NaN where invalid or non-finite."""
+    theta = np.asarray(articulation, dtype=np.float64)
+    d = theta.shape[1]
+    ok = np.asarray(valid, dtype=bool) & np.isfinite(theta).all(axis=1)
+    out = np.full(len(theta), np.nan)
+    out[ok] = np.linalg.norm(theta[ok], axis=1) / np.sqrt(d)
+    return out
+
+
+def compute_hand_cues(valid: np.ndarray, articulation: np.ndarray, wrist_pos: np.ndarray, fps: float, cfg: HandCuesConfig) -> HandCues:
+    """Initial temporal pass over the fused hand stream.
+
+    valid: (T,) bool; articulation: (T, D) local hand articulation [rad] (no global
+    rotation/translation); wrist_pos: (T, 3) world [m]; fps [1/s].
+    κ = R(S(‖θ‖/√D)); ν = S(ν̄); activity a = ν·max(κ, R(S(speed))); active ranges =
+    hysteresis(a) padded by ``active_pad_s``.
+    """
+    valid = np.asarray(valid, dtype=bool)
+    n = len(valid)
+    raw = closure_raw(articulation, valid)
+    vis_bar = np.isfinite(raw).astype(np.float64)
+    nu = np.clip(smooth(vis_bar, frames(cfg.visibility_window_s, fps), cfg.savgol_order), 0.0, 1.0)
+    enabled = vis_bar.mean() >= cfg.min_valid_fraction if n else False
+    norm = dict(p_lo=cfg.p_lo, p_hi=cfg.p_hi, eps=cfg.eps)
+    if enabled:
+        kappa = robust_normalize(smooth(raw, frames(cfg.closure_window_s, fps), cfg.savgol_order), min_range=cfg.closure_min_range_rad, **norm)
+    else:
+        kappa = np.zeros(n)
+    wp = np.asarray(wrist_pos, dtype=np.float64).copy()
+    wp[~valid] = np.nan
+    wp = np.stack([fill_nan(wp[:, k]) for k in range(3)], axis=1) if n else wp
+    speed = np.zeros(n)
+    if n > 1 and np.isfinite(wp).all():
+        speed = np.linalg.norm(np.gradient(wp, axis=0), axis=1) * fps
+        speed = np.clip(smooth(speed, frames(cfg.speed_window_s, fps), cfg.savgol_order), 0.0, None)
+    speed_n = robust_normalize(speed, min_range=cfg.speed_min_range_mps, **norm)
+    activity = nu * np.maximum(np.nan_to_num(kappa), np.nan_to_num(speed_n))
+    spans = hysteresis(activity, cfg.active_on, cfg.active_off, frames(cfg.active_gap_s, fps))
+    pad = frames(cfg.active_pad_s, fps, 0)
+    ranges: list[Interval] = []
+    for s, e in spans:
+        s, e = max(0, s - pad), min(n - 1, e + pad)
+        if ranges and s <= ranges[-1][1] + 1:
+            ranges[-1] = (ranges[-1][0], max(e, ranges[-1][1]))
+        else:
+            ranges.append((s, e))
+    return HandCues(
+        closure=np.nan_to_num(kappa),
+        closure_raw=raw,
+        visibility=nu,
+        valid=valid,
+        wrist_speed=speed,
+        activity=activity,
+        active_ranges=ranges,
+        closure_enabled=bool(enabled),
+    )

@@ -1,0 +1,1 @@
+"""Evaluation of the method against ground truth (paper App. H)."""
