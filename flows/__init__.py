@@ -1,0 +1,1 @@
+"""Prefect flows over a corpus (convert, rerun, evaluate, sample) and the ``howtransfer`` CLI."""

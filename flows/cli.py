@@ -1,0 +1,180 @@
+"""The ``howtransfer`` command line.
+
+Exit codes: 0 every demo succeeded; 1 some demo failed (the others still completed);
+2 usage or configuration errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from howtransfer.errors import ConfigError, HowTransferError
+
+PREFECT_DEFAULTS = {
+    "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+    "PREFECT_LOGGING_LEVEL": "WARNING",
+    "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "90",
+    "PREFECT_RESULTS_PERSIST_BY_DEFAULT": "false",
+}
+
+
+def _quiet_prefect() -> None:
+    for k, v in PREFECT_DEFAULTS.items():
+        os.environ.setdefault(k, v)
+
+
+def _csv(value: str | None) -> list[str] | None:
+    return [x for x in value.split(",") if x] if value else None
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--demos", help="comma-separated demo ids (default: all)")
+    p.add_argument("--config", type=Path, help="YAML or TOML config file, one section per stage")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="STAGE.PARAM=VALUE",
+                   help="override one config value (repeatable)")
+    p.add_argument("--runner", choices=["thread", "process", "dask"], default="thread")
+    p.add_argument("--workers", type=int, default=2, help="parallel tasks (default 2)")
+    p.add_argument("--dask-address", help="an existing dask scheduler (with --runner dask)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="howtransfer", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("convert", help="convert a corpus into artifacts (cached, idempotent)")
+    p.add_argument("corpus", type=Path)
+    p.add_argument("--out", required=True)
+    p.add_argument("--until", help="last stage to run (default: all)")
+    _add_run_options(p)
+
+    p = sub.add_parser("rerun", help="recompute one stage even when cached, then what changes downstream")
+    p.add_argument("stage")
+    p.add_argument("--out", required=True)
+    p.add_argument("--corpus", type=Path, help="default: the corpus of the latest run")
+    _add_run_options(p)
+
+    p = sub.add_parser("status", help="the latest run's status per demo and stage")
+    p.add_argument("out")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("stages", help="list the stages in execution order")
+    return ap
+
+
+def _console():
+    from rich.console import Console
+
+    return Console(stderr=True)
+
+
+def _run(args, config, corpus: Path, *, until, force_stage, command) -> int:
+    _quiet_prefect()
+    from flows import convert as conv
+    from flows.progress import progress_hook
+    from tasks.registry import stages_until
+
+    demos = conv.select_demos(corpus, _csv(args.demos))
+    n_stages = len(stages_until(until))
+    with progress_hook(len(demos), n_stages, enabled=not args.quiet) as hook:
+        conv._progress_hooks.append(hook)
+        try:
+            record = conv.convert(corpus, args.out, config=config, demos=demos, until=until, runner=args.runner,
+                                  workers=args.workers, dask_address=args.dask_address, force_stage=force_stage,
+                                  command=command)
+        finally:
+            conv._progress_hooks.remove(hook)
+    _print_summary(record)
+    return 1 if any(conv.demo_failed(s) for s in record["demos"].values()) else 0
+
+
+def _print_summary(record: dict) -> None:
+    from rich.table import Table
+
+    from flows.convert import summarize
+
+    table = Table(title=f"run {record['run_id']} ({record['seconds']:.1f} s)")
+    for col in ("demo", "computed", "cached", "failed", "blocked", "error"):
+        table.add_column(col)
+    for demo, stages in record["demos"].items():
+        counts = {k: 0 for k in ("computed", "cached", "failed", "blocked")}
+        err = ""
+        for name, e in stages.items():
+            counts[e["status"]] += 1
+            if e["status"] == "failed" and not err:
+                err = f"{name}: {e['error']['code']} — {e['error']['message']}"
+        table.add_row(demo, *(str(counts[k]) for k in counts), err)
+    _console().print(table)
+    _console().print(summarize(record))
+
+
+def cmd_convert(args) -> int:
+    from schemas.config import load_config
+    from tasks.registry import get_stage
+
+    if args.until:
+        get_stage(args.until)
+    config = load_config(args.config, args.overrides)
+    return _run(args, config, args.corpus, until=args.until, force_stage=None, command="convert")
+
+
+def cmd_rerun(args) -> int:
+    from schemas.config import build_config, read_config_file
+    from storage.runs import latest_run
+    from tasks.registry import get_stage
+
+    get_stage(args.stage)
+    try:
+        last = latest_run(args.out)
+    except HowTransferError as exc:
+        raise ConfigError("config.no_previous_run", f"rerun needs an earlier convert into {args.out}: {exc}") from exc
+    data = last.get("config", {})
+    if args.config:
+        from schemas.config import _merge
+
+        data = _merge(data, read_config_file(args.config))
+    config = build_config(data, args.overrides)
+    corpus = args.corpus or Path(last["corpus"])
+    return _run(args, config, corpus, until=last.get("until"), force_stage=args.stage, command="rerun")
+
+
+def cmd_status(args) -> int:
+    from storage.runs import latest_run
+
+    record = latest_run(args.out)
+    if args.json:
+        print(json.dumps({"run_id": record["run_id"], "demos": record["demos"]}, indent=1, sort_keys=True))
+    else:
+        _print_summary(record)
+    return 0
+
+
+def cmd_stages(args) -> int:
+    from tasks.registry import STAGES
+
+    for s in STAGES:
+        print(f"{s.name:18s} v{s.version:4s} inputs: {', '.join(s.inputs) or '(corpus files)'}")
+    return 0
+
+
+COMMANDS = {"convert": cmd_convert, "rerun": cmd_rerun, "status": cmd_status, "stages": cmd_stages}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except ConfigError as exc:
+        print(f"howtransfer: {exc}", file=sys.stderr)
+        return 2
+    except HowTransferError as exc:
+        print(f"howtransfer: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

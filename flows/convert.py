@@ -1,0 +1,125 @@
+"""Corpus conversion and stage reruns as one Prefect flow.
+
+Every (demo, stage) is a task submitted with its upstream futures, so demos proceed
+independently: a failed demo blocks only its own downstream stages. The artifact store, not
+Prefect's result cache, decides what is stale (tasks use ``NO_CACHE``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from prefect import flow, task
+from prefect.cache_policies import NO_CACHE
+from prefect.futures import as_completed
+
+from schemas.config import PipelineConfig
+from storage.corpus import list_demos
+from storage.runs import new_run_id, write_run
+from storage.store import ArtifactStore
+from tasks.base import BLOCKED, CACHED, COMPUTED, FAILED, StageResult, run_stage
+from tasks.registry import SCHEMAS, STAGES, get_stage, stages_until
+
+ProgressHook = Callable[[StageResult], None]
+_progress_hooks: list[ProgressHook] = []  # set by the CLI; flows run in the caller's process
+
+
+def _stage_task_fn(stage_name: str, demo_id: str, corpus: str, out: str, config_json: dict,
+                   upstream: dict[str, StageResult], force: bool) -> StageResult:
+    stage = get_stage(stage_name)
+    config = PipelineConfig.model_validate(config_json)
+    return run_stage(stage, demo_id, corpus=Path(corpus), store=ArtifactStore(out), config=config,
+                     upstream=upstream, schemas=SCHEMAS, force=force)
+
+
+STAGE_TASKS = {
+    s.name: task(_stage_task_fn, name=s.name, cache_policy=NO_CACHE, task_run_name=f"{s.name}[{{demo_id}}]")
+    for s in STAGES
+}
+
+
+def make_task_runner(runner: str, *, workers: int = 2, dask_address: str | None = None):
+    """thread (default), process, or dask (a local ``distributed`` cluster, or ``dask_address``)."""
+    if runner == "thread":
+        from prefect.task_runners import ThreadPoolTaskRunner
+
+        return ThreadPoolTaskRunner(max_workers=workers)
+    if runner == "process":
+        from prefect.task_runners import ProcessPoolTaskRunner
+
+        return ProcessPoolTaskRunner(max_workers=workers)
+    if runner == "dask":
+        from prefect_dask import DaskTaskRunner
+
+        if dask_address:
+            return DaskTaskRunner(address=dask_address)
+        return DaskTaskRunner(cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "processes": True,
+                                              "dashboard_address": None})
+    from howtransfer.errors import ConfigError
+
+    raise ConfigError("config.bad_runner", f"unknown runner {runner!r}; use thread, process or dask")
+
+
+@flow(name="howtransfer-convert", validate_parameters=False, log_prints=False)
+def convert_flow(corpus: str, out: str, demos: list[str], until: str | None, config_json: dict[str, Any],
+                 force_stage: str | None = None, run_id: str | None = None, command: str = "convert"
+                 ) -> dict[str, Any]:
+    """Run the stage graph (up to ``until``) for ``demos``; writes and returns the run record."""
+    t0 = time.perf_counter()
+    stages = stages_until(until)
+    futures: dict[tuple[str, str], Any] = {}
+    for demo in demos:
+        for st in stages:
+            up = {u: futures[(demo, u)] for u in st.inputs}
+            futures[(demo, st.name)] = STAGE_TASKS[st.name].submit(
+                st.name, demo, corpus, out, config_json, up, st.name == force_stage)
+    results: dict[tuple[str, str], StageResult] = {}
+    for fut in as_completed(list(futures.values())):
+        res: StageResult = fut.result()
+        results[(res.demo, res.stage)] = res
+        for hook in _progress_hooks:
+            hook(res)
+    record = {
+        "run_id": run_id or new_run_id(), "command": command, "corpus": str(corpus), "until": until,
+        "stages": [s.name for s in stages], "config": config_json, "finished": True,
+        "seconds": time.perf_counter() - t0,
+        "demos": {d: {s.name: _status_entry(results[(d, s.name)]) for s in stages} for d in demos},
+    }
+    write_run(ArtifactStore(out), record)
+    return record
+
+
+def _status_entry(r: StageResult) -> dict[str, Any]:
+    return {"status": r.status, "key": r.key, "seconds": round(r.seconds, 4), "error": r.error}
+
+
+def select_demos(corpus: Path, demos: list[str] | None) -> list[str]:
+    """All demo folders of the corpus, or the named ones (a named demo that is absent is still
+    listed, and fails at ingest with ``demo.missing_json``)."""
+    return list(demos) if demos else list_demos(corpus)
+
+
+def convert(corpus: Path, out: str, *, config: PipelineConfig, demos: list[str] | None = None,
+            until: str | None = None, runner: str = "thread", workers: int = 2, dask_address: str | None = None,
+            force_stage: str | None = None, command: str = "convert") -> dict[str, Any]:
+    """Convert a corpus (or rerun one stage) and return the run record."""
+    chosen = select_demos(corpus, demos)
+    tr = make_task_runner(runner, workers=workers, dask_address=dask_address)
+    run_id = new_run_id()
+    f = convert_flow.with_options(task_runner=tr, flow_run_name=f"{command}-{run_id}")
+    return f(str(corpus), out, chosen, until, config.model_dump(mode="json"), force_stage, run_id, command)
+
+
+def summarize(record: dict[str, Any]) -> dict[str, int]:
+    counts = {COMPUTED: 0, CACHED: 0, FAILED: 0, BLOCKED: 0}
+    for stages in record["demos"].values():
+        for e in stages.values():
+            counts[e["status"]] += 1
+    return counts
+
+
+def demo_failed(stages: dict[str, Any]) -> bool:
+    return any(e["status"] in (FAILED, BLOCKED) for e in stages.values())

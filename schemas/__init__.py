@@ -1,0 +1,1 @@
+"""Arrow schemas of every artifact, the pipeline config models, and schema checks."""

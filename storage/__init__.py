@@ -1,0 +1,1 @@
+"""Artifact store, run records, corpus reading and writing, video I/O."""

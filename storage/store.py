@@ -1,0 +1,161 @@
+"""The artifact store: content-keyed Parquet files, published atomically.
+
+Layout under the output URL (local path by default, any fsspec URL otherwise)::
+
+    <out>/
+      artifacts/<demo>/<stage>/<key>.parquet   one artifact; its Parquet metadata explains it
+      runs/<run_id>.json                       one run record per convert/rerun
+      diagnostics/<demo>/<name>.png            human-facing plots (not inputs of any stage)
+
+A key is the hash of (stage, code version, canonical config JSON, backend + model checksum,
+upstream keys) — nothing else (DESIGN §3). Publishing writes ``<key>.parquet.tmp-<uuid>``
+beside the target, fsyncs, then renames: a killed run leaves at most a temp file, which no
+reader ever trusts, and two writers of one key both leave a complete file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import uuid
+from typing import Any
+
+import fsspec
+import pyarrow as pa
+import pyarrow.parquet as pq
+from fsspec.implementations.local import LocalFileSystem
+
+from howtransfer.errors import ArtifactError
+from schemas.arrow import check_table
+
+ARTIFACT_PATH = "artifacts/{demo}/{stage}/{key}.parquet"
+RUN_PATH = "runs/{run_id}.json"
+DIAGNOSTIC_PATH = "diagnostics/{demo}/{name}"
+META_KEY = b"howtransfer"  # Parquet key-value metadata: JSON provenance of the artifact
+
+
+def canonical_json(obj: Any) -> str:
+    """Deterministic JSON: sorted keys, no whitespace, floats as repr."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=True)
+
+
+def artifact_key(stage: str, version: str, config: Any, backend: tuple[str, str] | None,
+                 upstream: dict[str, str]) -> str:
+    """The content key of an artifact (24 hex chars)."""
+    payload = canonical_json({"stage": stage, "version": version, "config": config,
+                              "backend": list(backend) if backend else None, "upstream": upstream})
+    return hashlib.sha256(payload.encode()).hexdigest()[:24]
+
+
+class ArtifactStore:
+    """Artifacts and run records under one fsspec URL."""
+
+    def __init__(self, url: str | os.PathLike):
+        self.url = str(url)
+        self.fs, root = fsspec.core.url_to_fs(self.url)
+        self.root = root.rstrip("/")
+        self.local = isinstance(self.fs, LocalFileSystem)
+
+    def _p(self, rel: str) -> str:
+        return f"{self.root}/{rel}"
+
+    def path(self, demo: str, stage: str, key: str) -> str:
+        return self._p(ARTIFACT_PATH.format(demo=demo, stage=stage, key=key))
+
+    def exists(self, demo: str, stage: str, key: str) -> bool:
+        return self.fs.exists(self.path(demo, stage, key))
+
+    # -- publishing -------------------------------------------------------------------------
+    def _write_bytes_atomic(self, target: str, data: bytes) -> None:
+        parent = target.rsplit("/", 1)[0]
+        self.fs.makedirs(parent, exist_ok=True)
+        if not self.local:  # object stores publish a whole object or nothing
+            self.fs.pipe_file(target, data)
+            return
+        tmp = f"{target}.tmp-{uuid.uuid4().hex}"
+        try:
+            with open(tmp, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, target)
+            dir_fd = os.open(parent, os.O_RDONLY)
+            try:
+                os.fsync(dir_fd)
+            finally:
+                os.close(dir_fd)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+    def publish(self, demo: str, stage: str, key: str, table: pa.Table, schema: pa.Schema,
+                provenance: dict[str, Any]) -> str:
+        """Validate ``table`` against ``schema``, attach provenance, publish; returns the path."""
+        table = check_table(table, schema, what=f"{demo}/{stage}")
+        meta = dict(table.schema.metadata or {})
+        meta[META_KEY] = canonical_json({**provenance, "key": key, "stage": stage, "demo": demo}).encode()
+        table = table.replace_schema_metadata(meta)
+        sink = pa.BufferOutputStream()
+        pq.write_table(table, sink, compression="zstd")
+        target = self.path(demo, stage, key)
+        self._write_bytes_atomic(target, sink.getvalue().to_pybytes())
+        return target
+
+    # -- reading ----------------------------------------------------------------------------
+    def provenance(self, demo: str, stage: str, key: str) -> dict[str, Any]:
+        """The provenance JSON of a published artifact (reads only the footer)."""
+        path = self.path(demo, stage, key)
+        try:
+            with self.fs.open(path, "rb") as f:
+                meta = pq.read_schema(f).metadata or {}
+            prov = json.loads(meta[META_KEY])
+        except Exception as exc:
+            raise ArtifactError("artifact.unreadable", f"{path}: {exc}", demo=demo) from exc
+        if prov.get("key") != key:
+            raise ArtifactError("artifact.key_mismatch", f"{path} says key {prov.get('key')}", demo=demo)
+        return prov
+
+    def load(self, demo: str, stage: str, key: str, schema: pa.Schema | None = None) -> pa.Table:
+        """Read an artifact, checking it against ``schema`` when given."""
+        path = self.path(demo, stage, key)
+        try:
+            with self.fs.open(path, "rb") as f:
+                table = pq.read_table(f)
+        except FileNotFoundError as exc:
+            raise ArtifactError("artifact.missing", f"{path} does not exist", demo=demo) from exc
+        except Exception as exc:
+            raise ArtifactError("artifact.unreadable", f"{path}: {exc}", demo=demo) from exc
+        return check_table(table, schema, what=path) if schema is not None else table
+
+    def remove(self, demo: str, stage: str, key: str) -> None:
+        try:
+            self.fs.rm_file(self.path(demo, stage, key))
+        except FileNotFoundError:
+            pass
+
+    def list_artifacts(self) -> list[tuple[str, str, str]]:
+        """Every published (demo, stage, key); temp files are skipped."""
+        out = []
+        for p in self.fs.glob(self._p("artifacts/*/*/*.parquet")):
+            parts = p.rstrip("/").split("/")
+            out.append((parts[-3], parts[-2], parts[-1][: -len(".parquet")]))
+        return sorted(out)
+
+    # -- run records and other JSON/bytes ----------------------------------------------------
+    def write_json(self, rel: str, obj: Any) -> str:
+        target = self._p(rel)
+        self._write_bytes_atomic(target, json.dumps(obj, indent=1, sort_keys=True).encode())
+        return target
+
+    def read_json(self, rel: str) -> Any:
+        with self.fs.open(self._p(rel), "rb") as f:
+            return json.loads(f.read())
+
+    def write_bytes(self, rel: str, data: bytes) -> str:
+        target = self._p(rel)
+        self._write_bytes_atomic(target, data)
+        return target
+
+    def glob(self, pattern: str) -> list[str]:
+        return sorted(self.fs.glob(self._p(pattern)))

@@ -1,0 +1,1 @@
+"""One Prefect task per stage: load inputs, call howtransfer, validate, publish, return a reference."""

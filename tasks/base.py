@@ -1,0 +1,177 @@
+"""The stage mechanism: one generic path from upstream keys to a published, validated artifact.
+
+A :class:`Stage` declares its name, code version, inputs, output schema, config section and
+backend. :func:`run_stage` resolves upstream keys, computes the key, skips when the artifact
+exists, runs the stage's compute function, validates and publishes, and returns a
+:class:`StageResult` (status, key, seconds, error) — never raising for bad input, so one bad
+demo blocks only its own downstream stages. :func:`as_prefect_task` wraps a stage as a task.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import traceback
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+from pydantic import BaseModel
+
+from howtransfer import __version__
+from howtransfer.errors import ArtifactError, HowTransferError
+from howtransfer.geometry.camera import CameraModel
+from schemas.config import PipelineConfig, section_json
+from storage.store import ArtifactStore, artifact_key
+from storage.video import iter_frames, read_depth
+
+log = logging.getLogger("howtransfer.stage")
+
+COMPUTED, CACHED, FAILED, BLOCKED = "computed", "cached", "failed", "blocked"
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A stage: what it reads and writes; storage and orchestration are someone else's job."""
+
+    name: str
+    version: str
+    inputs: tuple[str, ...]
+    schema: pa.Schema
+    compute: Callable[[StageContext], pa.Table]
+    config_section: str | None = None
+    backend: Callable[[Any], tuple[str, str]] | None = None  # (config section) -> (name, model checksum)
+    source: Callable[[StageContext], str] | None = None  # digest of raw inputs (ingest only)
+
+
+@dataclass(frozen=True)
+class StageResult:
+    """What the run record keeps for one (demo, stage)."""
+
+    demo: str
+    stage: str
+    status: str
+    key: str | None = None
+    seconds: float = 0.0
+    error: dict[str, str] | None = None
+    uri: str | None = None
+
+    def ok(self) -> bool:
+        return self.status in (COMPUTED, CACHED)
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class StageContext:
+    """Everything a stage's compute function may read for one demo."""
+
+    demo_id: str
+    corpus: Path
+    store: ArtifactStore
+    config: BaseModel | None
+    upstream: dict[str, tuple[str, pa.Schema]]  # stage -> (key, schema)
+    _tables: dict[str, pa.Table] = field(default_factory=dict)
+
+    @property
+    def demo_dir(self) -> Path:
+        return (self.corpus / self.demo_id).resolve()
+
+    def table(self, stage: str) -> pa.Table:
+        """An upstream artifact, validated against its schema (cached per context)."""
+        if stage not in self.upstream:
+            raise ArtifactError("artifact.undeclared_input", f"stage input {stage!r} is not declared",
+                                demo=self.demo_id)
+        if stage not in self._tables:
+            key, schema = self.upstream[stage]
+            self._tables[stage] = self.store.load(self.demo_id, stage, key, schema)
+        return self._tables[stage]
+
+    def cameras(self) -> dict[str, CameraModel]:
+        """Calibrated views, translations in metres (needs the calibration input)."""
+        cal = self.table("calibration").to_pylist()
+        return {r["view"]: CameraModel(r["view"], np.reshape(r["K"], (3, 3)), np.asarray(r["dist"]),
+                                       np.reshape(r["T_world_camera"], (4, 4)), (r["width"], r["height"]))
+                for r in cal}
+
+    def demo_info(self) -> dict[str, Any]:
+        """fps, n_frames, task, table plane, views, has_depth, has_precomputed_hands."""
+        rows = self.table("calibration").to_pylist()
+        r = rows[0]
+        return {"fps": r["fps"], "n_frames": r["n_frames"], "task": r["task"], "views": [x["view"] for x in rows],
+                "table_normal": r["table_normal"], "table_height": r["table_height"],
+                "has_depth": any(x["has_depth"] for x in rows),
+                "has_precomputed_hands": {x["view"]: x["has_precomputed_hands"] for x in rows}}
+
+    def _sources(self, view: str, column: str) -> list[str | None]:
+        t = self.table("ingest")
+        views = t.column("view").to_pylist()
+        src = t.column(column).to_pylist()
+        frames = t.column("frame").to_pylist()
+        rows = sorted((f, s) for v, f, s in zip(views, frames, src, strict=True) if v == view)
+        if not rows:
+            raise ArtifactError("artifact.no_view", f"view {view!r} is not in the frames index", demo=self.demo_id)
+        return [s for _, s in rows]
+
+    def frames(self, view: str, *, scale: float = 1.0, indices: Iterable[int] | None = None
+               ) -> Iterator[tuple[int, np.ndarray]]:
+        """(frame index, RGB uint8 (H, W, 3)) of one view, from the video or the frame folder."""
+        sources = self._sources(view, "source")
+        single = len(set(sources)) == 1 and not sources[0].endswith(".png")
+        path = self.demo_dir / (sources[0] if single else Path(sources[0]).parent)
+        return iter_frames(path, scale=scale, indices=indices)
+
+    def depth(self, view: str, index: int) -> np.ndarray | None:
+        """uint16 (H, W) depth [mm] aligned to the colour view, or None when not recorded."""
+        rel = self._sources(view, "depth_source")[index]
+        return None if rel is None else read_depth(self.demo_dir / rel)
+
+
+def _error(exc: BaseException) -> dict[str, str]:
+    if isinstance(exc, HowTransferError):
+        return {"code": exc.code, "message": str(exc)}
+    return {"code": "internal.error", "message": f"{type(exc).__name__}: {exc}"}
+
+
+def run_stage(stage: Stage, demo_id: str, *, corpus: Path, store: ArtifactStore, config: PipelineConfig,
+              upstream: dict[str, StageResult], schemas: dict[str, pa.Schema], force: bool = False) -> StageResult:
+    """Compute (or find cached) one stage of one demo; returns its result, never raises for bad input."""
+    t0 = time.perf_counter()
+    bad = [r for r in upstream.values() if not r.ok()]
+    if bad:
+        return StageResult(demo_id, stage.name, BLOCKED,
+                           error={"code": "upstream.failed", "message": f"blocked by {bad[0].stage} "
+                                  f"({bad[0].error['code'] if bad[0].error else bad[0].status})"})
+    key = None
+    try:
+        section = getattr(config, stage.config_section) if stage.config_section else None
+        ctx = StageContext(demo_id, Path(corpus), store, section,
+                           {s: (r.key, schemas[s]) for s, r in upstream.items()})
+        upstream_keys = {s: r.key for s, r in sorted(upstream.items())}
+        if stage.source is not None:
+            upstream_keys["source"] = stage.source(ctx)
+        backend = stage.backend(section) if stage.backend else None
+        cfg_json = section_json(config, stage.config_section)
+        key = artifact_key(stage.name, stage.version, cfg_json, backend, upstream_keys)
+        uri = store.path(demo_id, stage.name, key)
+        if not force and store.exists(demo_id, stage.name, key):
+            try:
+                store.provenance(demo_id, stage.name, key)
+                return StageResult(demo_id, stage.name, CACHED, key, time.perf_counter() - t0, uri=uri)
+            except ArtifactError:
+                log.warning("%s/%s: cached artifact %s is unreadable; recomputing", demo_id, stage.name, key)
+        table = stage.compute(ctx)
+        provenance = {"version": stage.version, "config": cfg_json, "backend": list(backend) if backend else None,
+                      "upstream": upstream_keys, "howtransfer": __version__}
+        store.publish(demo_id, stage.name, key, table, stage.schema, provenance)
+        return StageResult(demo_id, stage.name, COMPUTED, key, time.perf_counter() - t0, uri=uri)
+    except Exception as exc:  # one demo's failure must never stop the corpus
+        if not isinstance(exc, HowTransferError):
+            log.error("%s/%s failed unexpectedly:\n%s", demo_id, stage.name, traceback.format_exc())
+        elif exc.demo is None:
+            exc.located(demo=demo_id)
+        return StageResult(demo_id, stage.name, FAILED, key, time.perf_counter() - t0, error=_error(exc))
