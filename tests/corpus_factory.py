@@ -37,8 +37,9 @@ def _frames(n: int, size: tuple[int, int], seed: int) -> list[np.ndarray]:
     return out
 
 
-def write_video(path: Path, frames: list[np.ndarray], fps: int = 30) -> None:
-    with av.open(str(path), "w") as c:
+def write_video(path: Path, frames: list[np.ndarray], fps: int = 30, faststart: bool = False) -> None:
+    opts = {"movflags": "faststart"} if faststart else {}
+    with av.open(str(path), "w", options=opts) as c:
         s = c.add_stream("libx264", rate=fps)
         s.width, s.height = frames[0].shape[1], frames[0].shape[0]
         s.pix_fmt = "yuv420p"
@@ -51,7 +52,7 @@ def write_video(path: Path, frames: list[np.ndarray], fps: int = 30) -> None:
 
 
 def make_demo(corpus: Path, demo_id: str, *, n_frames: int = 6, size=(64, 48), kind: str = "png",
-              seed: int = 0) -> Path:
+              seed: int = 0, faststart: bool = False) -> Path:
     """A two-view demo in CORPUS_FORMAT form; views are a frame folder ("png") or mp4 ("mp4")."""
     d = corpus / demo_id
     d.mkdir(parents=True)
@@ -64,7 +65,7 @@ def make_demo(corpus: Path, demo_id: str, *, n_frames: int = 6, size=(64, 48), k
                 cv2.imwrite(str(d / name / f"{i:06d}.png"), cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
             video = f"{name}/"
         else:
-            write_video(d / f"{name}.mp4", frames)
+            write_video(d / f"{name}.mp4", frames, faststart=faststart)
             video = f"{name}.mp4"
         eye = (0.4 * (1 if j else -1), -0.6, 0.5)
         views[name] = {"video": video, "image_size": list(size),
@@ -72,3 +73,64 @@ def make_demo(corpus: Path, demo_id: str, *, n_frames: int = 6, size=(64, 48), k
                        "dist": [0, 0, 0, 0, 0], "T_world_camera": look_at(eye, (0, 0, 0)).tolist()}
     (d / "demo.json").write_text(json.dumps({"fps": 30, "task": "test", "views": views, "units": "m"}))
     return d
+
+
+def _edit_json(d: Path, fn) -> None:
+    meta = json.loads((d / "demo.json").read_text())
+    fn(meta)
+    (d / "demo.json").write_text(json.dumps(meta))
+
+
+def make_bad_corpus(corpus: Path, *, n_frames: int = 6, size=(64, 48)) -> dict[str, str]:
+    """One good demo and one demo per bad input of CORPUS_FORMAT.md; returns {demo: expected code}."""
+    make_demo(corpus, "good", n_frames=n_frames, size=size, kind="mp4")
+    expected = {}
+
+    (corpus / "bad id!").mkdir(parents=True)
+    expected["bad id!"] = "demo.bad_id"
+
+    d = make_demo(corpus, "missing_json", n_frames=n_frames, size=size)
+    (d / "demo.json").unlink()
+    expected["missing_json"] = "demo.missing_json"
+
+    d = make_demo(corpus, "malformed_json", n_frames=n_frames, size=size)
+    (d / "demo.json").write_text('{"fps": 30, "views": {')
+    expected["malformed_json"] = "demo.malformed_json"
+
+    d = make_demo(corpus, "invalid_json", n_frames=n_frames, size=size)
+    _edit_json(d, lambda m: m.update(fps=-1))
+    expected["invalid_json"] = "demo.invalid_json"
+
+    d = make_demo(corpus, "missing_view", n_frames=n_frames, size=size)
+    for f in (d / "right").iterdir():
+        f.unlink()
+    (d / "right").rmdir()
+    expected["missing_view"] = "video.missing"
+
+    d = make_demo(corpus, "unreadable_video", n_frames=n_frames, size=size, kind="mp4")
+    (d / "left.mp4").write_bytes(b"this is not a video" * 50)
+    expected["unreadable_video"] = "video.unreadable"
+
+    d = make_demo(corpus, "truncated_video", n_frames=60, size=size, kind="mp4", faststart=True)
+    data = (d / "left.mp4").read_bytes()
+    (d / "left.mp4").write_bytes(data[: len(data) // 2])
+    expected["truncated_video"] = "video.truncated"
+
+    d = make_demo(corpus, "frame_count_mismatch", n_frames=n_frames, size=size)
+    sorted((d / "right").iterdir())[-1].unlink()
+    expected["frame_count_mismatch"] = "video.frame_count_mismatch"
+
+    d = make_demo(corpus, "bad_focal", n_frames=n_frames, size=size)
+    _edit_json(d, lambda m: m["views"]["left"]["K"][0].__setitem__(0, 0.0))
+    expected["bad_focal"] = "calibration.bad_intrinsics"
+
+    d = make_demo(corpus, "not_rigid", n_frames=n_frames, size=size)
+    _edit_json(d, lambda m: m["views"]["right"]["T_world_camera"][0].__setitem__(0, 1.5))
+    expected["not_rigid"] = "calibration.not_rigid"
+
+    d = make_demo(corpus, "symlink_escape", n_frames=n_frames, size=size, kind="mp4")
+    outside = corpus.parent / "outside.mp4"
+    (d / "left.mp4").rename(outside)
+    (d / "left.mp4").symlink_to(outside)
+    expected["symlink_escape"] = "demo.symlink_escape"
+    return expected

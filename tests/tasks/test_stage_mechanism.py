@@ -1,0 +1,98 @@
+"""The generic stage path: cache hits, config changes, forced reruns, failure isolation."""
+
+from __future__ import annotations
+
+import pyarrow as pa
+import pytest
+from corpus_factory import make_demo
+
+from schemas.arrow import artifact_schema
+from schemas.config import build_config
+from storage.store import ArtifactStore
+from tasks.base import Stage, run_stage
+from tasks.ingest import CALIBRATION, INGEST
+
+TOY_SCHEMA = artifact_schema("toy", 1, [pa.field("n", pa.int64(), nullable=False)])
+calls = []
+
+
+def _toy(ctx):
+    calls.append(ctx.demo_id)
+    return pa.table({"n": [ctx.table("calibration").num_rows]})
+
+
+TOY = Stage("toy", "1", ("calibration",), TOY_SCHEMA, _toy, config_section="ingest")
+SCHEMAS = {s.name: s.schema for s in (INGEST, CALIBRATION, TOY)}
+
+
+def _run_all(corpus, store, config, demo="d", force=None):
+    res = {}
+    for st in (INGEST, CALIBRATION, TOY):
+        res[st.name] = run_stage(st, demo, corpus=corpus, store=store, config=config,
+                                 upstream={u: res[u] for u in st.inputs}, schemas=SCHEMAS, force=st.name == force)
+    return res
+
+
+@pytest.fixture
+def setup(tmp_path):
+    make_demo(tmp_path / "corpus", "d")
+    calls.clear()
+    return tmp_path / "corpus", ArtifactStore(tmp_path / "out")
+
+
+def test_second_run_is_all_cached(setup):
+    corpus, store = setup
+    cfg = build_config()
+    first = _run_all(corpus, store, cfg)
+    assert [r.status for r in first.values()] == ["computed"] * 3
+    second = _run_all(corpus, store, cfg)
+    assert [r.status for r in second.values()] == ["cached"] * 3
+    assert {k: r.key for k, r in first.items()} == {k: r.key for k, r in second.items()}
+    assert calls == ["d"]
+
+
+def test_config_change_recomputes_and_switching_back_finds_old_artifacts(setup):
+    corpus, store = setup
+    a = _run_all(corpus, store, build_config())
+    b = _run_all(corpus, store, build_config(overrides=["ingest.min_views=1"]))
+    assert all(r.status == "computed" for r in b.values()) and b["toy"].key != a["toy"].key
+    c = _run_all(corpus, store, build_config())
+    assert all(r.status == "cached" for r in c.values()) and c["toy"].key == a["toy"].key
+
+
+def test_force_recomputes_one_stage_with_the_same_key(setup):
+    corpus, store = setup
+    a = _run_all(corpus, store, build_config())
+    b = _run_all(corpus, store, build_config(), force="calibration")
+    assert [b[s].status for s in ("ingest", "calibration", "toy")] == ["cached", "computed", "cached"]
+    assert b["calibration"].key == a["calibration"].key
+
+
+def test_deleted_artifact_is_recomputed_alone(setup):
+    corpus, store = setup
+    a = _run_all(corpus, store, build_config())
+    store.remove("d", "calibration", a["calibration"].key)
+    b = _run_all(corpus, store, build_config())
+    assert [b[s].status for s in ("ingest", "calibration", "toy")] == ["cached", "computed", "cached"]
+
+
+def test_failure_blocks_only_downstream(setup, tmp_path):
+    corpus, store = setup
+    (corpus / "d" / "demo.json").write_text("{")
+    res = _run_all(corpus, store, build_config())
+    assert res["ingest"].status == "failed" and res["ingest"].error["code"] == "demo.malformed_json"
+    assert res["calibration"].status == "blocked" and res["toy"].status == "blocked"
+    assert calls == []
+
+
+def test_unexpected_exception_is_recorded_not_raised(setup):
+    corpus, store = setup
+
+    def boom(ctx):
+        raise RuntimeError("kaput")
+
+    bad = Stage("toy", "2", ("calibration",), TOY_SCHEMA, boom)
+    res = _run_all(corpus, store, build_config())
+    r = run_stage(bad, "d", corpus=corpus, store=store, config=build_config(),
+                  upstream={"calibration": res["calibration"]}, schemas=SCHEMAS)
+    assert r.status == "failed" and r.error == {"code": "internal.error", "message": "RuntimeError: kaput"}
