@@ -1,0 +1,61 @@
+"""Choose one active hand per view, consistently over time (paper App. B: one active hand).
+
+Rule: the active hand's label is the configured ``hand`` ("right"/"left"); with ``auto`` it is the
+label with the larger total detector score over all views and frames (ties: "right"). In each
+frame only detections with that label are candidates; among several (a detector may label both
+hands alike), the one whose wrist keypoint is nearest to the previous choice of that view within
+``gate_px`` wins, else the highest score. Detections of the other label are never used.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from howtransfer.hands.types import HandDetection, ViewHands
+
+
+def choose_label(detections_per_view: Mapping[str, Sequence[HandDetection]], hand: str) -> str:
+    """'right' / 'left' as configured, or for 'auto' the label with the most total score."""
+    if hand in ("right", "left"):
+        return hand
+    total = {"right": 0.0, "left": 0.0}
+    for dets in detections_per_view.values():
+        for d in dets:
+            if d.handedness in total:
+                total[d.handedness] += float(d.score)
+    return "left" if total["left"] > total["right"] else "right"
+
+
+def select_view(detections: Sequence[HandDetection], label: str, gate_px: float) -> list[HandDetection]:
+    """At most one detection per frame of one view (see module docstring)."""
+    by_frame: dict[int, list[HandDetection]] = defaultdict(list)
+    for d in detections:
+        if d.handedness == label:
+            by_frame[int(d.frame)].append(d)
+    chosen: list[HandDetection] = []
+    last: np.ndarray | None = None
+    for f in sorted(by_frame):
+        cands = by_frame[f]
+        pick = max(cands, key=lambda d: d.score)
+        if last is not None and len(cands) > 1:
+            dist = [float(np.linalg.norm(np.asarray(d.keypoints_2d)[0] - last)) for d in cands]
+            i = int(np.argmin(dist))
+            if dist[i] <= gate_px:
+                pick = cands[i]
+        chosen.append(pick)
+        last = np.asarray(pick.keypoints_2d, dtype=np.float64)[0]
+    return chosen
+
+
+def select_active_hand(
+    detections_per_view: Mapping[str, Sequence[HandDetection]], n_frames: int, hand: str, gate_px: float
+) -> tuple[str, dict[str, ViewHands]]:
+    """Returns (label, {view: dense ViewHands of the active hand})."""
+    label = choose_label(detections_per_view, hand)
+    return label, {
+        view: ViewHands.from_detections(view, n_frames, select_view(dets, label, gate_px))
+        for view, dets in detections_per_view.items()
+    }

@@ -1,0 +1,55 @@
+"""Config models of the hand stages (``hands_2d``, ``wrist_track``); paper defaults (App. A)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class Hands2DConfig(BaseModel):
+    """Per-view 2D hand detection (stage ``hands_2d``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    backend: Literal["mediapipe", "precomputed", "wilor"] = "mediapipe"  # DESIGN §2 offline default
+    hand: Literal["right", "left", "auto"] = "right"  # the one active hand (paper App. B: one active hand)
+    # MediaPipe hand landmarker (.task bundle); None -> <repo>/.cache/models/hand_landmarker.task (`make models`)
+    model_path: str | None = None
+    num_hands: int = Field(2, ge=1, le=4)  # detect both hands, then choose the active one
+    min_detection_confidence: float = Field(0.5, ge=0.0, le=1.0)  # MediaPipe default
+    min_presence_confidence: float = Field(0.5, ge=0.0, le=1.0)  # MediaPipe default
+    min_tracking_confidence: float = Field(0.5, ge=0.0, le=1.0)  # MediaPipe default
+    # MediaPipe Tasks (>= 0.10.15) labels the person's hand on unmirrored images; True swaps labels
+    mirror_handedness: bool = False
+    # WiLoR (paper App. B: frozen detector + WiLoR): local files, never downloaded
+    wilor_checkpoint: str | None = None
+    wilor_config: str | None = None
+    wilor_detector: str | None = None  # YOLO hand detector weights shipped with WiLoR
+    mano_dir: str | None = None  # folder with MANO_RIGHT.pkl (and MANO_LEFT.pkl)
+    wilor_device: str = "cpu"
+    # active-hand tracking: a detection farther than this from the previous choice starts a new track
+    track_gate_px: float = Field(150.0, gt=0.0)
+
+
+class WristTrackConfig(BaseModel):
+    """Stereo fusion, completion and IEKF-RTS smoothing (stage ``wrist_track``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    process_noise: float = Field(1e-5, gt=0.0)  # paper App. A: Q = 1e-5 I6 (per frame, twist increment)
+    measurement_noise: float = Field(1e-2, gt=0.0)  # paper App. A: R = 1e-2 I6 (per frame)
+    noise_per: Literal["frame", "second"] = "frame"  # "second": twist per second, dt = 1/fps
+    # process noise on the twist rate (default) or on the twist; see howtransfer/geometry/iekf_rts.py
+    motion_model: Literal["constant_acceleration", "constant_velocity"] = "constant_acceleration"
+    init_twist_var: float = Field(1e-2, gt=0.0)  # prior variance of the initial twist [per frame]
+    iekf_iterations: int = Field(3, ge=1, le=20)
+    # a view whose median keypoint reprojection error exceeds this for a frame counts as missing
+    gross_reproj_px: float = Field(20.0, gt=0.0)
+    min_keypoints: int = Field(8, ge=3, le=21)  # triangulated keypoints needed for a valid frame
+    # robust temporal gate on the raw wrist position: a frame deviating from the running median of
+    # its neighbours by more than this [m] (and by more than gate_mads MADs) counts as missing
+    outlier_gate_m: float = Field(0.03, gt=0.0)
+    outlier_window: int = Field(7, ge=3)
+    orientation: Literal["auto", "palm", "mano"] = "auto"  # auto: MANO fusion when given, else palm frame
+    articulation: Literal["auto", "mano", "flexion"] = "auto"  # closure-cue vector (paper App. B.3)

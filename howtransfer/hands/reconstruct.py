@@ -1,0 +1,207 @@
+"""Stereo hand reconstruction: triangulated joints -> raw wrist poses -> completed, smoothed track.
+
+Steps (paper App. A):
+
+1. DLT-triangulate every keypoint from all views that saw the active hand (undistorted normalised
+   coordinates); per view and frame, the median keypoint reprojection error [px] is recorded.
+2. A view whose median error exceeds ``gross_reproj_px`` in a frame counts as missing there (with
+   two views a gross frame cannot say which view is wrong, so both drop); the remaining views are
+   triangulated again. Points behind a camera are dropped.
+3. A frame is *measured* when the wrist, keypoints 5, 9, 17 and at least ``min_keypoints`` joints
+   are triangulated. A robust temporal gate (running median over ``outlier_window`` measured
+   frames) drops frames whose wrist jumps more than ``outlier_gate_m`` (e.g. a wrong detection
+   along the epipolar line, which triangulates without reprojection error but at a wrong depth).
+4. Wrist pose: position = triangulated root joint; orientation = the 3D palm frame (wrist.py),
+   or with per-view MANO orientations the sign-aligned normalised quaternion mean of the views.
+5. Completion by lerp/slerp inside [first, last measured]; then IEKF-RTS on SE(3) with
+   Q = q I6, R = r I6 (iekf_rts.py), anchored at the first and last valid poses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from howtransfer.errors import HandsError
+from howtransfer.geometry import se3, so3
+from howtransfer.geometry.camera import CameraModel
+from howtransfer.geometry.completion import complete
+from howtransfer.geometry.iekf_rts import iekf_rts
+from howtransfer.geometry.triangulation import triangulate
+from howtransfer.hands.articulation import flexion_angles, mano_local_pose
+from howtransfer.hands.config import WristTrackConfig
+from howtransfer.hands.types import N_KEYPOINTS, ViewHands
+from howtransfer.hands.wrist import fuse_view_orientations, palm_frame
+
+_PALM_JOINTS = (0, 5, 9, 17)
+
+
+@dataclass(frozen=True)
+class WristTrack:
+    """Per-frame wrist trajectory of the active hand (T frames), world frame, metres.
+
+    valid: (T,) inside [first, last measured]; interpolated: (T,) valid but filled by lerp/slerp;
+    measured = valid & ~interpolated. pos_raw / quat_xyzw_raw: (T, 3) / (T, 4) the completed
+    per-frame poses before smoothing (NaN outside the valid range); pos / quat_xyzw: smoothed;
+    joints_3d: (T, 21, 3) triangulated keypoints (NaN where not triangulated); articulation:
+    (T, D) closure-cue vector (``articulation_kind`` "mano" D=45 or "flexion" D=15);
+    reproj_err_px: {view: (T,) median keypoint reprojection error, NaN where not used};
+    view_used: {view: (T,) the view contributed to the frame}; handedness: "right"/"left".
+    """
+
+    frame: np.ndarray
+    valid: np.ndarray
+    interpolated: np.ndarray
+    pos_raw: np.ndarray
+    quat_xyzw_raw: np.ndarray
+    pos: np.ndarray
+    quat_xyzw: np.ndarray
+    joints_3d: np.ndarray
+    articulation: np.ndarray
+    articulation_kind: str
+    reproj_err_px: dict[str, np.ndarray]
+    view_used: dict[str, np.ndarray]
+    handedness: str
+    orientation_source: str
+
+    @property
+    def measured(self) -> np.ndarray:
+        return self.valid & ~self.interpolated
+
+
+def _check_inputs(views: Mapping[str, ViewHands], cameras: Mapping[str, CameraModel]) -> list[str]:
+    names = list(views)
+    missing = [v for v in names if v not in cameras]
+    if missing:
+        raise HandsError("hands.no_calibration", f"no calibration for view(s) {missing}; have {sorted(cameras)}")
+    lengths = {v: views[v].n_frames for v in names}
+    if len(set(lengths.values())) > 1:
+        raise HandsError("hands.frame_count_mismatch", f"views have different frame counts: {lengths}")
+    if not any(views[v].detected.any() for v in names):
+        raise HandsError("hands.none_detected", f"no hand detected in any frame of view(s) {names}")
+    empty = [v for v in names if not views[v].detected.any()]
+    if len(names) - len(empty) < 2:
+        raise HandsError(
+            "hands.view_missing",
+            f"view(s) {empty} have no hand detection at all; stereo triangulation needs two views "
+            f"(detections only in {[v for v in names if v not in empty]})",
+        )
+    return names
+
+
+def _triangulate_frames(cams, uv, T):
+    """uv: (V, T, 21, 2) -> joints (T, 21, 3), per-view median error (V, T)."""
+    tri = triangulate(cams, uv.reshape(len(cams), T * N_KEYPOINTS, 2))
+    joints = tri.points_world.reshape(T, N_KEYPOINTS, 3)
+    err = tri.reproj_err_px.reshape(T, N_KEYPOINTS, len(cams))
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med = np.nanmedian(err, axis=1).T  # (V, T)
+    return joints, med
+
+
+def _temporal_gate(pos: np.ndarray, measured: np.ndarray, window: int, gate_m: float) -> np.ndarray:
+    """Drop measured frames whose position is > gate_m from the median of its measured neighbours."""
+    idx = np.flatnonzero(measured)
+    keep = measured.copy()
+    if len(idx) < 3:
+        return keep
+    half = window // 2
+    P = pos[idx]
+    for n, t in enumerate(idx):
+        lo, hi = max(0, n - half), min(len(idx), n + half + 1)
+        med = np.median(P[lo:hi], axis=0)
+        if np.linalg.norm(P[n] - med) > gate_m:
+            keep[t] = False
+    return keep
+
+
+def reconstruct_wrist_track(
+    views: Mapping[str, ViewHands],
+    cameras: Mapping[str, CameraModel],
+    fps: float,
+    config: WristTrackConfig,
+    handedness: str | None = None,
+) -> WristTrack:
+    """Fuse per-view active-hand detections into one smoothed wrist trajectory (module docstring).
+
+    views: {view: ViewHands} of equal length T; cameras: {view: CameraModel}; fps: frame rate [Hz];
+    handedness: the active hand's label, else the majority label of the detections.
+    Raises HandsError ``hands.none_detected`` / ``hands.view_missing`` / ``hands.no_valid_frames``.
+    """
+    names = _check_inputs(views, cameras)
+    cams = [cameras[v] for v in names]
+    T = views[names[0]].n_frames
+    if handedness is None:
+        labels = [lab for v in names for lab in views[v].handedness if lab is not None]
+        handedness = "left" if labels.count("left") > labels.count("right") else "right"
+
+    uv = np.stack([np.where(views[v].detected[:, None, None], views[v].keypoints_2d, np.nan) for v in names])
+    joints, med = _triangulate_frames(cams, uv, T)
+    gross = med > config.gross_reproj_px  # (V, T), False where NaN
+    if gross.any():
+        uv = np.where(gross[:, :, None, None], np.nan, uv)
+        redo = gross.any(axis=0)
+        j2, m2 = _triangulate_frames(cams, uv[:, redo], int(redo.sum()))
+        joints[redo], med[:, redo] = j2, m2
+    used = np.isfinite(uv).all(axis=-1).any(axis=-1) & np.isfinite(med)  # (V, T)
+
+    n_ok = np.isfinite(joints).all(axis=-1).sum(axis=-1)
+    palm_ok = np.isfinite(joints[:, list(_PALM_JOINTS)]).all(axis=(-1, -2))
+    measured = palm_ok & (n_ok >= config.min_keypoints)
+
+    R_palm, ok_palm = palm_frame(joints, handedness)
+    quat = so3.quat_from_matrix(np.where(ok_palm[:, None, None], R_palm, np.eye(3)))
+    quat[~ok_palm] = np.nan
+    source = "palm"
+    q_cam = np.stack([views[v].wrist_quat_xyzw_camera for v in names])  # (V, T, 4)
+    q_cam = np.where(used[..., None], q_cam, np.nan)
+    if config.orientation != "palm" and np.isfinite(q_cam).all(axis=-1).any():
+        fused = fuse_view_orientations(np.stack([c.T_world_camera[:3, :3] for c in cams]), q_cam)
+        has = np.isfinite(fused).all(axis=-1)
+        quat[has] = fused[has]
+        ok_palm = ok_palm | has
+        source = "mano"
+    elif config.orientation == "mano":
+        raise HandsError("hands.no_mano", "orientation='mano' but no view gives MANO wrist orientations")
+    measured &= ok_palm
+    measured = _temporal_gate(joints[:, 0], measured, config.outlier_window, config.outlier_gate_m)
+    if not measured.any():
+        raise HandsError("hands.no_valid_frames", "hand detected, but no frame triangulated consistently")
+
+    comp = complete(joints[:, 0], so3.quat_make_continuous(np.where(measured[:, None], quat, np.nan)), measured)
+    pos_s = np.full((T, 3), np.nan)
+    quat_s = np.full((T, 4), np.nan)
+    rng = np.flatnonzero(comp.valid)
+    Z = se3.from_pos_quat(comp.pos[rng], comp.quat_xyzw[rng])
+    dt = 1.0 if config.noise_per == "frame" else 1.0 / float(fps)
+    res = iekf_rts(
+        Z, config.process_noise * np.eye(6), config.measurement_noise * np.eye(6), dt=dt, motion_model=config.motion_model,
+        init_twist_var=config.init_twist_var, max_iterations=config.iekf_iterations,
+    )
+    pos_s[rng], quat_s[rng] = se3.to_pos_quat(res.T_world_wrist_seq)
+
+    mano = np.stack([views[v].mano_pose for v in names])
+    has_mano = np.isfinite(mano).all(axis=-1).any()
+    if config.articulation == "mano" and not has_mano:
+        raise HandsError("hands.no_mano", "articulation='mano' but no view gives MANO pose")
+    if has_mano and config.articulation != "flexion":
+        art, kind = mano_local_pose(np.where(used[..., None], mano, np.nan)), "mano"
+    else:
+        art, kind = flexion_angles(joints), "flexion"
+    art = np.where(measured[:, None], art, np.nan)
+
+    return WristTrack(
+        frame=np.arange(T, dtype=np.int32), valid=comp.valid, interpolated=comp.interpolated,
+        pos_raw=comp.pos, quat_xyzw_raw=so3.quat_make_continuous(comp.quat_xyzw),
+        pos=pos_s, quat_xyzw=so3.quat_make_continuous(quat_s), joints_3d=joints,
+        articulation=art, articulation_kind=kind,
+        reproj_err_px={v: np.where(used[i], med[i], np.nan) for i, v in enumerate(names)},
+        view_used={v: used[i] for i, v in enumerate(names)}, handedness=handedness,
+        orientation_source=source,
+    )
