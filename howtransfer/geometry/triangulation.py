@@ -44,10 +44,18 @@ def dlt_normalized(P_views: np.ndarray, xy_views: np.ndarray) -> np.ndarray:
     rows_x = xy0[..., 0:1] * P_views[:, None, 2, :] - P_views[:, None, 0, :]  # (V, P, 4)
     rows_y = xy0[..., 1:2] * P_views[:, None, 2, :] - P_views[:, None, 1, :]
     w = seen[..., None].astype(np.float64)
-    A = np.concatenate([rows_x * w, rows_y * w], axis=0)  # (2V, P, 4)
-    A = np.moveaxis(A, 1, 0)  # (P, 2V, 4)
     out = np.full((n, 3), np.nan)
     ok = seen.sum(axis=0) >= 2
+    # conditioning (and exact frame independence): solve in coordinates centred on the cameras
+    # and scaled by their spread, X = s X' + c, i.e. with P' = P [[s I, c], [0, 1]]
+    centers = np.stack([-P[:, :3].T @ P[:, 3] for P in P_views])
+    c = centers.mean(axis=0)
+    s = float(np.mean(np.linalg.norm(centers - c, axis=1))) or 1.0
+    H = np.eye(4)
+    H[:3, :3] *= s
+    H[:3, 3] = c
+    rows_x, rows_y = rows_x @ H, rows_y @ H
+    A = np.moveaxis(np.concatenate([rows_x * w, rows_y * w], axis=0), 1, 0)  # (P, 2V, 4)
     if ok.any():
         # smallest right singular vector via the 4x4 normal matrix (fast for many points)
         M = np.einsum("pki,pkj->pij", A[ok], A[ok])
@@ -55,7 +63,7 @@ def dlt_normalized(P_views: np.ndarray, xy_views: np.ndarray) -> np.ndarray:
         X = vecs[..., :, 0]
         with np.errstate(invalid="ignore", divide="ignore"):
             pts = X[:, :3] / X[:, 3:4]
-        out[ok] = pts
+        out[ok] = s * pts + c
     return out
 
 

@@ -1,0 +1,147 @@
+"""Stereo wrist reconstruction on a simulated scene: accuracy, smoothing, bad input, speed."""
+
+import time
+
+import numpy as np
+import pytest
+from hands.hand_sim import hand_keypoints, simulate_detections, trajectory
+
+from howtransfer.errors import HandsError
+from howtransfer.geometry import se3, so3
+from howtransfer.geometry.camera import CameraModel
+from howtransfer.hands.active_hand import select_active_hand
+from howtransfer.hands.config import WristTrackConfig
+from howtransfer.hands.reconstruct import reconstruct_wrist_track
+from howtransfer.hands.types import ViewHands
+from howtransfer.hands.wrist import palm_frame
+
+
+def _run(scene, dets, config=None, n=None):
+    n = n or len(scene.keypoints_world)
+    _, views = select_active_hand(dets, n, "right", 150.0)
+    return reconstruct_wrist_track(views, {c.name: c for c in scene.cameras}, 30.0, config or WristTrackConfig())
+
+
+def _metrics(wt, scene):
+    v = wt.valid
+    gt_p = scene.T_world_wrist_seq[:, :3, 3]
+    gt_q = so3.quat_from_matrix(scene.T_world_wrist_seq[:, :3, :3])
+
+    def rmse(p):
+        return 1000 * np.sqrt(np.mean(np.sum((p[v] - gt_p[v]) ** 2, 1)))
+
+    def rot(q):
+        return np.degrees(np.median(so3.quat_angle(q[v], gt_q[v])))
+
+    def jit(p):
+        return np.sqrt(np.mean(np.sum(np.diff(p[v], 2, axis=0) ** 2, 1)))
+
+    return (rmse(wt.pos_raw), rmse(wt.pos)), (rot(wt.quat_xyzw_raw), rot(wt.quat_xyzw)), jit(wt.pos_raw) / jit(wt.pos)
+
+
+def test_palm_frame_matches_the_model_for_both_hands():
+    for hand in ("right", "left"):
+        R_true = so3.exp(np.array([0.3, -1.1, 0.4]))
+        kp = hand_keypoints(0.3, hand) @ R_true.T + np.array([0.1, 0.2, 0.3])
+        R, ok = palm_frame(kp, hand)
+        assert ok
+        np.testing.assert_allclose(R, R_true, atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_default_noise_accuracy_and_jitter(seed):
+    scene = trajectory(450, seed=seed)
+    wt = _run(scene, simulate_detections(scene, seed=seed + 10))
+    (p_raw, p_s), (r_raw, r_s), jitter_ratio = _metrics(wt, scene)
+    assert wt.valid.mean() > 0.95
+    assert p_s <= 5.0 and p_s < p_raw, (p_raw, p_s)
+    assert r_s <= 5.0 and r_s < r_raw, (r_raw, r_s)
+    assert jitter_ratio >= 3.0
+    assert np.nanmedian(wt.reproj_err_px["left"]) < 3.0
+
+
+def test_gross_outliers_count_as_missing():
+    scene = trajectory(200, seed=3)
+    dets = simulate_detections(scene, dropout=0.0, n_gross=0, seed=4)
+    bad = {f: None for f in (50, 51, 120)}
+    for d in list(dets["right"]):
+        if d.frame in bad:
+            d.keypoints_2d[:] += np.array([0.0, 90.0])
+    wt = _run(scene, dets)
+    assert wt.interpolated[list(bad)].all()
+    assert not wt.view_used["right"][list(bad)].any()
+    assert np.isnan(wt.joints_3d[50]).all()
+    (p_raw, p_s), _, _ = _metrics(wt, scene)
+    assert p_raw < 6.0
+
+
+def test_reconstruction_is_frame_independent():
+    scene = trajectory(120, seed=5)
+    dets = simulate_detections(scene, seed=6)
+    G = se3.exp(np.array([1.0, -2.0, 0.5, 0.3, 2.0, -0.7]))
+    moved = [CameraModel(c.name, c.K, c.dist, G @ c.T_world_camera, c.image_size) for c in scene.cameras]
+    _, views = select_active_hand(dets, 120, "right", 150.0)
+    a = reconstruct_wrist_track(views, {c.name: c for c in scene.cameras}, 30.0, WristTrackConfig())
+    b = reconstruct_wrist_track(views, {c.name: c for c in moved}, 30.0, WristTrackConfig())
+    np.testing.assert_array_equal(a.valid, b.valid)
+    v = a.valid
+    np.testing.assert_allclose(b.pos[v], a.pos[v] @ G[:3, :3].T + G[:3, 3], atol=1e-6)
+    Ta = se3.from_pos_quat(a.pos[v], a.quat_xyzw[v])
+    Tb = se3.from_pos_quat(b.pos[v], b.quat_xyzw[v])
+    np.testing.assert_allclose(Tb, G @ Ta, atol=1e-6)
+
+
+def test_outside_first_and_last_detection_is_invalid_not_extrapolated():
+    scene = trajectory(100, seed=7)
+    dets = simulate_detections(scene, dropout=0.0, n_gross=0, seed=8)
+    dets = {v: [d for d in ds if 10 <= d.frame <= 80] for v, ds in dets.items()}
+    wt = _run(scene, dets)
+    assert list(np.flatnonzero(wt.valid)) == list(range(10, 81))
+    assert np.isnan(wt.pos[:10]).all() and np.isnan(wt.pos[81:]).all()
+    assert np.isnan(wt.quat_xyzw_raw[:10]).all()
+
+
+def test_articulation_flexion_tracks_closure():
+    scene = trajectory(150, seed=9)
+    wt = _run(scene, simulate_detections(scene, sigma_px=0.5, seed=10))
+    assert wt.articulation_kind == "flexion" and wt.articulation.shape == (150, 15)
+    m = wt.measured
+    closure = np.linalg.norm(wt.articulation[m], axis=1) / np.sqrt(15)
+    assert np.corrcoef(closure, scene.closure[m])[0, 1] > 0.9
+
+
+def _views(n, detected_a, detected_b):
+    def vh(name, det):
+        kp = np.where(det[:, None, None], np.ones((n, 21, 2)), np.nan)
+        return ViewHands(name, det, np.full(n, 0.9), np.full(n, "right", dtype=object), kp,
+                         np.full((n, 4), np.nan), np.full((n, 48), np.nan), np.full((n, 10), np.nan),
+                         np.full((n, 4), np.nan))
+    return {"left": vh("left", detected_a), "right": vh("right", detected_b)}
+
+
+def test_no_hand_ever_detected():
+    scene = trajectory(20)
+    views = _views(20, np.zeros(20, bool), np.zeros(20, bool))
+    with pytest.raises(HandsError, match=r"no hand detected.*\[hands\.none_detected\]"):
+        reconstruct_wrist_track(views, {c.name: c for c in scene.cameras}, 30.0, WristTrackConfig())
+
+
+def test_one_view_without_detections():
+    scene = trajectory(20)
+    views = _views(20, np.ones(20, bool), np.zeros(20, bool))
+    with pytest.raises(HandsError, match=r"\['right'\] have no hand detection.*\[hands\.view_missing\]") as e:
+        reconstruct_wrist_track(views, {c.name: c for c in scene.cameras}, 30.0, WristTrackConfig())
+    assert e.value.code == "hands.view_missing"
+
+
+def test_wrist_track_speed_per_1000_frames():
+    scene = trajectory(1000, seed=11)
+    _, views = select_active_hand(simulate_detections(scene, seed=12), 1000, "right", 150.0)
+    cams = {c.name: c for c in scene.cameras}
+    best = np.inf
+    for _ in range(2):  # CPU time of this process: robust to other jobs sharing the machine
+        t0 = time.process_time()
+        reconstruct_wrist_track(views, cams, 30.0, WristTrackConfig())
+        best = min(best, time.process_time() - t0)
+    assert best <= 1.0, f"wrist_track took {best:.2f} s CPU per 1000 frames"
