@@ -46,6 +46,8 @@ class WristTrackConfig(BaseModel):
     iekf_iterations: int = Field(3, ge=1, le=20)
     # a view whose median keypoint reprojection error exceeds this for a frame counts as missing
     gross_reproj_px: float = Field(20.0, gt=0.0)
+    # a single keypoint whose reprojection error exceeds this in any view is dropped in that frame
+    gross_keypoint_px: float = Field(10.0, gt=0.0)
     min_keypoints: int = Field(8, ge=3, le=21)  # triangulated keypoints needed for a valid frame
     # robust temporal gate on the raw wrist position: a frame deviating from the running median of
     # its neighbours by more than this [m] (and by more than gate_mads MADs) counts as missing

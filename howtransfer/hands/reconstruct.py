@@ -6,7 +6,8 @@ Steps (paper App. A):
    coordinates); per view and frame, the median keypoint reprojection error [px] is recorded.
 2. A view whose median error exceeds ``gross_reproj_px`` in a frame counts as missing there (with
    two views a gross frame cannot say which view is wrong, so both drop); the remaining views are
-   triangulated again. Points behind a camera are dropped.
+   triangulated again. A single keypoint whose error exceeds ``gross_keypoint_px`` in any view,
+   and points behind a camera, are dropped.
 3. A frame is *measured* when the wrist, keypoints 5, 9, 17 and at least ``min_keypoints`` joints
    are triangulated. A robust temporal gate (running median over ``outlier_window`` measured
    frames) drops frames whose wrist jumps more than ``outlier_gate_m`` (e.g. a wrong detection
@@ -19,6 +20,7 @@ Steps (paper App. A):
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -91,17 +93,18 @@ def _check_inputs(views: Mapping[str, ViewHands], cameras: Mapping[str, CameraMo
     return names
 
 
-def _triangulate_frames(cams, uv, T):
-    """uv: (V, T, 21, 2) -> joints (T, 21, 3), per-view median error (V, T)."""
+def _triangulate_frames(cams, uv, T, keypoint_gate_px):
+    """uv: (V, T, 21, 2) -> joints (T, 21, 3), per-view median error (V, T); a keypoint with a
+    reprojection error above ``keypoint_gate_px`` in any view is dropped (NaN)."""
     tri = triangulate(cams, uv.reshape(len(cams), T * N_KEYPOINTS, 2))
     joints = tri.points_world.reshape(T, N_KEYPOINTS, 3)
     err = tri.reproj_err_px.reshape(T, N_KEYPOINTS, len(cams))
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            med = np.nanmedian(err, axis=1).T  # (V, T)
+    with np.errstate(invalid="ignore"):
+        bad = (err > keypoint_gate_px).any(axis=-1)
+    joints[bad] = np.nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames (no detection)
+        med = np.nanmedian(err, axis=1).T  # (V, T)
     return joints, med
 
 
@@ -142,12 +145,12 @@ def reconstruct_wrist_track(
         handedness = "left" if labels.count("left") > labels.count("right") else "right"
 
     uv = np.stack([np.where(views[v].detected[:, None, None], views[v].keypoints_2d, np.nan) for v in names])
-    joints, med = _triangulate_frames(cams, uv, T)
+    joints, med = _triangulate_frames(cams, uv, T, config.gross_keypoint_px)
     gross = med > config.gross_reproj_px  # (V, T), False where NaN
     if gross.any():
         uv = np.where(gross[:, :, None, None], np.nan, uv)
         redo = gross.any(axis=0)
-        j2, m2 = _triangulate_frames(cams, uv[:, redo], int(redo.sum()))
+        j2, m2 = _triangulate_frames(cams, uv[:, redo], int(redo.sum()), config.gross_keypoint_px)
         joints[redo], med[:, redo] = j2, m2
     used = np.isfinite(uv).all(axis=-1).any(axis=-1) & np.isfinite(med)  # (V, T)
 

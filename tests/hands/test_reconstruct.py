@@ -76,6 +76,20 @@ def test_gross_outliers_count_as_missing():
     assert p_raw < 6.0
 
 
+def test_single_keypoint_outlier_is_dropped():
+    scene = trajectory(100, seed=13)
+    dets = simulate_detections(scene, dropout=0.0, n_gross=0, seed=14)
+    for d in dets["left"]:
+        if d.frame == 30:  # the wrist keypoint only, across the (roughly horizontal) epipolar lines
+            d.keypoints_2d[0] += np.array([0.0, 60.0])
+        if d.frame == 60:  # along the epipolar line: consistent rays, wrong depth
+            d.keypoints_2d[0] += np.array([60.0, 0.0])
+    wt = _run(scene, dets)
+    assert np.isnan(wt.joints_3d[30, 0]).all() and np.isfinite(wt.joints_3d[30, 5]).all()
+    assert wt.interpolated[[30, 60]].all()  # the second one by the temporal gate
+    assert np.linalg.norm(wt.pos_raw[60] - scene.T_world_wrist_seq[60, :3, 3]) < 0.01
+
+
 def test_reconstruction_is_frame_independent():
     scene = trajectory(120, seed=5)
     dets = simulate_detections(scene, seed=6)
