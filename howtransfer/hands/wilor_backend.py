@@ -23,6 +23,7 @@ camera; ``wrist_quat_xyzw_camera`` = the CORPUS_FORMAT palm frame of the camera-
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -110,6 +111,13 @@ def load_wilor_predictor(config: Hands2DConfig) -> WilorPredictor:
     if not (mano / "MANO_RIGHT.pkl").is_file():
         raise BackendUnavailableError("backend.unavailable",
                                       f"{mano} has no MANO_RIGHT.pkl (download it from https://mano.is.tue.mpg.de)")
+    missing = [m for m in ("wilor", "ultralytics") if importlib.util.find_spec(m) is None]
+    if missing:  # checked before importing torch, so the error comes fast
+        raise BackendUnavailableError(
+            "backend.unavailable",
+            f"the WiLoR backend needs the `wilor` package and `ultralytics` (missing: {', '.join(missing)}); "
+            "install WiLoR from https://github.com/rolpotamias/WiLoR (pip install -e <checkout>) into this environment",
+        )
     try:
         import torch
         from ultralytics import YOLO
