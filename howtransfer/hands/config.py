@@ -39,6 +39,8 @@ class WristTrackConfig(BaseModel):
 
     process_noise: float = Field(1e-5, gt=0.0)  # paper App. A: Q = 1e-5 I6 (per frame, twist increment)
     measurement_noise: float = Field(1e-2, gt=0.0)  # paper App. A: R = 1e-2 I6 (per frame)
+    # optional separate R for the translational block [m^2] (None: measurement_noise, the paper's I6)
+    measurement_noise_translation: float | None = Field(None, gt=0.0)
     noise_per: Literal["frame", "second"] = "frame"  # "second": twist per second, dt = 1/fps
     # process noise on the twist rate (default) or on the twist; see howtransfer/geometry/iekf_rts.py
     motion_model: Literal["constant_acceleration", "constant_velocity"] = "constant_acceleration"
@@ -53,5 +55,8 @@ class WristTrackConfig(BaseModel):
     # its neighbours by more than this [m] (and by more than gate_mads MADs) counts as missing
     outlier_gate_m: float = Field(0.03, gt=0.0)
     outlier_window: int = Field(7, ge=3)
+    # wrist pose per frame: "root_joint" = triangulated keypoint 0 + 3-point palm frame (paper);
+    # "palm_fit" = rigid fit of the demo's median palm shape (wrist + 4 MCPs) to each frame
+    wrist_estimate: Literal["root_joint", "palm_fit"] = "root_joint"
     orientation: Literal["auto", "palm", "mano"] = "auto"  # auto: MANO fusion when given, else palm frame
     articulation: Literal["auto", "mano", "flexion"] = "auto"  # closure-cue vector (paper App. B.3)

@@ -35,7 +35,7 @@ from howtransfer.geometry.triangulation import triangulate
 from howtransfer.hands.articulation import flexion_angles, mano_local_pose
 from howtransfer.hands.config import WristTrackConfig
 from howtransfer.hands.types import N_KEYPOINTS, ViewHands
-from howtransfer.hands.wrist import fuse_view_orientations, palm_frame
+from howtransfer.hands.wrist import fit_palm, fuse_view_orientations, palm_frame, palm_template
 
 _PALM_JOINTS = (0, 5, 9, 17)
 
@@ -159,6 +159,12 @@ def reconstruct_wrist_track(
     measured = palm_ok & (n_ok >= config.min_keypoints)
 
     R_palm, ok_palm = palm_frame(joints, handedness)
+    wrist_pos = joints[:, 0].copy()
+    if config.wrist_estimate == "palm_fit":
+        template = palm_template(joints, R_palm, measured & ok_palm)
+        if template is not None:
+            R_fit, t_fit, ok_fit = fit_palm(joints, template)
+            R_palm[ok_fit], wrist_pos[ok_fit] = R_fit[ok_fit], t_fit[ok_fit]
     quat = so3.quat_from_matrix(np.where(ok_palm[:, None, None], R_palm, np.eye(3)))
     quat[~ok_palm] = np.nan
     source = "palm"
@@ -173,18 +179,20 @@ def reconstruct_wrist_track(
     elif config.orientation == "mano":
         raise HandsError("hands.no_mano", "orientation='mano' but no view gives MANO wrist orientations")
     measured &= ok_palm
-    measured = _temporal_gate(joints[:, 0], measured, config.outlier_window, config.outlier_gate_m)
+    measured = _temporal_gate(wrist_pos, measured, config.outlier_window, config.outlier_gate_m)
     if not measured.any():
         raise HandsError("hands.no_valid_frames", "hand detected, but no frame triangulated consistently")
 
-    comp = complete(joints[:, 0], so3.quat_make_continuous(np.where(measured[:, None], quat, np.nan)), measured)
+    comp = complete(wrist_pos, so3.quat_make_continuous(np.where(measured[:, None], quat, np.nan)), measured)
     pos_s = np.full((T, 3), np.nan)
     quat_s = np.full((T, 4), np.nan)
     rng = np.flatnonzero(comp.valid)
     Z = se3.from_pos_quat(comp.pos[rng], comp.quat_xyzw[rng])
     dt = 1.0 if config.noise_per == "frame" else 1.0 / float(fps)
+    r_t = config.measurement_noise if config.measurement_noise_translation is None else config.measurement_noise_translation
+    R = np.diag([r_t] * 3 + [config.measurement_noise] * 3)
     res = iekf_rts(
-        Z, config.process_noise * np.eye(6), config.measurement_noise * np.eye(6), dt=dt, motion_model=config.motion_model,
+        Z, config.process_noise * np.eye(6), R, dt=dt, motion_model=config.motion_model,
         init_twist_var=config.init_twist_var, max_iterations=config.iekf_iterations,
     )
     pos_s[rng], quat_s[rng] = se3.to_pos_quat(res.T_world_wrist_seq)

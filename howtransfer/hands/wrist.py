@@ -51,3 +51,49 @@ def fuse_view_orientations(R_world_camera: np.ndarray, quat_camera_wrist: np.nda
     q_world = so3.quat_multiply(q_wc[:, None, :], np.where(ok[..., None], q, [0.0, 0.0, 0.0, 1.0]))
     q_world = np.where(ok[..., None], q_world, np.nan)
     return so3.quat_mean_normalized(q_world)
+
+
+PALM_JOINTS = (0, 5, 9, 13, 17)  # wrist and the four finger MCPs: rigid in a hand
+
+
+def palm_template(joints: np.ndarray, R_world_wrist: np.ndarray, ok: np.ndarray, min_frames: int = 5) -> np.ndarray | None:
+    """Median palm shape (5, 3) in the wrist frame [m] over frames where all palm joints exist.
+
+    joints: (T, 21, 3) world [m]; R_world_wrist: (T, 3, 3) per-frame palm frames; ok: (T,) bool.
+    Returns None with fewer than ``min_frames`` usable frames. Row 0 (the wrist) is the origin.
+    """
+    p = np.asarray(joints, dtype=np.float64)[:, list(PALM_JOINTS)]
+    use = np.asarray(ok, dtype=bool) & np.isfinite(p).all(axis=(1, 2))
+    if use.sum() < min_frames:
+        return None
+    local = np.einsum("tji,tkj->tki", R_world_wrist[use], p[use] - p[use, :1])  # R^T (p - p0)
+    return np.median(local, axis=0)
+
+
+def fit_palm(joints: np.ndarray, template: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rigid (Kabsch) fit of the palm template to each frame's triangulated palm joints.
+
+    joints: (T, 21, 3) world [m]; template: (5, 3) from :func:`palm_template`.
+    Returns (R_world_wrist (T, 3, 3), wrist position (T, 3) [m], ok (T,)); frames missing any
+    palm joint give NaN and ok=False. Averaging five joints lowers the noise of the root joint
+    and of the three-point palm frame.
+    """
+    p = np.asarray(joints, dtype=np.float64)[:, list(PALM_JOINTS)]
+    ok = np.isfinite(p).all(axis=(1, 2))
+    T = len(p)
+    R = np.full((T, 3, 3), np.nan)
+    t = np.full((T, 3), np.nan)
+    if ok.any():
+        obs = p[ok]
+        c_obs = obs.mean(axis=1)
+        c_tpl = template.mean(axis=0)
+        H = np.einsum("ki,tkj->tij", template - c_tpl, obs - c_obs[:, None])  # sum tpl^T obs
+        U, _, Vt = np.linalg.svd(H)
+        d = np.sign(np.linalg.det(np.swapaxes(Vt, -1, -2) @ np.swapaxes(U, -1, -2)))
+        D = np.zeros((len(obs), 3, 3))
+        D[:, 0, 0] = D[:, 1, 1] = 1.0
+        D[:, 2, 2] = d
+        Rk = np.swapaxes(Vt, -1, -2) @ D @ np.swapaxes(U, -1, -2)
+        R[ok] = Rk
+        t[ok] = c_obs - np.einsum("tij,j->ti", Rk, c_tpl)
+    return R, t, ok

@@ -61,6 +61,18 @@ def test_default_noise_accuracy_and_jitter(seed):
     assert np.nanmedian(wt.reproj_err_px["left"]) < 3.0
 
 
+def test_palm_fit_and_translation_noise_options_lower_the_error():
+    scene = trajectory(300, seed=15)
+    dets = simulate_detections(scene, seed=16)
+    base = _metrics(_run(scene, dets), scene)
+    fit = _metrics(_run(scene, dets, WristTrackConfig(wrist_estimate="palm_fit")), scene)
+    assert fit[0][0] < base[0][0]  # raw position: five palm joints average the noise
+    assert fit[1][0] < base[1][0]  # raw rotation
+    tuned = _metrics(_run(scene, dets, WristTrackConfig(wrist_estimate="palm_fit", measurement_noise_translation=1e-4)),
+                     scene)
+    assert tuned[0][1] < fit[0][0]
+
+
 def test_gross_outliers_count_as_missing():
     scene = trajectory(200, seed=3)
     dets = simulate_detections(scene, dropout=0.0, n_gross=0, seed=4)
