@@ -12,6 +12,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from howtransfer.errors import HandsError
+from howtransfer.evaluation.hands import HandsEvalInput
 from howtransfer.hands.active_hand import select_active_hand
 from howtransfer.hands.config import Hands2DConfig
 from howtransfer.hands.mediapipe_backend import detect_hands_mediapipe
@@ -142,6 +143,29 @@ def compute_wrist_track(ctx: StageContext) -> pa.Table:
         "views": json.dumps(names), "handedness": wt.handedness, "articulation_kind": wt.articulation_kind,
         "orientation_source": wt.orientation_source,
     })
+
+
+def hands_eval_input(hands: pa.Table, track: pa.Table, annotations: dict | None) -> HandsEvalInput:
+    """The artifacts of one demo (+ its annotations.json, if any) as input of ``evaluate_hands``."""
+    views = view_hands_from_table(hands)
+    names = json.loads((track.schema.metadata or {}).get(b"views", b"[]"))
+    t = track.sort_by("frame")
+    n = t.num_rows
+    rep = np.array([[np.nan if x is None else x for x in row] for row in t.column("reproj_err_px").to_pylist()])
+    gt = None
+    wrist = (annotations or {}).get("wrist")
+    if wrist is not None:
+        gt = np.full((n, 7), np.nan)
+        for i, row in enumerate(wrist[:n]):
+            if row is not None:
+                gt[i] = row
+    return HandsEvalInput(
+        detected={v: vh.detected for v, vh in views.items()},
+        reproj_err_px={v: rep[:, i] for i, v in enumerate(names)},
+        pos_raw=_matrix(t.column("wrist_pos_raw"), 3), pos=_matrix(t.column("wrist_pos"), 3),
+        quat_xyzw_raw=_matrix(t.column("wrist_quat_xyzw_raw"), 4), quat_xyzw=_matrix(t.column("wrist_quat_xyzw"), 4),
+        gt_wrist=gt,
+    )
 
 
 HANDS_2D = Stage("hands_2d", "1", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,

@@ -9,12 +9,20 @@ import pytest
 from hands.hand_sim import simulate_detections, trajectory
 
 from howtransfer.errors import HandsError
+from howtransfer.evaluation.hands import evaluate_hands
 from howtransfer.geometry import so3
 from howtransfer.hands.config import Hands2DConfig, WristTrackConfig
 from howtransfer.hands.models import HAND_LANDMARKER_SHA256
 from schemas.arrow import check_table
 from schemas.hands import HANDS_2D_SCHEMA, WRIST_TRACK_SCHEMA
-from tasks.hands import REPO, compute_hands_2d, compute_wrist_track, hands_2d_backend, view_hands_from_table
+from tasks.hands import (
+    REPO,
+    compute_hands_2d,
+    compute_wrist_track,
+    hands_2d_backend,
+    hands_eval_input,
+    view_hands_from_table,
+)
 
 
 class FakeContext:
@@ -69,6 +77,16 @@ def test_hands_2d_and_wrist_track_tables(demo):
     gt_q = so3.quat_from_matrix(scene.T_world_wrist_seq[[r["frame"] for r in valid], :3, :3])
     assert np.degrees(np.median(so3.quat_angle(q, gt_q))) < 5.0
     assert len(rows[5]["reproj_err_px"]) == 2 and len(rows[5]["joints_3d"]) == 63
+
+    # evaluate hands: artifacts + annotations.json "wrist" -> metrics
+    T = scene.T_world_wrist_seq
+    wrist = [list(T[i, :3, 3]) + list(so3.quat_from_matrix(T[i, :3, :3])) for i in range(150)]
+    wrist[3] = None
+    res = evaluate_hands({"sim": hands_eval_input(hands, track, {"wrist": wrist})})["demos"]["sim"]
+    assert res["position_rmse_mm"]["smoothed"] < 5.0 and res["rotation_median_deg"]["smoothed"] < 5.0
+    assert res["jitter"]["raw"] > 3 * res["jitter"]["smoothed"]
+    assert set(res["detection_rate"]) == {"left", "right"} and res["reprojection_median_px"] < 3.0
+    assert "position_rmse_mm" not in evaluate_hands({"sim": hands_eval_input(hands, track, None)})["demos"]["sim"]
 
 
 def test_precomputed_file_missing(tmp_path, demo):
