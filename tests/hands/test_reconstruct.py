@@ -12,7 +12,7 @@ from howtransfer.geometry.camera import CameraModel
 from howtransfer.hands.active_hand import select_active_hand
 from howtransfer.hands.config import WristTrackConfig
 from howtransfer.hands.reconstruct import reconstruct_wrist_track
-from howtransfer.hands.types import ViewHands
+from howtransfer.hands.types import HandDetection, ViewHands
 from howtransfer.hands.wrist import palm_frame
 
 
@@ -171,3 +171,42 @@ def test_wrist_track_speed_per_1000_frames():
         reconstruct_wrist_track(views, cams, 30.0, WristTrackConfig())
         best = min(best, time.process_time() - t0)
     assert best <= 1.0, f"wrist_track took {best:.2f} s CPU per 1000 frames"
+
+
+def test_mano_orientations_are_fused_per_paper_eq_set_avg():
+    scene = trajectory(120, seed=17)
+    dets = simulate_detections(scene, seed=18)
+    rng = np.random.default_rng(19)
+    R_true = scene.T_world_wrist_seq[:, :3, :3]
+    mano_dets = {}
+    for cam in scene.cameras:
+        R_cw = cam.T_camera_world[:3, :3]
+        out = []
+        for d in dets[cam.name]:
+            R_cam_wrist = R_cw @ R_true[d.frame] @ so3.exp(rng.normal(0, 0.02, 3))
+            pose = np.concatenate([so3.log(R_cam_wrist), np.full(45, 0.3)])
+            out.append(HandDetection(d.frame, d.score, d.handedness, d.keypoints_2d, mano_pose=pose,
+                                     wrist_quat_xyzw_camera=so3.quat_from_matrix(R_cam_wrist)))
+        mano_dets[cam.name] = out
+    wt = _run(scene, mano_dets)
+    assert wt.orientation_source == "mano" and wt.articulation_kind == "mano"
+    m = wt.measured
+    err = np.degrees(so3.quat_angle(wt.quat_xyzw_raw[m], so3.quat_from_matrix(R_true[m])))
+    assert np.median(err) < 1.5  # two views of ~1.1 deg noise each, averaged
+    np.testing.assert_allclose(wt.articulation[m], 0.3, atol=1e-12)
+    palm = _run(scene, mano_dets, WristTrackConfig(orientation="palm", articulation="flexion"))
+    assert palm.orientation_source == "palm" and palm.articulation.shape[1] == 15
+
+
+def test_config_defaults_are_the_paper_values_and_unknown_keys_fail():
+    from pydantic import ValidationError
+
+    from howtransfer.hands.config import Hands2DConfig
+
+    c = WristTrackConfig()
+    assert (c.process_noise, c.measurement_noise) == (1e-5, 1e-2)  # paper App. A
+    assert Hands2DConfig().backend == "mediapipe" and Hands2DConfig().hand == "right"
+    with pytest.raises(ValidationError):
+        WristTrackConfig(process_nois=1.0)
+    with pytest.raises(ValidationError):
+        Hands2DConfig(backend="openpose")
