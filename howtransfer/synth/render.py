@@ -122,6 +122,14 @@ def build_mjcf(scene: Scene) -> str:
 </mujoco>"""
 
 
+def _set_mocap(d: mujoco.MjData, mocap_id: int, T: np.ndarray) -> None:
+    """Pose one mocap body from a (4, 4) T_world_body (mju_mat2Quat: wxyz, fast)."""
+    d.mocap_pos[mocap_id] = T[:3, 3]
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(T[:3, :3]).reshape(9))
+    d.mocap_quat[mocap_id] = q
+
+
 class SceneModel:
     """The MuJoCo model of a scene, posed per frame; no GL context (ray casts only)."""
 
@@ -146,15 +154,13 @@ class SceneModel:
     ) -> None:
         """Pose hand (4, 4), bones from keypoints (21, 3) and objects {id: (4, 4)} [m], world frame."""
         d = self.data
-        d.mocap_pos[self._mocap["hand"]] = T_world_hand[:3, 3]
-        d.mocap_quat[self._mocap["hand"]] = wxyz(Rotation.from_matrix(T_world_hand[:3, :3]).as_quat())
+        _set_mocap(d, self._mocap["hand"], T_world_hand)
         c, q, _ = bone_poses(keypoints)
         for i in range(len(BONES)):
             d.mocap_pos[self._mocap[f"bone{i}"]] = c[i]
             d.mocap_quat[self._mocap[f"bone{i}"]] = wxyz(q[i])
         for oid, T in objects.items():
-            d.mocap_pos[self._mocap[oid]] = T[:3, 3]
-            d.mocap_quat[self._mocap[oid]] = wxyz(Rotation.from_matrix(T[:3, :3]).as_quat())
+            _set_mocap(d, self._mocap[oid], T)
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_camlight(self.model, d)  # camera poses (mj_kinematics alone leaves them at 0)
 
