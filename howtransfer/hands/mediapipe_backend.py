@@ -12,8 +12,11 @@ Conventions:
 - Handedness: with mediapipe >= 0.10.15 the Tasks API labels the *person's* hand on an
   unmirrored image (the legacy ``solutions.hands`` assumed a mirrored selfie image). Verified on
   the three real photos in ``data/real/hand_photos/``: all show a left hand, palm to the camera
-  (thumb on the image left with fingers up, or on top with fingers pointing right), and all are
-  labelled "Left". ``Hands2DConfig.mirror_handedness`` swaps the labels for mirrored input.
+  (thumb on the image left with fingers up, or on top with fingers pointing right; one is a
+  screenshot whose window title reads normally, so it is not mirrored), and all are labelled
+  "Left"; and on the real two-view recording, labelled "right", the triangulated fingers curl
+  toward the palm side of the right-hand palm frame. ``Hands2DConfig.mirror_handedness`` swaps
+  the labels for mirrored (selfie) input.
 - Score: the handedness classification score (the Tasks API reports no separate presence score).
 - VIDEO mode needs strictly increasing timestamps: ``round(index * 1000 / fps)`` ms, bumped by
   1 ms where two frames would collide.
