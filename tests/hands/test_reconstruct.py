@@ -210,3 +210,17 @@ def test_config_defaults_are_the_paper_values_and_unknown_keys_fail():
         WristTrackConfig(process_nois=1.0)
     with pytest.raises(ValidationError):
         Hands2DConfig(backend="openpose")
+
+
+def test_noise_per_second_and_constant_velocity_options_run():
+    scene = trajectory(150, seed=23)
+    dets = simulate_detections(scene, seed=24)
+    base = _run(scene, dets)
+    per_s = _run(scene, dets, WristTrackConfig(noise_per="second"))
+    cv = _run(scene, dets, WristTrackConfig(motion_model="constant_velocity"))
+
+    def jit(wt):
+        return np.sqrt(np.mean(np.sum(np.diff(wt.pos[wt.valid], 2, axis=0) ** 2, 1)))
+
+    assert jit(per_s) < jit(base)  # Q as a density per second: dt = 1/fps, much stronger smoothing
+    assert np.isfinite(cv.pos[cv.valid]).all()
