@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from howtransfer.errors import HandsError
 from howtransfer.hands.types import HandDetection, ViewHands
 
 
@@ -53,8 +54,21 @@ def select_view(detections: Sequence[HandDetection], label: str, gate_px: float)
 def select_active_hand(
     detections_per_view: Mapping[str, Sequence[HandDetection]], n_frames: int, hand: str, gate_px: float
 ) -> tuple[str, dict[str, ViewHands]]:
-    """Returns (label, {view: dense ViewHands of the active hand})."""
+    """Returns (label, {view: dense ViewHands of the active hand}).
+
+    Raises HandsError ``hands.none_detected`` when the configured hand is never detected but the
+    other one is (with the hint to set ``hands_2d.hand``).
+    """
     label = choose_label(detections_per_view, hand)
+    counts = {lab: sum(d.handedness == lab for ds in detections_per_view.values() for d in ds)
+              for lab in ("right", "left")}
+    other = "left" if label == "right" else "right"
+    if counts[label] == 0 and counts[other] > 0:
+        raise HandsError(
+            "hands.none_detected",
+            f"no {label} hand detected in any view, but {counts[other]} {other}-hand detections: "
+            f"set hands_2d.hand={other} (or auto) if the {other} hand is the active one",
+        )
     return label, {
         view: ViewHands.from_detections(view, n_frames, select_view(dets, label, gate_px))
         for view, dets in detections_per_view.items()

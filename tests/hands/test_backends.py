@@ -44,6 +44,13 @@ def test_active_hand_is_consistent_over_time():
         select_active_hand({"a": [_det(7, "right", 1)]}, 4, "right", 150.0)
 
 
+def test_configured_hand_never_seen_but_the_other_is():
+    dets = {"a": [_det(0, "left", 10)], "b": [_det(0, "left", 10)]}
+    with pytest.raises(HandsError, match=r"no right hand detected.*2 left-hand.*hands_2d\.hand=left.*\[hands\.none_detected\]"):
+        select_active_hand(dets, 1, "right", 150.0)
+    assert select_active_hand({"a": [], "b": []}, 1, "right", 150.0)[0] == "right"  # nothing at all: wrist_track says so
+
+
 def _table(**over):
     cols = {
         "frame": pa.array([0, 2], pa.int32()),
