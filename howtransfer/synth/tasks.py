@@ -8,9 +8,10 @@ and contact differ, as in the paper's recordings. Times in s, lengths in m, worl
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from howtransfer.synth.grasps import grasp_for, home_pose, pregrasp, rot_about
 from howtransfer.synth.motion import Script
@@ -120,8 +121,6 @@ def _place_target(obj: SceneObject, xy: np.ndarray, R: np.ndarray) -> np.ndarray
 
 
 def _yawed(R: np.ndarray, ctx: Ctx, amp: float = 0.4) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
     return Rotation.from_euler("z", ctx.u(-amp, amp)).as_matrix() @ R
 
 
@@ -140,8 +139,6 @@ def _pick_place(
 
 
 def _at(obj: SceneObject, T_wo: np.ndarray) -> SceneObject:
-    from dataclasses import replace
-
     return replace(obj, T_world_object=T_wo)
 
 
@@ -311,8 +308,6 @@ def _fam_hover(s, ctx, scene, objs, occ):
 
 
 def _fam_wave(s, ctx, scene, objs, occ):
-    from scipy.spatial.transform import Rotation
-
     up = pose([ctx.u(-0.1, 0.15), ctx.u(-0.15, 0.05), ctx.u(0.28, 0.38)])
     # fingers up (+x of H = world +z), palm facing the cameras' side (+y)
     R = np.stack([[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0]], axis=1)
