@@ -37,7 +37,7 @@ sysdeps:
 models: $(MODEL)
 
 $(MODEL): scripts/fetch_hand_model.py | $(UV)
-	$(PYTHON) scripts/fetch_hand_model.py --pip ".tools/bin/pip" --out $@
+	.tools/bin/python scripts/fetch_hand_model.py --dest $@
 
 demo: env
 	$(BIN)/howtransfer demo --out $(OUT)

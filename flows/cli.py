@@ -80,14 +80,10 @@ def _run(args, config, corpus: Path, *, until, force_stage, command) -> int:
 
     demos = conv.select_demos(corpus, _csv(args.demos))
     n_stages = len(stages_until(until))
-    with progress_hook(len(demos), n_stages, enabled=not args.quiet) as hook:
-        conv._progress_hooks.append(hook)
-        try:
-            record = conv.convert(corpus, args.out, config=config, demos=demos, until=until, runner=args.runner,
-                                  workers=args.workers, dask_address=args.dask_address, force_stage=force_stage,
-                                  command=command)
-        finally:
-            conv._progress_hooks.remove(hook)
+    with progress_hook(len(demos), n_stages, enabled=not args.quiet):
+        record = conv.convert(corpus, args.out, config=config, demos=demos, until=until, runner=args.runner,
+                              workers=args.workers, dask_address=args.dask_address, force_stage=force_stage,
+                              command=command)
     _print_summary(record)
     return 1 if any(conv.demo_failed(s) for s in record["demos"].values()) else 0
 

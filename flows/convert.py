@@ -1,14 +1,14 @@
 """Corpus conversion and stage reruns as one Prefect flow.
 
-Every (demo, stage) is a task submitted with its upstream futures, so demos proceed
-independently: a failed demo blocks only its own downstream stages. The artifact store, not
+Each stage is a task mapped over the demos (one wave per stage); a stage gets its upstream
+results as plain values, so every runner (threads, processes, dask) can ship them, and a
+failed demo blocks only its own downstream stages. The artifact store, not
 Prefect's result cache, decides what is stale (tasks use ``NO_CACHE``).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +16,7 @@ from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
 from prefect.futures import as_completed
 
+from flows.progress import notify
 from schemas.config import PipelineConfig
 from storage.corpus import list_demos
 from storage.runs import new_run_id, write_run
@@ -23,8 +24,6 @@ from storage.store import ArtifactStore
 from tasks.base import BLOCKED, CACHED, COMPUTED, FAILED, StageResult, run_stage
 from tasks.registry import SCHEMAS, STAGES, get_stage, stages_until
 
-ProgressHook = Callable[[StageResult], None]
-_progress_hooks: list[ProgressHook] = []  # set by the CLI; flows run in the caller's process
 
 
 def _stage_task_fn(stage_name: str, demo_id: str, corpus: str, out: str, config_json: dict,
@@ -70,18 +69,15 @@ def convert_flow(corpus: str, out: str, demos: list[str], until: str | None, con
     """Run the stage graph (up to ``until``) for ``demos``; writes and returns the run record."""
     t0 = time.perf_counter()
     stages = stages_until(until)
-    futures: dict[tuple[str, str], Any] = {}
-    for demo in demos:
-        for st in stages:
-            up = {u: futures[(demo, u)] for u in st.inputs}
-            futures[(demo, st.name)] = STAGE_TASKS[st.name].submit(
-                st.name, demo, corpus, out, config_json, up, st.name == force_stage)
     results: dict[tuple[str, str], StageResult] = {}
-    for fut in as_completed(list(futures.values())):
-        res: StageResult = fut.result()
-        results[(res.demo, res.stage)] = res
-        for hook in _progress_hooks:
-            hook(res)
+    for st in stages:  # one wave per stage, mapped over demos; upstream results are plain values
+        futures = [STAGE_TASKS[st.name].submit(st.name, demo, corpus, out, config_json,
+                                               {u: results[(demo, u)] for u in st.inputs}, st.name == force_stage)
+                   for demo in demos]
+        for fut in as_completed(futures):
+            res: StageResult = fut.result()
+            results[(res.demo, res.stage)] = res
+            notify(res)
     record = {
         "run_id": run_id or new_run_id(), "command": command, "corpus": str(corpus), "until": until,
         "stages": [s.name for s in stages], "config": config_json, "finished": True,

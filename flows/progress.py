@@ -9,11 +9,21 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 
+_HOOKS: list = []  # callables(StageResult); the flow runs in the CLI's process
+
+
+def notify(result) -> None:
+    """Tell every registered progress hook that one (demo, stage) finished."""
+    for hook in list(_HOOKS):
+        hook(result)
+
+
 @contextmanager
 def progress_hook(n_demos: int, n_stages: int, *, enabled: bool = True):
     """Yield a hook(StageResult) that advances a demos bar and a stages bar."""
     progress = Progress(TextColumn("{task.description:8s}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                        console=Console(stderr=True), disable=not enabled, transient=False)
+                        console=Console(stderr=True), disable=not enabled, transient=False,
+                        redirect_stdout=False, redirect_stderr=False)
     done: Counter[str] = Counter()
     with progress:
         demos = progress.add_task("demos", total=n_demos)
@@ -25,4 +35,8 @@ def progress_hook(n_demos: int, n_stages: int, *, enabled: bool = True):
             if done[result.demo] == n_stages:
                 progress.advance(demos)
 
-        yield hook
+        _HOOKS.append(hook)
+        try:
+            yield hook
+        finally:
+            _HOOKS.remove(hook)

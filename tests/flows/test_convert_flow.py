@@ -1,0 +1,93 @@
+"""Corpus conversion through Prefect: caching, failure isolation, runners, reproducibility."""
+
+from __future__ import annotations
+
+import json
+
+import pyarrow.parquet as pq
+import pytest
+from corpus_factory import make_bad_corpus, make_demo
+
+from flows.cli import main
+from storage.runs import latest_run
+from storage.store import ArtifactStore
+
+pytestmark = pytest.mark.usefixtures("prefect_harness")
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    root = tmp_path_factory.mktemp("flow") / "corpus"
+    make_demo(root, "d0", kind="mp4", seed=1)
+    make_demo(root, "d1", kind="png", seed=2)
+    return root
+
+
+def _statuses(out):
+    rec = latest_run(out)
+    return {d: {s: e["status"] for s, e in st.items()} for d, st in rec["demos"].items()}
+
+
+def test_bad_inputs_are_reported_and_the_good_demo_converts(tmp_path, capsys):
+    expected = make_bad_corpus(tmp_path / "corpus")
+    rc = main(["convert", str(tmp_path / "corpus"), "--out", str(tmp_path / "out"), "--quiet"])
+    assert rc == 1
+    capsys.readouterr()
+    assert main(["status", str(tmp_path / "out"), "--json"]) == 0
+    status = json.loads(capsys.readouterr().out)
+    assert set(status) == {"run_id", "demos"}
+    demos = status["demos"]
+    assert all(e["status"] == "computed" for e in demos["good"].values())
+    for demo, code in expected.items():
+        assert demos[demo]["ingest"]["status"] == "failed", demo
+        assert demos[demo]["ingest"]["error"]["code"] == code, demo
+        assert demo in demos[demo]["ingest"]["error"]["message"]
+        assert all(e["status"] == "blocked" for s, e in demos[demo].items() if s != "ingest")
+
+
+def test_second_convert_computes_nothing(corpus, tmp_path):
+    out = str(tmp_path / "out")
+    assert main(["convert", str(corpus), "--out", out, "--quiet"]) == 0
+    assert main(["convert", str(corpus), "--out", out, "--quiet"]) == 0
+    assert {s for st in _statuses(out).values() for s in st.values()} == {"cached"}
+
+
+def test_demos_and_until_select_the_work(corpus, tmp_path):
+    out = str(tmp_path / "out")
+    assert main(["convert", str(corpus), "--out", out, "--quiet", "--demos", "d1", "--until", "ingest"]) == 0
+    assert _statuses(out) == {"d1": {"ingest": "computed"}}
+
+
+def test_usage_and_config_errors_exit_2(corpus, tmp_path):
+    out = str(tmp_path / "out")
+    assert main(["convert", str(corpus), "--out", out, "--set", "ingest.bogus=1"]) == 2
+    assert main(["convert", str(corpus), "--out", out, "--until", "nosuchstage"]) == 2
+    assert main(["rerun", "ingest", "--out", out]) == 2  # nothing to rerun yet
+
+
+def test_rerun_recomputes_the_stage_and_only_what_changes(corpus, tmp_path):
+    out = str(tmp_path / "out")
+    assert main(["convert", str(corpus), "--out", out, "--quiet"]) == 0
+    assert main(["rerun", "calibration", "--out", out, "--quiet", "--demos", "d0"]) == 0
+    assert _statuses(out) == {"d0": {"ingest": "cached", "calibration": "computed"}}
+
+
+def _keys_and_tables(out):
+    store = ArtifactStore(out)
+    return {(d, s): (k, pq.read_table(store.path(d, s, k)).to_pylist()) for d, s, k in store.list_artifacts()}
+
+
+def test_two_output_folders_hold_identical_keys_and_tables(corpus, tmp_path):
+    for name in ("a", "b"):
+        assert main(["convert", str(corpus), "--out", str(tmp_path / name), "--quiet"]) == 0
+    assert _keys_and_tables(tmp_path / "a") == _keys_and_tables(tmp_path / "b")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("runner", ["process", "dask"])
+def test_other_runners_give_the_same_keys(corpus, tmp_path, runner):
+    assert main(["convert", str(corpus), "--out", str(tmp_path / "t"), "--quiet"]) == 0
+    assert main(["convert", str(corpus), "--out", str(tmp_path / runner), "--quiet", "--runner", runner]) == 0
+    a = {k: v[0] for k, v in _keys_and_tables(tmp_path / "t").items()}
+    b = {k: v[0] for k, v in _keys_and_tables(tmp_path / runner).items()}
+    assert a == b and len(a) == 4
