@@ -76,8 +76,8 @@ class ObjectCapsuleConfig(_Section):
     approach_scale_m: float = 0.06  # design: A = exp(-(d/scale)²), d = closest 3D fingertip-to-centroid approach
     approach_top_k: int = 5  # paper App. B.3: Agg_τ = mean of the k strongest approach responses
     # tracking
-    flow_scale: float = 0.5  # design: DIS flow at half resolution
-    roi_pad_rel: float = 0.6  # design: flow ROI = object ∪ hand box padded by this × its size
+    roi_pad_rel: float = 1.0  # design: flow ROI = object box padded by this × its size (covers the grasping fingers)
+    flow_max_side_px: int = 96  # design: the ROI is downsampled to this side for DIS (speed: faster than real time)
     reassoc_min_overlap: float = 0.3  # design: a foreground component re-associates above this overlap
     max_area_growth: float = 2.0  # design: re-associated mask may not grow beyond this × reference area
     flow_min_px: float = 0.5  # design: flow below this [px/frame] counts as static
@@ -108,6 +108,8 @@ class EvidenceConfig(_Section):
 
     proximity_near_rel: float = 0.15  # design: α=1 when fingertips are within this × object size of the mask
     proximity_far_rel: float = 0.9  # design: α=0 beyond this × object size
+    proximity_near_m: float = 0.015  # design: 3D α=1 when a fingertip is within this of the object surface
+    proximity_far_m: float = 0.06  # design: 3D α=0 beyond this
     single_view_discount: float = 0.85  # paper App. B.2: Fuse_n discount when only one view is valid
     proximity_window_s: float = 0.2  # paper App. B.2: short window for proximity
     motion_window_s: float = 0.3  # paper App. B.2: longer window for motion cues
@@ -116,10 +118,10 @@ class EvidenceConfig(_Section):
     closure_width: float = 0.15  # design: κ gate width in F_hand
     release_speed_mps: float = 0.12  # design: midpoint of hand-object separation speed in Z_release
     decouple_speed_mps: float = 0.15  # design: midpoint of wrist speed in Z_decouple
-    actor_overlap_mid: float = 0.6  # design: midpoint of mask-in-hand-hull fraction in Z_actor
-    incons_mid_rel: float = 2.0  # design: midpoint of centroid-ray gap / radius in Z_incons
-    breaker_lo: float = 0.5  # design: B(ξ)=0 below (smoothstep), so weak breakers never touch χ
-    breaker_hi: float = 0.9  # design: B(ξ)=1 above
+    actor_overlap_mid: float = 0.97  # design: Z_actor fires only when the mask lies wholly in the hand hull in every view (the track has become the actor; a grasped object is normally partly covered)
+    incons_mid_rel: float = 4.0  # design: midpoint of centroid-ray gap / radius in Z_incons
+    breaker_lo: float = 0.7  # design: B(ξ)=0 below (smoothstep), so weak breakers never touch χ
+    breaker_hi: float = 0.95  # design: B(ξ)=1 above
     chi_window_s: float = 0.1  # paper App. B.2: χ smoothed by a rolling window before decoding
 
 

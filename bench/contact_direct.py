@@ -1,0 +1,176 @@
+"""Direct (storage-free) contact benchmark on in-memory synthetic demos.
+
+Generates demos with ``howtransfer.synth.demo.generate_demo`` (seeds no test uses), renders
+them, builds a simple hand stream from the simulated detections (DLT per joint, SG-smoothed,
+finger flexion as articulation: a stand-in for the wrist_track stage), runs the contact
+method functions and prints a Table-1-like table. Used for fast iteration; the pipeline
+benchmark is ``bench/contact_bench.py``.
+
+    .venv/bin/python bench/contact_direct.py --demos 44 --seed 9100 [--noise 2.5 --dropout 0.05] [--jobs 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from howtransfer.contact import pipeline as P  # noqa: E402
+from howtransfer.contact.config import (  # noqa: E402
+    ContactsConfig,
+    EvidenceConfig,
+    HandCuesConfig,
+    ObjectCapsuleConfig,
+    ObjectProposalsConfig,
+    SceneGeometryConfig,
+)
+from howtransfer.contact.cues import compute_hand_cues, fill_nan, smooth  # noqa: E402
+from howtransfer.errors import HowTransferError  # noqa: E402
+from howtransfer.evaluation.contacts import evaluate, format_table  # noqa: E402
+
+ROWS = {
+    "Threshold": {"method": "threshold"},
+    "ours w/o geometry": {"use_geometry": False},
+    "ours w/o motion": {"use_motion": False},
+    "ours": {},
+}
+
+
+def hand_stream(demo, cams, noise_px=2.5, dropout=0.05):
+    """(valid (T,), joints (T, 21, 3), articulation (T, 15)) from per-view detections:
+    the generator's when they cover most frames, else its clean projections with Gaussian
+    noise ``noise_px`` and per-frame ``dropout`` (seeded by the demo)."""
+    from howtransfer.geometry.triangulation import triangulate
+    from howtransfer.hands.articulation import flexion_angles
+
+    T = demo.n_frames
+    views = sorted(cams)
+    uv = np.full((len(views), T, 21, 2), np.nan)
+    rng = np.random.default_rng([demo.seed, demo.index, 7])
+    for vi, v in enumerate(views):
+        d = demo.detections.get(v)
+        if d is not None and len(d.frame) > 0.6 * T:
+            uv[vi, d.frame] = d.keypoints_2d.reshape(-1, 21, 2)
+        else:
+            clean = demo.keypoints_2d_clean[v]
+            keep = rng.random(T) >= dropout
+            uv[vi, keep] = clean[keep] + rng.normal(0, noise_px, clean[keep].shape)
+    joints = np.full((T, 21, 3), np.nan)
+    for t in range(T):
+        if np.isfinite(uv[:, t]).all():
+            tr = triangulate([cams[v] for v in views], uv[:, t])
+            joints[t] = tr.points_world
+    valid = np.isfinite(joints).all(axis=(1, 2))
+    js = joints.copy()
+    if valid.sum() > 10:
+        for j in range(21):
+            for k in range(3):
+                x = js[:, j, k]
+                js[:, j, k] = smooth(x, 7)
+        js[~valid] = np.nan
+    return valid, js, flexion_angles(js)
+
+
+def run_demo(args):
+    seed, index, noise, dropout, family = args
+    from howtransfer.synth.config import SynthConfig
+    from howtransfer.synth.demo import generate_demo
+
+    cfg = SynthConfig(detector_noise_px=noise, dropout=dropout)
+    demo = generate_demo(seed, index, family, cfg)
+    cams = demo.cameras
+    fps = demo.fps
+    t0 = time.perf_counter()
+    frames_small = {v: [] for v in cams}
+    pc = ObjectProposalsConfig()
+    import cv2
+
+    for _, rgb, _ in demo.frames():
+        for v in cams:
+            frames_small[v].append(cv2.resize(rgb[v], None, fx=pc.scale, fy=pc.scale, interpolation=cv2.INTER_AREA))
+    t_render = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    valid, joints, artic = hand_stream(demo, cams, noise, dropout)
+    wrist = joints[:, 0]
+    out = {"family": demo.task_family, "gt": demo.contacts, "n": demo.n_frames, "render_s": t_render}
+    cues = compute_hand_cues(valid, artic, wrist, fps, HandCuesConfig())
+    kp = {v: P.project_joints(cams[v], joints) for v in cams}
+    shape = frames_small[next(iter(cams))][0].shape[:2]
+    actors = {v: P.actor_masks(kp[v], shape, pc) for v in cams}
+    vms = P.view_models(frames_small, actors, cams, [0, 0, 1], 0.0, pc)
+    props = P.object_proposals(frames_small, actors, kp, vms, cues.active_ranges, pc)
+    preds = {}
+    try:
+        cap = P.object_capsule(frames_small, actors, vms, props, cams, joints, cues.active_ranges, [0, 0, 1], 0.0, pc, ObjectCapsuleConfig())
+        P.require_object(cap)
+        g = P.scene_geometry(cap.centroid_world, cap.ray_gap, cap.radius, fill_nan_rows(wrist), fps, [0, 0, 1], 0.0, SceneGeometryConfig())
+        ec = EvidenceConfig()
+        ev = P.final_evidence(cues, cap.tracks, cap.ref_area_px, cap.scale, cams, joints, cap.centroid_world, cap.radius, cap.ray_gap, g.delta, g.z_motion, fps, ec)
+        for name, over in ROWS.items():
+            cc = ContactsConfig(**over)
+            if cc.method == "threshold":
+                dec, _ = P.threshold_baseline(joints, fps, cc)
+            else:
+                dec, _ = P.contacts(ev, fps, ec, cc)
+            preds[name] = [list(iv) for iv in dec.contacts]
+        out["bound"] = {"pair": [cap.binding.chosen.i, cap.binding.chosen.j], "score": cap.binding.chosen.score, "centroid": cap.binding.chosen.centroid_world, "n_props": {v: len(p) for v, p in props.items()}}
+        out["trace"] = {k: np.round(getattr(ev, k), 3).tolist() for k in ("kappa", "alpha", "mu", "delta", "xi", "f_hand", "f_motion", "f_geo", "chi")}
+    except HowTransferError as e:
+        out["error"] = e.code + ": " + e.reason
+        for name, over in ROWS.items():
+            cc = ContactsConfig(**over)
+            if cc.method == "threshold":
+                dec, _ = P.threshold_baseline(joints, fps, cc)
+                preds[name] = [list(iv) for iv in dec.contacts]
+            else:
+                preds[name] = []
+    out["method_s"] = time.perf_counter() - t0
+    out["pred"] = preds
+    out["id"] = demo.demo_id
+    return out
+
+
+def fill_nan_rows(x):
+    return np.stack([fill_nan(x[:, k]) for k in range(x.shape[1])], axis=1)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--demos", type=int, default=44)
+    ap.add_argument("--seed", type=int, default=9100)
+    ap.add_argument("--noise", type=float, default=2.5)
+    ap.add_argument("--dropout", type=float, default=0.05)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--family", default=None)
+    ap.add_argument("--dump", default=None)
+    a = ap.parse_args()
+    jobs = [(a.seed, i, a.noise, a.dropout, a.family) for i in range(a.demos)]
+    with ProcessPoolExecutor(a.jobs) as ex:
+        results = list(ex.map(run_demo, jobs))
+    rows = {}
+    for name in ROWS:
+        demos = {r["id"]: {"predicted": r["pred"][name], "ground_truth": r["gt"], "n_frames": r["n"], "task_family": r["family"]} for r in results}
+        rows[name] = evaluate(demos)
+    print(format_table({k: v["overall"] for k, v in rows.items()}))
+    for name, rep in rows.items():
+        print(f"{name}: negatives without contact {rep['negatives']['no_contact_fraction']}")
+    print("per family (ours):")
+    print(format_table(rows["ours"]["families"]))
+    errs = [r for r in results if "error" in r]
+    print(f"errors: {len(errs)}", [(r["id"], r["error"]) for r in errs][:10])
+    print("method seconds per demo: mean %.2f max %.2f; frames mean %.0f" % (np.mean([r["method_s"] for r in results]), np.max([r["method_s"] for r in results]), np.mean([r["n"] for r in results])))
+    for r in results:
+        print(r["id"], "gt", r["gt"], "ours", r["pred"]["ours"], "thr", r["pred"]["Threshold"], r.get("error", ""))
+    if a.dump:
+        Path(a.dump).write_text(json.dumps(results))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,145 @@
+"""Cross-view late binding (paper App. B.5): Φ_bind over proposal pairs, hard constraints,
+argmax.
+
+Φ_bind is a gated additive score. A pair (i, j) of proposals from the two views is
+feasible when it passes every hard constraint (frame compatibility, minimum support,
+size plausibility, centroid-ray consistency, centroid not under the table, actor overlap);
+a feasible pair scores
+
+    S_ij = w_G·G_ij + w_A·A_ij + w_U·U_ij + w_Q·Q_ij − w_R·R_ij,
+
+G = exp(−(ray gap / (0.5·r))²)            centroid rays through the calibration meet,
+A = mean of the k largest exp(−(d_t/s)²)  d_t: nearest fingertip to the object surface [m],
+U = max(change_i, change_j)               object-side scene change / motion,
+Q = √(solidity_i · solidity_j)            compact masks,
+R = max(actor_i, actor_j)                 overlap with the hand / forearm hull,
+
+each term in [0, 1]; r is the object radius from mask area and depth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from howtransfer.contact.config import ObjectCapsuleConfig
+from howtransfer.contact.cues import FINGERTIPS
+from howtransfer.contact.proposals import Proposal
+from howtransfer.errors import ContactError
+from howtransfer.geometry.camera import CameraModel
+
+
+def triangulate_midpoint(cams: list[CameraModel], uvs: list[np.ndarray]) -> tuple[np.ndarray, float]:
+    """Midpoint of two (or N) viewing rays of pixels uv (2,) -> (point (3,) world [m], max
+    distance of the point to any ray [m])."""
+    origins, dirs = [], []
+    for c, uv in zip(cams, uvs):
+        o, d = c.ray_world(np.asarray(uv, dtype=np.float64).reshape(1, 2))
+        origins.append(o)
+        dirs.append(d[0])
+    A = np.zeros((3, 3))
+    b = np.zeros(3)
+    for o, d in zip(origins, dirs):
+        P = np.eye(3) - np.outer(d, d)
+        A += P
+        b += P @ o
+    x = np.linalg.lstsq(A, b, rcond=None)[0]
+    gap = max(float(np.linalg.norm((np.eye(3) - np.outer(d, d)) @ (x - o))) for o, d in zip(origins, dirs))
+    return x, gap
+
+
+def radius_m(cam: CameraModel, area_px: float, point_world: np.ndarray) -> float:
+    """Object radius [m] from its mask area [px²] at the depth of ``point_world``."""
+    z = float(cam.to_camera(point_world.reshape(1, 3))[0, 2])
+    f = float(np.sqrt(cam.K[0, 0] * cam.K[1, 1]))
+    return float(np.sqrt(max(area_px, 1.0) / np.pi) * max(z, 1e-3) / f)
+
+
+@dataclass(frozen=True)
+class PairScore:
+    """Φ_bind terms of one proposal pair (indices into each view's proposal list)."""
+
+    i: int
+    j: int
+    feasible: bool
+    reason: str
+    score: float
+    G: float
+    A: float
+    U: float
+    Q: float
+    R: float
+    centroid_world: tuple[float, float, float]
+    radius_m: float
+
+
+@dataclass(frozen=True)
+class Binding:
+    """The chosen pair (argmax over the feasible set) and every scored pair."""
+
+    views: tuple[str, str]
+    chosen: PairScore
+    pairs: list[PairScore]
+
+
+def score_pair(p1: Proposal, p2: Proposal, cams: tuple[CameraModel, CameraModel], joints_world: np.ndarray, frames_idx: np.ndarray, table_normal, table_height: float, cfg: ObjectCapsuleConfig) -> PairScore:
+    """Φ_bind terms and hard constraints of one pair; joints_world (T, 21, 3) [m] (NaN
+    invalid), frames_idx: frames used for the approach aggregation."""
+    nan3 = (np.nan, np.nan, np.nan)
+
+    def infeasible(reason: str, x=nan3, r=np.nan) -> PairScore:
+        return PairScore(p1.index, p2.index, False, reason, -np.inf, 0, 0, 0, 0, 0, tuple(map(float, x)), float(r))
+
+    if p1.kind != p2.kind or (p1.kind == "dynamic" and p1.frame != p2.frame):
+        return infeasible("frame_incompatible")
+    x, gap = triangulate_midpoint(list(cams), [np.array(p1.centroid_px), np.array(p2.centroid_px)])
+    r = 0.5 * (radius_m(cams[0], p1.area_px, x) + radius_m(cams[1], p2.area_px, x))
+    if not np.isfinite(x).all():
+        return infeasible("ray_inconsistent")
+    if r > cfg.max_object_radius_m:
+        return infeasible("size_implausible", x, r)
+    if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
+        return infeasible("ray_inconsistent", x, r)
+    if float(np.dot(np.asarray(table_normal), x)) - table_height < -cfg.table_margin_m:
+        return infeasible("below_table", x, r)
+    R = max(p1.actor_overlap, p2.actor_overlap)
+    if R > cfg.max_actor_overlap:
+        return infeasible("actor_overlap", x, r)
+    tips = joints_world[frames_idx][:, list(FINGERTIPS)] if len(frames_idx) else np.zeros((0, 5, 3))
+    d = np.linalg.norm(tips - x, axis=-1)
+    with np.errstate(all="ignore"):
+        d = np.nanmin(np.where(np.isfinite(d), d, np.inf), axis=1) - r
+    d = d[np.isfinite(d)]
+    if len(d) < cfg.min_support_frames:
+        return infeasible("no_hand_support", x, r)
+    a = np.sort(np.exp(-((np.clip(d, 0, None) / cfg.approach_scale_m) ** 2)))[::-1][: cfg.approach_top_k]
+    A = float(a.mean())
+    G = float(np.exp(-((gap / max(0.5 * r, 1e-3)) ** 2)))
+    U = float(max(p1.change, p2.change))
+    Q = float(np.sqrt(p1.solidity * p2.solidity))
+    S = cfg.w_geometry * G + cfg.w_approach * A + cfg.w_motion * U + cfg.w_quality * Q - cfg.w_actor * R
+    return PairScore(p1.index, p2.index, True, "", float(S), G, A, U, Q, R, tuple(map(float, x)), float(r))
+
+
+def bind(proposals: dict[str, list[Proposal]], cams: dict[str, CameraModel], joints_world: np.ndarray, active_ranges, table_normal, table_height: float, cfg: ObjectCapsuleConfig) -> Binding:
+    """argmax_{(i,j)∈F} S_ij over the two views' proposals.
+
+    Raises ContactError("contact.no_object") when no proposal exists or no pair is feasible.
+    """
+    views = tuple(sorted(proposals))[:2]
+    if len(views) < 2 or not all(proposals[v] for v in views):
+        counts = {v: len(proposals.get(v, [])) for v in sorted(cams)}
+        raise ContactError("contact.no_object", f"no object proposal to bind (proposals per view: {counts})")
+    n = len(joints_world)
+    idx = np.array(sorted({t for s, e in active_ranges for t in range(s, e + 1) if t < n}), dtype=int)
+    if len(idx) == 0:
+        idx = np.arange(n)
+    c = (cams[views[0]], cams[views[1]])
+    pairs = [score_pair(p1, p2, c, joints_world, idx, table_normal, table_height, cfg) for p1 in proposals[views[0]] for p2 in proposals[views[1]]]
+    feasible = [p for p in pairs if p.feasible]
+    if not feasible:
+        reasons = sorted({p.reason for p in pairs})
+        raise ContactError("contact.no_object", f"no feasible cross-view proposal pair among {len(pairs)} (rejected: {', '.join(reasons)})")
+    best = max(feasible, key=lambda p: p.score)
+    return Binding(views=views, chosen=best, pairs=pairs)

@@ -1,0 +1,295 @@
+"""One function per contact stage, composing the method modules (pure: arrays in, dataclasses out).
+
+The stage wrappers in ``tasks/contact.py`` only convert artifacts to these arrays and back.
+All images here are at the proposal scale ``ObjectProposalsConfig.scale``; pixel inputs and
+outputs that say "full-res" are in raw full-resolution pixels.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from howtransfer.contact import geometry as geo
+from howtransfer.contact.binding import Binding, bind, radius_m, triangulate_midpoint
+from howtransfer.contact.config import (
+    ContactsConfig,
+    EvidenceConfig,
+    ObjectCapsuleConfig,
+    ObjectProposalsConfig,
+    SceneGeometryConfig,
+)
+from howtransfer.contact.cues import FINGERTIPS, HandCues, fill_nan, smooth
+from howtransfer.contact.decode import Decoded, decode_contacts, frames, intervals_to_mask
+from howtransfer.contact.evidence import Evidence, compute_evidence, fuse_chi, motion_view, proximity_view
+from howtransfer.contact.proposals import (
+    Proposal,
+    ViewModel,
+    background_indices,
+    build_view_model,
+    hand_box,
+    hand_hull_mask,
+    plane_warp_maps,
+    propose_view,
+    seed_frames,
+)
+from howtransfer.contact.threshold import threshold_contacts
+from howtransfer.contact.tracking import LOST, ViewTrack, track_view
+from howtransfer.errors import ContactError
+from howtransfer.geometry.camera import CameraModel
+
+
+def project_joints(cam: CameraModel, joints_world: np.ndarray) -> np.ndarray:
+    """(T, 21, 3) world [m] (NaN invalid) -> (T, 21, 2) raw full-res pixels (NaN invalid)."""
+    T = len(joints_world)
+    flat = joints_world.reshape(-1, 3)
+    ok = np.isfinite(flat).all(axis=1)
+    out = np.full((len(flat), 2), np.nan)
+    if ok.any():
+        out[ok] = cam.project(flat[ok])
+    return out.reshape(T, 21, 2)
+
+
+def actor_masks(keypoints_px: np.ndarray, shape: tuple[int, int], cfg: ObjectProposalsConfig) -> list[np.ndarray]:
+    """Per-frame dilated hand + forearm hull masks at proposal scale."""
+    return [hand_hull_mask(k, shape, cfg.scale, cfg) for k in keypoints_px]
+
+
+def view_models(
+    frames_small: dict[str, Sequence[np.ndarray]],
+    actors: dict[str, Sequence[np.ndarray]],
+    cams: dict[str, CameraModel],
+    table_normal,
+    table_height: float,
+    cfg: ObjectProposalsConfig,
+    depth_support: dict[str, np.ndarray] | None = None,
+) -> dict[str, ViewModel]:
+    """Background models, table colour models and off-plane maps of every view."""
+    views = sorted(frames_small)
+    bgs = {}
+    for v in views:
+        idx = background_indices(len(frames_small[v]), cfg.background_frames)
+        from howtransfer.contact.proposals import background_model
+
+        bgs[v] = background_model([frames_small[v][i] for i in idx], [actors[v][i] for i in idx])
+    out = {}
+    for v in views:
+        others = [o for o in views if o != v]
+        shape = bgs[v].shape[:2]
+        if others:
+            o = others[0]
+            warp = plane_warp_maps(cams[v], cams[o], shape, cfg.scale, table_normal, table_height)
+            other_bg = bgs[o]
+        else:
+            warp, other_bg = None, None
+        out[v] = build_view_model(bgs[v], other_bg, warp, cfg, cfg.scale, None if depth_support is None else depth_support.get(v))
+    return out
+
+
+def object_proposals(
+    frames_small: dict[str, Sequence[np.ndarray]],
+    actors: dict[str, Sequence[np.ndarray]],
+    keypoints_px: dict[str, np.ndarray],
+    vms: dict[str, ViewModel],
+    active_ranges,
+    cfg: ObjectProposalsConfig,
+) -> dict[str, list[Proposal]]:
+    """Class-agnostic proposals of every view, seeded inside the hand-active ranges."""
+    out = {}
+    for v, fr in frames_small.items():
+        seeds = [(f, fr[f], actors[v][f], hand_box(keypoints_px[v][f], cfg.scale)) for f in seed_frames(active_ranges, len(fr), cfg.seed_frames)]
+        out[v] = propose_view(v, vms[v], seeds, cfg)
+    return out
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """The late-bound object capsule O over T frames.
+
+    tracks: per view; centroid_world (T, 3) [m] triangulated from the mask centroids
+    (NaN where a view has no mask); ray_gap (T,) [m]; radius (T,) [m];
+    ref_area_px: per view reference mask area [full-res px²]; seed_frame; binding.
+    """
+
+    binding: Binding
+    tracks: dict[str, ViewTrack]
+    centroid_world: np.ndarray
+    ray_gap: np.ndarray
+    radius: np.ndarray
+    ref_area_px: dict[str, float]
+    seed_frame: int
+    scale: float
+
+
+def triangulate_tracks(tracks: dict[str, ViewTrack], cams: dict[str, CameraModel], scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per frame: centroid (T, 3) [m], ray gap (T,) [m], radius (T,) [m] from the two views' masks."""
+    views = sorted(tracks)[:2]
+    T = len(tracks[views[0]].masks)
+    X = np.full((T, 3), np.nan)
+    gap = np.full(T, np.nan)
+    rad = np.full(T, np.nan)
+    for t in range(T):
+        uvs, areas = [], []
+        for v in views:
+            m = tracks[v].masks[t]
+            if m is None or tracks[v].state[t] == LOST or not m.any():
+                break
+            ys, xs = np.nonzero(m)
+            uvs.append(np.array([(xs.mean() + 0.5) / scale - 0.5, (ys.mean() + 0.5) / scale - 0.5]))
+            areas.append(len(xs) / scale**2)
+        else:
+            x, g = triangulate_midpoint([cams[v] for v in views], uvs)
+            X[t], gap[t] = x, g
+            rad[t] = float(np.mean([radius_m(cams[v], a, x) for v, a in zip(views, areas)]))
+    return X, gap, rad
+
+
+def object_capsule(
+    frames_small: dict[str, Sequence[np.ndarray]],
+    actors: dict[str, Sequence[np.ndarray]],
+    vms: dict[str, ViewModel],
+    proposals: dict[str, list[Proposal]],
+    cams: dict[str, CameraModel],
+    joints_world: np.ndarray,
+    active_ranges,
+    table_normal,
+    table_height: float,
+    pcfg: ObjectProposalsConfig,
+    cfg: ObjectCapsuleConfig,
+) -> Capsule:
+    """Bind the best cross-view pair and track it over the whole demo in both views."""
+    b = bind(proposals, cams, joints_world, active_ranges, table_normal, table_height, cfg)
+    T = len(joints_world)
+    flow_frames = intervals_to_mask(active_ranges, T)
+    p = {b.views[0]: proposals[b.views[0]][b.chosen.i], b.views[1]: proposals[b.views[1]][b.chosen.j]}
+    seed = p[b.views[0]].frame if p[b.views[0]].kind == "dynamic" else _static_seed(joints_world, np.array(b.chosen.centroid_world))
+    tracks = {}
+    for v in b.views:
+        tracks[v] = track_view(v, frames_small[v], actors[v], seed, p[v].mask(), vms[v], flow_frames, pcfg, cfg)
+    X, gap, rad = triangulate_tracks(tracks, cams, pcfg.scale)
+    return Capsule(b, tracks, X, gap, rad, {v: p[v].area_px for v in b.views}, int(seed), pcfg.scale)
+
+
+def _static_seed(joints_world: np.ndarray, centroid: np.ndarray) -> int:
+    """Seed frame of a static proposal: the frame where the hand is farthest from it
+    (the object is then surely unoccluded and at rest)."""
+    d = np.linalg.norm(joints_world[:, list(FINGERTIPS)] - centroid, axis=-1)
+    with np.errstate(all="ignore"):
+        dmin = np.nanmin(np.where(np.isfinite(d), d, -np.inf), axis=1)
+    return int(np.argmax(np.where(np.isfinite(dmin), dmin, -np.inf)))
+
+
+def scene_geometry(
+    centroid_world: np.ndarray,
+    ray_gap: np.ndarray,
+    radius: np.ndarray,
+    wrist_pos: np.ndarray,
+    fps: float,
+    table_normal,
+    table_height: float,
+    cfg: SceneGeometryConfig,
+    measured: dict | None = None,
+) -> geo.ObjectGeometry:
+    """δ_t and point clouds. measured (depth / da3 backends): {"centroid": (T, 3),
+    "confidence": (T,), "rest_points": (N, 3) or None, "keyframes": [...], "backend": name};
+    frames without a measurement fall back to the triangulated capsule."""
+    backend = "capsule"
+    z_depth = geo.capsule_confidence(ray_gap, radius, cfg)
+    o = centroid_world.copy()
+    rest_points = None
+    keyframes: list[int] = []
+    if measured is not None:
+        backend = measured["backend"]
+        mc = measured["centroid"]
+        have = np.isfinite(mc).all(axis=1)
+        o[have] = mc[have]
+        z_depth = np.where(have, measured["confidence"], z_depth)
+        rest_points = measured.get("rest_points")
+        keyframes = list(measured.get("keyframes", []))
+    st = geo.object_state(o, radius, z_depth, wrist_pos, fps, table_normal, table_height, cfg)
+    rf = geo.rest_frame(o, st["z_motion"])
+    r_rest = float(np.nanmedian(radius)) if np.isfinite(radius).any() else 0.03
+    c_rest = st["centroid"][rf] if np.isfinite(st["centroid"][rf]).all() else np.zeros(3)
+    obj, clear = geo.clouds(c_rest, r_rest, rest_points, table_normal, table_height, cfg)
+    return geo.ObjectGeometry(backend, st["centroid"], radius, st["z_depth"], st["z_compact"], st["z_motion"], st["z_reg"], st["delta"], obj, clear, rf, keyframes)
+
+
+def final_evidence(
+    cues: HandCues,
+    tracks: dict[str, ViewTrack],
+    ref_area_px: dict[str, float],
+    mask_scale: float,
+    cams: dict[str, CameraModel],
+    joints_world: np.ndarray,
+    centroid_world: np.ndarray,
+    radius: np.ndarray,
+    ray_gap: np.ndarray,
+    delta: np.ndarray,
+    object_motion: np.ndarray,
+    fps: float,
+    cfg: EvidenceConfig,
+) -> Evidence:
+    """Final temporal pass: α, μ, ξ, branches and χ from cues, capsule and geometry."""
+    views = sorted(tracks)
+    alpha_v = [proximity_view(cams[v], joints_world, tracks[v].masks, mask_scale, ref_area_px[v], cfg) for v in views]
+    mu_v = [motion_view(np.nan_to_num(tracks[v].hand_flow), np.nan_to_num(tracks[v].obj_flow), tracks[v].obj_support, cfg) for v in views]
+    act_v = [np.where([s != LOST for s in tracks[v].state], tracks[v].actor_overlap, np.nan) for v in views]
+    tips = joints_world[:, list(FINGERTIPS)]
+    o = np.stack([fill_nan(centroid_world[:, k]) for k in range(3)], axis=1)
+    d = np.linalg.norm(tips - o[:, None, :], axis=-1)
+    with np.errstate(all="ignore"):
+        dmin = np.nanmin(np.where(np.isfinite(d), d, np.inf), axis=1) - fill_nan(radius)
+    dmin = np.where(np.isfinite(dmin), dmin, np.nan)
+    sep = np.gradient(smooth(dmin, frames(cfg.motion_window_s, fps))) * fps if np.isfinite(fill_nan(dmin)).all() and len(dmin) > 1 else np.zeros(len(dmin))
+    with np.errstate(all="ignore"):
+        gap_rel = ray_gap / radius
+    # 3D proximity: fingertips to the object surface (capsule centroid, median radius)
+    r_ref = float(np.nanmedian(radius)) if np.isfinite(radius).any() else 0.03
+    d3 = dmin + fill_nan(radius) - r_ref
+    alpha_3d = np.clip((cfg.proximity_far_m - d3) / (cfg.proximity_far_m - cfg.proximity_near_m), 0.0, 1.0)
+    alpha_v.append(np.where(np.isfinite(alpha_3d), alpha_3d, np.nan))
+    return compute_evidence(
+        kappa=cues.closure,
+        nu=cues.visibility,
+        wrist_speed=cues.wrist_speed,
+        alpha_views=alpha_v,
+        mu_views=mu_v,
+        actor_views=act_v,
+        delta=delta,
+        object_motion=object_motion,
+        separation_speed=sep,
+        ray_gap_rel=gap_rel,
+        fps=fps,
+        cfg=cfg,
+    )
+
+
+def contacts(ev: Evidence, fps: float, ecfg: EvidenceConfig, cfg: ContactsConfig) -> tuple[Decoded, np.ndarray]:
+    """Decode contacts from evidence with the ablation switches; returns (decoded, χ used)."""
+    chi = fuse_chi(ev.f_hand, ev.f_motion, ev.f_geo, ev.beta, fps, ecfg, cfg.use_motion, cfg.use_geometry)
+    support = np.maximum(ev.mu, ev.delta)
+    return decode_contacts(chi, ev.xi, ev.alpha, support, fps, cfg), chi
+
+
+def threshold_baseline(joints_world: np.ndarray, fps: float, cfg: ContactsConfig) -> tuple[Decoded, np.ndarray]:
+    """Threshold baseline as a Decoded result (no phases beyond in/out of contact)."""
+    spans, score = threshold_contacts(joints_world, fps, cfg)
+    T = len(joints_world)
+    m = intervals_to_mask(spans, T)
+    phases, t = [], 0
+    while t < T:
+        e = t
+        while e + 1 < T and m[e + 1] == m[t]:
+            e += 1
+        phases.append((t, e, "hold" if m[t] else "idle"))
+        t = e + 1
+    return Decoded(contacts=spans, verifier=spans, backbone=spans, phases=phases), score
+
+
+def require_object(capsule: Capsule) -> None:
+    """contact.no_object when the track never observed the object in some view."""
+    for v, tr in capsule.tracks.items():
+        if all(s == LOST for s in tr.state):
+            raise ContactError("contact.no_object", f"the bound object was never observed in view {v!r}")

@@ -1,0 +1,196 @@
+"""Mask propagation of the bound object with DIS optical flow and re-association
+(paper App. B.4: the chosen pair is tracked forward and backward).
+
+Per view, from the seed frame: the previous mask is warped with the dense flow of a local
+ROI (object ∪ hand box, padded; only inside hand-active ranges, where things move), then
+re-associated with the per-frame object foreground (:func:`proposals.object_foreground`):
+components overlapping the warped mask replace it, bounded by ``max_area_growth``.
+Without a match the warped mask is kept ("propagated"), e.g. while the hand covers it.
+
+The same flow gives the raw motion-coupling statistics of the frame (hand-side and
+object-side median flow and the object-side support), stored with the capsule (η_t) so
+that the evidence stage does not recompute flow.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from howtransfer.contact.config import ObjectCapsuleConfig, ObjectProposalsConfig
+from howtransfer.contact.proposals import ViewModel, clean, object_foreground, to_lab
+
+OBSERVED, PROPAGATED, LOST = "observed", "propagated", "lost"
+
+
+@dataclass(frozen=True)
+class ViewTrack:
+    """Per-frame track of one view (T entries each, arrays at proposal scale).
+
+    masks: list of (h, w) bool; state: observed | propagated | lost;
+    hand_flow, obj_flow: (T, 2) median flow [px/frame, full resolution] from t−1 to t
+    (NaN where not computed); obj_support: (T,) fraction of visible object pixels moving
+    with obj_flow; obj_visible: (T,) visible (non-actor) object area / reference area;
+    actor_overlap: (T,) fraction of the mask inside the actor region.
+    """
+
+    view: str
+    masks: list[np.ndarray]
+    state: list[str]
+    hand_flow: np.ndarray
+    obj_flow: np.ndarray
+    obj_support: np.ndarray
+    obj_visible: np.ndarray
+    actor_overlap: np.ndarray
+
+
+_DIS: list = []
+
+
+def _dis():
+    if not _DIS:
+        d = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+        _DIS.append(d)
+    return _DIS[0]
+
+
+def _box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return None
+    return int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1
+
+
+def _roi(boxes, shape, pad_rel: float) -> tuple[int, int, int, int]:
+    bs = [b for b in boxes if b is not None]
+    x0, y0 = min(b[0] for b in bs), min(b[1] for b in bs)
+    x1, y1 = max(b[2] for b in bs), max(b[3] for b in bs)
+    pad = int(pad_rel * max(x1 - x0, y1 - y0)) + 4
+    h, w = shape
+    return max(0, x0 - pad), max(0, y0 - pad), min(w, x1 + pad), min(h, y1 + pad)
+
+
+def _flow_step(gray_prev, gray_cur, roi, max_side: int):
+    """Flow from the current frame to the previous one inside roi: (fh, fw, 2) [px].
+
+    The ROI is downsampled to at most ``max_side`` px for DIS, and the flow scaled back."""
+    x0, y0, x1, y1 = roi
+    a = np.ascontiguousarray(gray_cur[y0:y1, x0:x1])
+    b = np.ascontiguousarray(gray_prev[y0:y1, x0:x1])
+    if a.shape[0] < 16 or a.shape[1] < 16:
+        return np.zeros(a.shape + (2,), np.float32)
+    f = min(1.0, max_side / max(a.shape))
+    if f < 1.0:
+        size = (max(16, int(a.shape[1] * f)), max(16, int(a.shape[0] * f)))
+        fl = _dis().calc(cv2.resize(a, size, interpolation=cv2.INTER_AREA), cv2.resize(b, size, interpolation=cv2.INTER_AREA), None)
+        fl = cv2.resize(fl, (a.shape[1], a.shape[0]), interpolation=cv2.INTER_LINEAR)
+        return fl * np.float32(a.shape[1] / size[0])
+    return _dis().calc(a, b, None)
+
+
+def _warp(mask_prev: np.ndarray, flow_cur_to_prev: np.ndarray, roi) -> np.ndarray:
+    x0, y0, x1, y1 = roi
+    h, w = flow_cur_to_prev.shape[:2]
+    gx, gy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    sub = mask_prev[y0:y1, x0:x1].astype(np.uint8)
+    warped_sub = cv2.remap(sub, gx + flow_cur_to_prev[..., 0], gy + flow_cur_to_prev[..., 1], cv2.INTER_NEAREST, borderValue=0)
+    out = np.zeros_like(mask_prev)
+    out[y0:y1, x0:x1] = warped_sub.astype(bool)
+    # object parts outside the ROI cannot move in this model
+    outside = mask_prev.copy()
+    outside[y0:y1, x0:x1] = False
+    return out | outside
+
+
+def _reassociate(warped: np.ndarray, fg: np.ndarray, ref_area: float, cfg: ObjectCapsuleConfig) -> np.ndarray | None:
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
+    if n <= 1 or not warped.any():
+        return None
+    hits = np.bincount(lab[warped], minlength=n)
+    keep = np.zeros(n, bool)
+    wa = float(warped.sum())
+    for i in range(1, n):
+        if hits[i] and hits[i] / min(stats[i, cv2.CC_STAT_AREA], wa) >= cfg.reassoc_min_overlap:
+            keep[i] = True
+    if not keep.any():
+        return None
+    m = keep[lab]
+    if m.sum() > cfg.max_area_growth * ref_area:
+        grow = int(np.sqrt(ref_area) * 0.3) + 1
+        m &= cv2.dilate(warped.astype(np.uint8), np.ones((2 * grow + 1, 2 * grow + 1), np.uint8)).astype(bool)
+    return m if m.any() else None
+
+
+def track_view(
+    view: str,
+    frames_small: Sequence[np.ndarray],
+    actor_masks: Sequence[np.ndarray],
+    seed_frame: int,
+    seed_mask: np.ndarray,
+    vm: ViewModel,
+    flow_frames: np.ndarray,
+    pcfg: ObjectProposalsConfig,
+    cfg: ObjectCapsuleConfig,
+) -> ViewTrack:
+    """Track the seed mask over all frames of one view.
+
+    frames_small: T RGB uint8 frames at proposal scale; actor_masks: T (h, w) bool;
+    flow_frames: (T,) bool, frames whose flow to the neighbour is computed.
+    """
+    T = len(frames_small)
+    inv = 1.0 / vm.scale
+    masks: list[np.ndarray | None] = [None] * T
+    state = [LOST] * T
+    hand_flow = np.full((T, 2), np.nan)
+    obj_flow = np.full((T, 2), np.nan)
+    support = np.zeros(T)
+    visible = np.zeros(T)
+    overlap = np.zeros(T)
+    grays = [cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in frames_small]
+    ref_area = float(seed_mask.sum())
+    masks[seed_frame] = seed_mask.copy()
+    state[seed_frame] = OBSERVED
+    for order in (range(seed_frame + 1, T), range(seed_frame - 1, -1, -1)):
+        prev_t = seed_frame
+        for t in order:
+            m_prev = masks[prev_t]
+            actor = actor_masks[t]
+            use_flow = bool(flow_frames[t] and flow_frames[prev_t])
+            warped = m_prev
+            if use_flow:
+                roi = _roi([_box(m_prev)], m_prev.shape, cfg.roi_pad_rel)
+                flow = _flow_step(grays[prev_t], grays[t], roi, cfg.flow_max_side_px)
+                warped = _warp(m_prev, flow, roi)
+                # coupling statistics, reported as motion from t-1 to t (full-res px)
+                sign = -1.0 if t > prev_t else 1.0
+                x0, y0, x1, y1 = roi
+                a_sub, o_sub = actor[y0:y1, x0:x1], (warped & ~actor)[y0:y1, x0:x1]
+                if a_sub.any():
+                    hand_flow[t] = sign * np.median(flow[a_sub], axis=0) * inv
+                if o_sub.sum() >= 4:
+                    fo = flow[o_sub]
+                    med = np.median(fo, axis=0)
+                    obj_flow[t] = sign * med * inv
+                    tol = max(cfg.flow_min_px * vm.scale, 0.5 * float(np.linalg.norm(med)))
+                    moving = np.linalg.norm(med) * inv > cfg.flow_min_px
+                    support[t] = float(np.mean(np.linalg.norm(fo - med, axis=1) < tol)) if moving else 0.0
+            fg = object_foreground(vm, to_lab(frames_small[t]), actor, pcfg)
+            m = _reassociate(warped, fg, ref_area, cfg)
+            if m is not None:
+                masks[t], state[t] = clean(m) | m, OBSERVED
+                ref_area = 0.9 * ref_area + 0.1 * float(min(m.sum(), cfg.max_area_growth * ref_area))
+            elif warped.any():
+                masks[t], state[t] = warped, PROPAGATED
+            else:
+                masks[t], state[t] = m_prev, LOST
+            a = float(masks[t].sum())
+            overlap[t] = float((masks[t] & actor).sum() / a) if a else 0.0
+            visible[t] = float((masks[t] & ~actor).sum() / max(ref_area, 1.0))
+            prev_t = t
+    a0 = float(masks[seed_frame].sum())
+    visible[seed_frame] = 1.0
+    overlap[seed_frame] = float((masks[seed_frame] & actor_masks[seed_frame]).sum() / a0) if a0 else 0.0
+    return ViewTrack(view, [m for m in masks], state, hand_flow, obj_flow, support, np.clip(visible, 0, 2), overlap)
