@@ -1,0 +1,88 @@
+"""Artifacts of the contact stages (DESIGN §2, paper App. B): hand_cues, object_proposals,
+object_capsule, scene_geometry, evidence, contacts.
+
+Masks are COCO RLE (``howtransfer.contact.rle``) at the proposal scale, shape (mask_h, mask_w);
+boxes and centroids in full-resolution raw pixels; world quantities in metres.
+"""
+
+from __future__ import annotations
+
+import pyarrow as pa
+
+from schemas.arrow import artifact_schema
+
+F32, F64 = pa.float32(), pa.float64()
+
+HAND_CUES_SCHEMA = artifact_schema("hand_cues", 1, [
+    pa.field("frame", pa.int32(), nullable=False),
+    pa.field("closure", F64, nullable=False),  # κ in [0, 1]
+    pa.field("closure_raw", F64, nullable=True),  # ‖θ‖/√D [rad], null when invalid
+    pa.field("visibility", F64, nullable=False),  # ν in [0, 1]
+    pa.field("valid", pa.bool_(), nullable=False),  # ν̄
+    pa.field("wrist_speed", F64, nullable=False),  # [m/s], smoothed
+    pa.field("activity", F64, nullable=False),  # initial-pass score
+    pa.field("active", pa.bool_(), nullable=False),  # inside a hand-active range
+])
+
+OBJECT_PROPOSALS_SCHEMA = artifact_schema("object_proposals", 1, [
+    pa.field("view", pa.string(), nullable=False),
+    pa.field("index", pa.int32(), nullable=False),
+    pa.field("kind", pa.string(), nullable=False),  # "static" | "dynamic"
+    pa.field("frame", pa.int32(), nullable=False),  # seed frame, -1 for static
+    pa.field("mask_rle", pa.list_(pa.int32()), nullable=False),
+    pa.field("mask_h", pa.int32(), nullable=False),
+    pa.field("mask_w", pa.int32(), nullable=False),
+    pa.field("box", pa.list_(F64, 4), nullable=False),  # x0, y0, x1, y1 [px]
+    pa.field("centroid_px", pa.list_(F64, 2), nullable=False),
+    pa.field("area_px", F64, nullable=False),
+    pa.field("solidity", F64, nullable=False),
+    pa.field("actor_overlap", F64, nullable=False),
+    pa.field("change", F64, nullable=False),
+])
+
+OBJECT_CAPSULE_SCHEMA = artifact_schema("object_capsule", 1, [
+    pa.field("view", pa.string(), nullable=False),
+    pa.field("frame", pa.int32(), nullable=False),
+    pa.field("state", pa.string(), nullable=False),  # observed | propagated | lost
+    pa.field("mask_rle", pa.list_(pa.int32()), nullable=False),
+    pa.field("mask_h", pa.int32(), nullable=False),
+    pa.field("mask_w", pa.int32(), nullable=False),
+    pa.field("box", pa.list_(F64, 4), nullable=True),  # [px], null when the mask is empty
+    pa.field("area_px", F64, nullable=False),
+    pa.field("hand_flow", pa.list_(F64, 2), nullable=False),  # [px/frame], NaN when not computed
+    pa.field("obj_flow", pa.list_(F64, 2), nullable=False),
+    pa.field("obj_support", F64, nullable=False),
+    pa.field("obj_visible", F64, nullable=False),
+    pa.field("actor_overlap", F64, nullable=False),
+    pa.field("centroid_world", pa.list_(F64, 3), nullable=False),  # triangulated o_t [m], NaN unknown
+    pa.field("ray_gap", F64, nullable=False),  # [m], NaN unknown
+    pa.field("radius_m", F64, nullable=False),  # [m], NaN unknown
+])
+
+# kind "frame": one row per frame with the Φ_geo terms; kind "object_cloud" / "clearance_cloud":
+# one row per point (world [m]).
+SCENE_GEOMETRY_SCHEMA = artifact_schema("scene_geometry", 1, [
+    pa.field("kind", pa.string(), nullable=False),
+    pa.field("frame", pa.int32(), nullable=True),
+    pa.field("centroid_world", pa.list_(F64, 3), nullable=True),
+    pa.field("radius_m", F64, nullable=True),
+    pa.field("z_depth", F64, nullable=True),
+    pa.field("z_compact", F64, nullable=True),
+    pa.field("z_motion", F64, nullable=True),
+    pa.field("z_reg", F64, nullable=True),
+    pa.field("delta", F64, nullable=True),
+    pa.field("point", pa.list_(F64, 3), nullable=True),
+])
+
+EVIDENCE_FIELDS = ("kappa", "nu", "alpha", "mu", "delta", "xi", "z_release", "z_decouple", "z_actor", "z_incons",
+                   "f_hand", "f_motion", "f_geo", "beta", "chi")
+EVIDENCE_SCHEMA = artifact_schema("evidence", 1, [pa.field("frame", pa.int32(), nullable=False)]
+                                  + [pa.field(k, F64, nullable=False) for k in EVIDENCE_FIELDS])
+
+# kind: "contact" (C) | "verifier" (V) | "backbone" (C̃) | "phase" (Q, with label); inclusive frames.
+CONTACTS_SCHEMA = artifact_schema("contacts", 1, [
+    pa.field("kind", pa.string(), nullable=False),
+    pa.field("start", pa.int32(), nullable=False),
+    pa.field("end", pa.int32(), nullable=False),
+    pa.field("label", pa.string(), nullable=True),
+])

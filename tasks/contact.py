@@ -1,0 +1,277 @@
+"""Contact stages (DESIGN §2): hand_cues, object_proposals, object_capsule, scene_geometry,
+evidence, contacts. Each compute function loads its inputs, calls one function of
+``howtransfer.contact.pipeline`` and returns a table; the method lives there.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from howtransfer.contact import pipeline as P
+from howtransfer.contact import rle
+from howtransfer.contact.binding import Binding, PairScore
+from howtransfer.contact.config import ObjectProposalsConfig
+from howtransfer.contact.cues import HandCues, compute_hand_cues
+from howtransfer.contact.decode import intervals_to_mask, mask_to_intervals
+from howtransfer.contact.evidence import Evidence
+from howtransfer.contact.proposals import Proposal
+from howtransfer.contact.tracking import ViewTrack
+from howtransfer.errors import ContactError
+from schemas.contact import (
+    CONTACTS_SCHEMA,
+    EVIDENCE_FIELDS,
+    EVIDENCE_SCHEMA,
+    HAND_CUES_SCHEMA,
+    OBJECT_CAPSULE_SCHEMA,
+    OBJECT_PROPOSALS_SCHEMA,
+    SCENE_GEOMETRY_SCHEMA,
+)
+from tasks.base import Stage, StageContext
+
+
+# ---- loading helpers -------------------------------------------------------------------
+def _hand_stream(ctx: StageContext) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(valid (T,), joints (T, 21, 3), articulation (T, D), wrist (T, 3)) from wrist_track."""
+    t = ctx.table("wrist_track").sort_by("frame").to_pydict()
+    T = len(t["frame"])
+    valid = np.array(t["valid"], bool)
+    joints = np.array([np.full(63, np.nan) if j is None else j for j in t["joints_3d"]], float).reshape(T, 21, 3)
+    D = max((len(a) for a in t["articulation"] if a is not None), default=15)
+    art = np.array([np.full(D, np.nan) if a is None else a for a in t["articulation"]], float)
+    wrist = np.array([np.full(3, np.nan) if w is None else w for w in t["wrist_pos"]], float)
+    valid &= np.isfinite(joints).all(axis=(1, 2))
+    return valid, joints, art, wrist
+
+
+def _table_plane(ctx: StageContext) -> tuple[list[float], float]:
+    info = ctx.demo_info()
+    return (info["table_normal"] or [0.0, 0.0, 1.0]), float(info["table_height"] or 0.0)
+
+
+def _cues(ctx: StageContext) -> HandCues:
+    t = ctx.table("hand_cues").sort_by("frame").to_pydict()
+    meta = json.loads((ctx.table("hand_cues").schema.metadata or {}).get(b"contact", b"{}"))
+    raw = np.array([np.nan if x is None else x for x in t["closure_raw"]], float)
+    return HandCues(np.array(t["closure"]), raw, np.array(t["visibility"]), np.array(t["valid"], bool),
+                    np.array(t["wrist_speed"]), np.array(t["activity"]),
+                    [tuple(r) for r in meta.get("active_ranges", mask_to_intervals(np.array(t["active"], bool)))],
+                    bool(meta.get("closure_enabled", True)))
+
+
+def _frames_small(ctx: StageContext, scale: float) -> dict[str, list[np.ndarray]]:
+    return {v: [rgb for _, rgb in ctx.frames(v, scale=scale)] for v in ctx.demo_info()["views"]}
+
+
+def _proposal_config(ctx: StageContext) -> ObjectProposalsConfig:
+    meta = json.loads((ctx.table("object_proposals").schema.metadata or {}).get(b"contact", b"{}"))
+    return ObjectProposalsConfig(**meta.get("config", {}))
+
+
+def _models(ctx, cams, joints, pcfg):
+    frames = _frames_small(ctx, pcfg.scale)
+    shape = next(iter(frames.values()))[0].shape[:2]
+    kp = {v: P.project_joints(cams[v], joints) for v in cams}
+    actors = {v: P.actor_masks(kp[v], shape, pcfg) for v in cams}
+    normal, height = _table_plane(ctx)
+    return frames, kp, actors, P.view_models(frames, actors, cams, normal, height, pcfg)
+
+
+def _meta(table: pa.Table, payload: dict) -> pa.Table:
+    return table.replace_schema_metadata({**(table.schema.metadata or {}), b"contact": json.dumps(payload).encode()})
+
+
+# ---- stages ------------------------------------------------------------------------------
+def compute_hand_cues_stage(ctx: StageContext) -> pa.Table:
+    valid, _, art, wrist = _hand_stream(ctx)
+    c = compute_hand_cues(valid, art, wrist, ctx.demo_info()["fps"], ctx.config)
+    T = len(valid)
+    tab = pa.table({
+        "frame": pa.array(np.arange(T), pa.int32()), "closure": c.closure,
+        "closure_raw": pa.array([None if not np.isfinite(x) else float(x) for x in c.closure_raw], pa.float64()),
+        "visibility": c.visibility, "valid": c.valid, "wrist_speed": c.wrist_speed, "activity": c.activity,
+        "active": intervals_to_mask(c.active_ranges, T)})
+    return _meta(tab, {"active_ranges": c.active_ranges, "closure_enabled": c.closure_enabled})
+
+
+def compute_object_proposals(ctx: StageContext) -> pa.Table:
+    cfg: ObjectProposalsConfig = ctx.config
+    if cfg.backend == "sam":
+        from howtransfer.contact.sam_backend import check_available
+
+        check_available(cfg)
+    cams = ctx.cameras()
+    _, joints, _, _ = _hand_stream(ctx)
+    frames, kp, actors, vms = _models(ctx, cams, joints, cfg)
+    props = P.object_proposals(frames, actors, kp, vms, _cues(ctx).active_ranges, cfg)
+    rows = [p for v in sorted(props) for p in props[v]]
+    tab = pa.table({
+        "view": [p.view for p in rows], "index": pa.array([p.index for p in rows], pa.int32()),
+        "kind": [p.kind for p in rows], "frame": pa.array([p.frame for p in rows], pa.int32()),
+        "mask_rle": pa.array([p.mask_rle for p in rows], pa.list_(pa.int32())),
+        "mask_h": pa.array([p.mask_shape[0] for p in rows], pa.int32()),
+        "mask_w": pa.array([p.mask_shape[1] for p in rows], pa.int32()),
+        "box": pa.array([list(p.box) for p in rows], pa.list_(pa.float64(), 4)),
+        "centroid_px": pa.array([list(p.centroid_px) for p in rows], pa.list_(pa.float64(), 2)),
+        "area_px": [p.area_px for p in rows], "solidity": [p.solidity for p in rows],
+        "actor_overlap": [p.actor_overlap for p in rows], "change": [p.change for p in rows]},
+        schema=OBJECT_PROPOSALS_SCHEMA)
+    return _meta(tab, {"config": cfg.model_dump(mode="json"), "counts": {v: len(p) for v, p in props.items()}})
+
+
+def _load_proposals(ctx: StageContext) -> dict[str, list[Proposal]]:
+    out: dict[str, list[Proposal]] = {}
+    for r in ctx.table("object_proposals").to_pylist():
+        out.setdefault(r["view"], []).append(Proposal(
+            r["view"], r["index"], r["kind"], r["frame"], r["mask_rle"], (r["mask_h"], r["mask_w"]), tuple(r["box"]),
+            tuple(r["centroid_px"]), r["area_px"], r["solidity"], r["actor_overlap"], r["change"]))
+    for v in ctx.demo_info()["views"]:
+        out.setdefault(v, [])
+    return out
+
+
+def compute_object_capsule(ctx: StageContext) -> pa.Table:
+    pcfg = _proposal_config(ctx)
+    cams = ctx.cameras()
+    _, joints, _, _ = _hand_stream(ctx)
+    frames, _, actors, vms = _models(ctx, cams, joints, pcfg)
+    normal, height = _table_plane(ctx)
+    cap = P.object_capsule(frames, actors, vms, _load_proposals(ctx), cams, joints, _cues(ctx).active_ranges,
+                           normal, height, pcfg, ctx.config)
+    P.require_object(cap)
+    cols: dict[str, list] = {k: [] for k in OBJECT_CAPSULE_SCHEMA.names}
+    for v in sorted(cap.tracks):
+        tr = cap.tracks[v]
+        for t, m in enumerate(tr.masks):
+            ys, xs = np.nonzero(m)
+            cols["view"].append(v)
+            cols["frame"].append(t)
+            cols["state"].append(tr.state[t])
+            cols["mask_rle"].append(rle.encode(m))
+            cols["mask_h"].append(m.shape[0])
+            cols["mask_w"].append(m.shape[1])
+            s = 1.0 / cap.scale
+            cols["box"].append([xs.min() * s, ys.min() * s, (xs.max() + 1) * s, (ys.max() + 1) * s] if len(xs) else None)
+            cols["area_px"].append(len(xs) * s * s)
+            cols["hand_flow"].append(tr.hand_flow[t].tolist())
+            cols["obj_flow"].append(tr.obj_flow[t].tolist())
+            cols["obj_support"].append(float(tr.obj_support[t]))
+            cols["obj_visible"].append(float(tr.obj_visible[t]))
+            cols["actor_overlap"].append(float(tr.actor_overlap[t]))
+            cols["centroid_world"].append(cap.centroid_world[t].tolist())
+            cols["ray_gap"].append(float(cap.ray_gap[t]))
+            cols["radius_m"].append(float(cap.radius[t]))
+    tab = pa.table(cols, schema=OBJECT_CAPSULE_SCHEMA)
+    c = cap.binding.chosen
+    return _meta(tab, {"views": list(cap.binding.views), "seed_frame": cap.seed_frame, "scale": cap.scale,
+                       "ref_area_px": cap.ref_area_px,
+                       "chosen": {k: getattr(c, k) for k in ("i", "j", "score", "G", "A", "U", "Q", "R", "centroid_world", "radius_m")},
+                       "pairs": len(cap.binding.pairs)})
+
+
+def _capsule(ctx: StageContext) -> tuple[dict[str, ViewTrack], dict, np.ndarray, np.ndarray, np.ndarray]:
+    tab = ctx.table("object_capsule")
+    meta = json.loads(tab.schema.metadata[b"contact"])
+    d = tab.to_pydict()
+    views = meta["views"]
+    tracks = {}
+    cent = gap = rad = None
+    for v in views:
+        idx = [i for i, x in enumerate(d["view"]) if x == v]
+        idx.sort(key=lambda i: d["frame"][i])
+        masks = [rle.decode(d["mask_rle"][i], (d["mask_h"][i], d["mask_w"][i])) for i in idx]
+        tracks[v] = ViewTrack(v, masks, [d["state"][i] for i in idx], np.array([d["hand_flow"][i] for i in idx]),
+                              np.array([d["obj_flow"][i] for i in idx]), np.array([d["obj_support"][i] for i in idx]),
+                              np.array([d["obj_visible"][i] for i in idx]), np.array([d["actor_overlap"][i] for i in idx]))
+        cent = np.array([d["centroid_world"][i] for i in idx], float)
+        gap = np.array([d["ray_gap"][i] for i in idx], float)
+        rad = np.array([d["radius_m"][i] for i in idx], float)
+    return tracks, meta, cent, gap, rad
+
+
+def compute_scene_geometry(ctx: StageContext) -> pa.Table:
+    cfg = ctx.config
+    if cfg.backend == "da3":
+        from howtransfer.contact.da3_backend import check_available
+
+        check_available(cfg)
+    _, _, _, wrist = _hand_stream(ctx)
+    _, _, cent, gap, rad = _capsule(ctx)
+    normal, height = _table_plane(ctx)
+    g = P.scene_geometry(cent, gap, rad, wrist, ctx.demo_info()["fps"], normal, height, cfg)
+    T = len(cent)
+    n_obj, n_clr = len(g.object_cloud), len(g.clearance_cloud)
+    none = [None] * (n_obj + n_clr)
+    tab = pa.table({
+        "kind": ["frame"] * T + ["object_cloud"] * n_obj + ["clearance_cloud"] * n_clr,
+        "frame": pa.array(list(range(T)) + none, pa.int32()),
+        "centroid_world": pa.array([c.tolist() for c in g.centroid_world] + none, pa.list_(pa.float64(), 3)),
+        "radius_m": pa.array(g.radius_m.tolist() + none, pa.float64()),
+        **{k: pa.array(getattr(g, k).tolist() + none, pa.float64()) for k in ("z_depth", "z_compact", "z_motion", "z_reg", "delta")},
+        "point": pa.array([None] * T + [p.tolist() for p in g.object_cloud] + [p.tolist() for p in g.clearance_cloud], pa.list_(pa.float64(), 3)),
+    }, schema=SCENE_GEOMETRY_SCHEMA)
+    return _meta(tab, {"backend": g.backend, "rest_frame": g.rest_frame, "keyframes": g.keyframes})
+
+
+def compute_evidence_stage(ctx: StageContext) -> pa.Table:
+    cams = ctx.cameras()
+    _, joints, _, _ = _hand_stream(ctx)
+    tracks, meta, cent, gap, rad = _capsule(ctx)
+    g = ctx.table("scene_geometry")
+    geo = g.filter(pc.equal(g.column("kind"), "frame")).sort_by("frame").to_pydict()
+    ev = P.final_evidence(_cues(ctx), tracks, meta["ref_area_px"], meta["scale"], cams, joints, cent, rad, gap,
+                          np.array(geo["delta"], float), np.array(geo["z_motion"], float), ctx.demo_info()["fps"], ctx.config)
+    T = len(ev.chi)
+    return pa.table({"frame": pa.array(np.arange(T), pa.int32()), **{k: np.asarray(getattr(ev, k), float) for k in EVIDENCE_FIELDS}},
+                    schema=EVIDENCE_SCHEMA)
+
+
+def compute_contacts_stage(ctx: StageContext) -> pa.Table:
+    cfg = ctx.config
+    fps = ctx.demo_info()["fps"]
+    if cfg.method == "threshold":
+        _, joints, _, _ = _hand_stream(ctx)
+        dec, _ = P.threshold_baseline(joints, fps, cfg)
+    else:
+        from howtransfer.contact.config import EvidenceConfig
+
+        e = ctx.table("evidence").sort_by("frame").to_pydict()
+        ev = Evidence(**{k: np.array(e[k], float) for k in EVIDENCE_FIELDS})
+        dec, _ = P.contacts(ev, fps, EvidenceConfig(), cfg)
+    rows = ([("contact", s, e, None) for s, e in dec.contacts] + [("verifier", s, e, None) for s, e in dec.verifier]
+            + [("backbone", s, e, None) for s, e in dec.backbone] + [("phase", s, e, lab) for s, e, lab in dec.phases])
+    return pa.table({"kind": [r[0] for r in rows], "start": pa.array([r[1] for r in rows], pa.int32()),
+                     "end": pa.array([r[2] for r in rows], pa.int32()), "label": pa.array([r[3] for r in rows], pa.string())},
+                    schema=CONTACTS_SCHEMA)
+
+
+def _sam_backend(section) -> tuple[str, str]:
+    if section.backend == "sam":
+        return "sam", str(section.sam_checkpoint)
+    return "classical", ""
+
+
+def _geo_backend(section) -> tuple[str, str]:
+    return section.backend, str(section.da3_checkpoint or "")
+
+
+HAND_CUES = Stage("hand_cues", "1", ("calibration", "wrist_track"), HAND_CUES_SCHEMA, compute_hand_cues_stage,
+                  config_section="hand_cues")
+OBJECT_PROPOSALS = Stage("object_proposals", "1", ("ingest", "calibration", "wrist_track", "hand_cues"),
+                         OBJECT_PROPOSALS_SCHEMA, compute_object_proposals, config_section="object_proposals",
+                         backend=_sam_backend)
+OBJECT_CAPSULE = Stage("object_capsule", "1", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
+                       OBJECT_CAPSULE_SCHEMA, compute_object_capsule, config_section="object_capsule")
+SCENE_GEOMETRY = Stage("scene_geometry", "1", ("ingest", "calibration", "wrist_track", "object_capsule"),
+                       SCENE_GEOMETRY_SCHEMA, compute_scene_geometry, config_section="scene_geometry", backend=_geo_backend)
+EVIDENCE = Stage("evidence", "1", ("calibration", "wrist_track", "hand_cues", "object_capsule", "scene_geometry"),
+                 EVIDENCE_SCHEMA, compute_evidence_stage, config_section="evidence")
+CONTACTS = Stage("contacts", "1", ("calibration", "wrist_track", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
+                 config_section="contacts")
+
+CONTACT_STAGES = (HAND_CUES, OBJECT_PROPOSALS, OBJECT_CAPSULE, SCENE_GEOMETRY, EVIDENCE, CONTACTS)
+
+__all__ = ["CONTACT_STAGES", "Binding", "PairScore", "ContactError"]
