@@ -1,0 +1,57 @@
+"""``howtransfer evaluate contacts OUT --corpus CORPUS``: App. H metrics of the latest run's
+contact segments against the corpus annotations (annotations are read here only).
+
+A demo whose contacts stage failed (e.g. ``contact.no_object``) is scored as predicting no
+segment and listed with its reason code under "failed".
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from howtransfer.evaluation.contacts import evaluate
+from schemas.contact import CONTACTS_SCHEMA, EVIDENCE_SCHEMA
+from storage.runs import latest_run
+from storage.store import ArtifactStore
+
+
+def _n_frames(ann: dict) -> int | None:
+    for k in ("closure", "wrist", "keypoints_3d"):
+        if isinstance(ann.get(k), list) and ann[k]:
+            return len(ann[k])
+    return None
+
+
+def evaluate_contacts(out_dir: str | Path, corpus_dir: str | Path, plots_dir: str | Path | None = None) -> dict:
+    """Report dict (see ``howtransfer.evaluation.contacts.evaluate``) plus "failed" and "run_id"."""
+    store = ArtifactStore(str(out_dir))
+    run = latest_run(store)
+    demos, failed = {}, {}
+    for demo_id, stages in sorted(run.get("demos", {}).items()):
+        ann_path = Path(corpus_dir) / demo_id / "annotations.json"
+        if not ann_path.is_file():
+            continue
+        ann = json.loads(ann_path.read_text(encoding="utf-8"))
+        rec = stages.get("contacts", {})
+        pred = []
+        if rec.get("status") in ("computed", "cached") and rec.get("key"):
+            t = store.load(demo_id, "contacts", rec["key"], CONTACTS_SCHEMA).to_pylist()
+            pred = [[r["start"], r["end"]] for r in t if r["kind"] == "contact"]
+        else:
+            err = rec.get("error") or next((s.get("error") for s in stages.values() if s.get("status") == "failed"), None)
+            failed[demo_id] = (err or {}).get("code", rec.get("status", "missing"))
+        demos[demo_id] = {"predicted": pred, "ground_truth": ann.get("contacts", []), "n_frames": _n_frames(ann),
+                          "task_family": ann.get("task_family", "unknown")}
+        ev = stages.get("evidence", {})
+        if plots_dir is not None and ev.get("status") in ("computed", "cached"):
+            from howtransfer.contact.diagnostics import diagnostic_png
+
+            e = store.load(demo_id, "evidence", ev["key"], EVIDENCE_SCHEMA).to_pydict()
+            Path(plots_dir).mkdir(parents=True, exist_ok=True)
+            (Path(plots_dir) / f"{demo_id}.png").write_bytes(
+                diagnostic_png(e, pred, demos[demo_id]["ground_truth"], title=demo_id))
+    report = evaluate(demos)
+    report["failed"] = failed
+    report["run_id"] = run.get("run_id")
+    return report
