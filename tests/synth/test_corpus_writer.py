@@ -74,3 +74,15 @@ def test_default_corpus_is_reused(tmp_path, monkeypatch):
     first = default_corpus(tmp_path)
     assert (first / ".complete").exists() and len(calls) == 1
     assert default_corpus(tmp_path) == first and len(calls) == 1
+
+
+def test_hands_parquet_reads_with_the_precomputed_backend(tmp_path, family_demos):
+    from howtransfer.hands.precomputed import detections_from_table
+
+    d = family_demos["regrasp"]
+    folder = write_demo(d, tmp_path, render=False)
+    for v in d.cameras:
+        dets = detections_from_table(pq.read_table(folder / f"hands_{v}.parquet"), d.n_frames, v)
+        assert len(dets) == len(d.detections[v].frame) > 0
+        assert all(x.handedness == "right" and x.bbox is not None for x in dets)
+        np.testing.assert_allclose(dets[0].keypoints_2d, d.detections[v].keypoints_2d[0].reshape(21, 2), atol=1e-4)
