@@ -63,6 +63,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
 
     p = sub.add_parser("stages", help="list the stages in execution order")
+
+    p = sub.add_parser("sample-corpus", help="render a synthetic two-view corpus with ground truth")
+    p.add_argument("dir", type=Path)
+    p.add_argument("--demos", type=int, default=8)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--tasks", help="comma-separated task families (default: all)")
+    p.add_argument("--size", default="640x480", help="WIDTHxHEIGHT (default 640x480)")
+    p.add_argument("--detector-noise", type=float, default=2.5, help="keypoint noise sigma [px]")
+    p.add_argument("--dropout", type=float, default=0.05, help="per-frame detection dropout probability")
+    p.add_argument("--depth", action="store_true", help="also write depth_<view>/ (uint16 mm)")
+    p.add_argument("--workers", type=int, default=2)
+
+    p = sub.add_parser("evaluate", help="score the latest run against the corpus annotations")
+    p.add_argument("what", choices=["hands", "contacts"])
+    p.add_argument("out")
+    p.add_argument("--corpus", type=Path, help="default: the corpus of the latest run")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plots", type=Path, help="contacts: write a diagnostic PNG per demo here")
+
+    p = sub.add_parser("demo", help="generate the default synthetic corpus (cached) and convert it")
+    p.add_argument("--out", default="out/demo")
+    p.add_argument("--cache", type=Path, default=Path(".cache/corpora"), help="where the default corpus is kept")
+    _add_run_options(p)
+    p.add_argument("--until", help="last stage to run (default: all)")
     return ap
 
 
@@ -157,7 +181,91 @@ def cmd_stages(args) -> int:
     return 0
 
 
-COMMANDS = {"convert": cmd_convert, "rerun": cmd_rerun, "status": cmd_status, "stages": cmd_stages}
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError as exc:
+        raise ConfigError("config.bad_size", f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 640x480") from exc
+    return w, h
+
+
+def cmd_sample_corpus(args) -> int:
+    from flows.sample_corpus import sample_corpus
+
+    try:
+        ids = sample_corpus(args.dir, demos=args.demos, seed=args.seed, tasks=_csv(args.tasks), size=_size(args.size),
+                            detector_noise_px=args.detector_noise, dropout=args.dropout, depth=args.depth,
+                            workers=args.workers,
+                            progress=lambda done, total, demo: print(f"[{done}/{total}] {demo}", file=sys.stderr))
+    except ValueError as exc:
+        raise ConfigError("config.invalid", str(exc)) from exc
+    print(f"wrote {len(ids)} demos to {args.dir}", file=sys.stderr)
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from storage.runs import latest_run
+
+    corpus = args.corpus or Path(latest_run(args.out)["corpus"])
+    if args.what == "hands":
+        from flows.evaluate_hands import evaluate_hands
+
+        report = evaluate_hands(args.out, corpus)
+    else:
+        from flows.evaluate_contacts import evaluate_contacts
+
+        report = evaluate_contacts(args.out, corpus, plots_dir=args.plots)
+    if args.json:
+        print(json.dumps(report, indent=1, sort_keys=True, default=float))
+    else:
+        _print_report(args.what, report)
+    return 0
+
+
+def _print_report(what: str, report: dict) -> None:
+    from rich.table import Table
+
+    rows = {"overall": report.get("overall", {}), **report.get("demos", {})}
+    for fam, m in sorted(report.get("families", {}).items()):
+        rows[f"family:{fam}"] = m
+    flat = {name: {k: v for k, v in _flatten(m).items() if isinstance(v, (int, float))} for name, m in rows.items()}
+    cols = sorted({k for m in flat.values() for k in m})
+    table = Table(title=f"evaluate {what} (run {report.get('run_id')})")
+    table.add_column("")
+    for c in cols:
+        table.add_column(c)
+    for name, m in flat.items():
+        table.add_row(name, *(f"{m[c]:.3g}" if c in m else "" for c in cols))
+    _console().print(table)
+    if report.get("failed"):
+        _console().print({"failed": report["failed"]})
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def cmd_demo(args) -> int:
+    from flows.sample_corpus import default_corpus
+    from schemas.config import load_config
+
+    corpus = default_corpus(args.cache, progress=lambda d, t, demo: print(f"[{d}/{t}] rendered {demo}",
+                                                                            file=sys.stderr))
+    config = load_config(args.config, args.overrides)
+    rc = _run(args, config, corpus, until=args.until, force_stage=None, command="convert")
+    print(f"artifacts in {args.out}; try: howtransfer status {args.out}; "
+          f"howtransfer evaluate contacts {args.out}", file=sys.stderr)
+    return rc
+
+
+COMMANDS = {"convert": cmd_convert, "rerun": cmd_rerun, "status": cmd_status, "stages": cmd_stages,
+            "sample-corpus": cmd_sample_corpus, "evaluate": cmd_evaluate, "demo": cmd_demo}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -21,7 +21,16 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from howtransfer.contact.config import (
+    ContactsConfig,
+    EvidenceConfig,
+    HandCuesConfig,
+    ObjectCapsuleConfig,
+    ObjectProposalsConfig,
+    SceneGeometryConfig,
+)
 from howtransfer.errors import ConfigError
+from howtransfer.hands.config import Hands2DConfig, WristTrackConfig
 
 
 class IngestConfig(BaseModel):
@@ -38,6 +47,14 @@ class PipelineConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     ingest: IngestConfig = IngestConfig()
+    hands_2d: Hands2DConfig = Hands2DConfig()
+    wrist_track: WristTrackConfig = WristTrackConfig()
+    hand_cues: HandCuesConfig = HandCuesConfig()
+    object_proposals: ObjectProposalsConfig = ObjectProposalsConfig()
+    object_capsule: ObjectCapsuleConfig = ObjectCapsuleConfig()
+    scene_geometry: SceneGeometryConfig = SceneGeometryConfig()
+    evidence: EvidenceConfig = EvidenceConfig()
+    contacts: ContactsConfig = ContactsConfig()
 
 
 def _set_path(tree: dict, dotted: str, value: Any) -> None:

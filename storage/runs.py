@@ -13,7 +13,9 @@ from storage.store import RUN_PATH, ArtifactStore
 
 def new_run_id() -> str:
     """Sortable by start time, unique across concurrent processes."""
-    return time.strftime("%Y%m%dT%H%M%S", time.gmtime()) + f"-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+    ns = time.time_ns()
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(ns / 1e9)) + f".{ns % 10**9 // 1000:06d}"
+    return f"{stamp}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
 
 
 def write_run(store: ArtifactStore, record: dict[str, Any]) -> str:

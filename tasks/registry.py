@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from howtransfer.errors import ConfigError
 from tasks.base import Stage
+from tasks.contact import CONTACT_STAGES
+from tasks.hands import HANDS_2D, WRIST_TRACK
 from tasks.ingest import CALIBRATION, INGEST
 
-STAGES: tuple[Stage, ...] = (INGEST, CALIBRATION)
+STAGES: tuple[Stage, ...] = (INGEST, CALIBRATION, HANDS_2D, WRIST_TRACK, *CONTACT_STAGES)
 STAGE_BY_NAME = {s.name: s for s in STAGES}
 SCHEMAS = {s.name: s.schema for s in STAGES}
 
