@@ -22,7 +22,7 @@ TASK_TEXT = {
     "pour": "pick up the {a}, pour from it and put it back down",
     "lay_down": "pick up the standing {a} and lay it down on its side",
     "wipe": "wipe the table with the {a}",
-    "drop": "pick up the {a} and drop it while moving",
+    "drop": "pick up the {a} and drop or toss it while moving",
     "multi_stage": "move the {a}, then move the {b}",
     "regrasp": "place the {a}, let go and pick it up again",
     "tool_use": "pick up the {a} and make a few strokes with it",
@@ -227,10 +227,13 @@ def _fam_drop(s, ctx, scene, objs, occ):
     lift = ctx.u(0.08, 0.16)
     up = _translate(G, [0, 0, lift])
     s.move(up, ctx.dur(0.5, 0.8))
-    xy = _free_spot(scene, o, occ[1:], ctx, dist=(0.16, 0.26))
-    end = _translate(up, [xy[0] - T_wo[0, 3], xy[1] - T_wo[1, 3], ctx.u(-0.02, 0.04)])
+    toss = ctx.rng.random() < 0.4  # a quick upward toss instead of a drop while moving
+    xy = _free_spot(scene, o, occ[1:], ctx, dist=(0.12, 0.18) if toss else (0.16, 0.26))
+    end = _translate(
+        up, [xy[0] - T_wo[0, 3], xy[1] - T_wo[1, 3], ctx.u(0.06, 0.1) if toss else ctx.u(-0.02, 0.04)]
+    )
     t0 = s.t
-    dur = ctx.dur(0.6, 0.9)
+    dur = ctx.dur(0.4, 0.55) if toss else ctx.dur(0.6, 0.9)
     s.move(end, dur)
     t_rel = t0 + dur * ctx.u(0.4, 0.6)  # let go while moving
     s.close(t_rel + ctx.dur(0.03, 0.12), ctx.dur(0.2, 0.35), 0.0)
