@@ -311,9 +311,10 @@ def _fam_hover(s, ctx, scene, objs, occ):
 
 
 def _fam_wave(s, ctx, scene, objs, occ):
-    up = pose([ctx.u(-0.1, 0.15), ctx.u(-0.15, 0.05), ctx.u(0.28, 0.38)])
-    # fingers up (+x of H = world +z), palm facing the cameras' side (+y)
-    R = np.stack([[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0]], axis=1)
+    up = pose([ctx.u(-0.1, 0.15), ctx.u(-0.12, 0.06), ctx.u(0.22, 0.3)])
+    # fingers up and forward (+x of H), palm facing the cameras' side (+y), forearm down-back
+    tilt = ctx.u(0.6, 0.85)
+    R = np.stack([[0, np.sin(tilt), np.cos(tilt)], [1.0, 0, 0], [0, np.cos(tilt), -np.sin(tilt)]], axis=1)
     up[:3, :3] = Rotation.from_euler("z", ctx.u(-0.5, 0.5)).as_matrix() @ R
     s.move(up, ctx.dur(0.9, 1.3))
     amp = np.deg2rad(ctx.u(18, 30))
