@@ -134,7 +134,7 @@ def main() -> None:
     sheet = contact_sheet(corpus, fam_ids)
     out = REPO / "bench" / "out"
     out.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(out / "contact_sheet.png"), sheet)
+    cv2.imwrite(str(out / "contact_sheet.png"), sheet, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     print(f"contact sheet: {out / 'contact_sheet.png'}")
     if args.docs:
         shutil.copy(out / "contact_sheet.png", REPO / "docs" / "contact_sheet.png")
