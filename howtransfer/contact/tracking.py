@@ -17,6 +17,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import threading
+
 import cv2
 import numpy as np
 
@@ -47,14 +49,14 @@ class ViewTrack:
     actor_overlap: np.ndarray
 
 
-_DIS: list = []
+_DIS = threading.local()  # one DIS instance per thread: a shared one crashes under the thread runner
 
 
 def _dis():
-    if not _DIS:
-        d = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
-        _DIS.append(d)
-    return _DIS[0]
+    d = getattr(_DIS, "instance", None)
+    if d is None:
+        d = _DIS.instance = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+    return d
 
 
 def _box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
