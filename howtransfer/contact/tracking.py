@@ -14,10 +14,9 @@ that the evidence stage does not recompute flow.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
-
-import threading
 
 import cv2
 import numpy as np
