@@ -68,10 +68,13 @@ class DemoSource:
 
 
 def list_demos(corpus: Path) -> list[str]:
-    """Names of every folder in the corpus (bad ids included, so they can be reported)."""
+    """Names of every folder in the corpus (bad ids included, so they can be reported).
+
+    Hidden folders (``.git``, a writer's ``.tmp-*``) are not demos and are skipped.
+    """
     if not corpus.is_dir():
         raise CorpusError("corpus.missing", f"corpus folder {corpus} does not exist")
-    return sorted(p.name for p in corpus.iterdir() if p.is_dir())
+    return sorted(p.name for p in corpus.iterdir() if p.is_dir() and not p.name.startswith("."))
 
 
 def _inside(demo_dir: Path, rel: str, demo_id: str) -> Path:

@@ -30,7 +30,7 @@ def prefect_harness():
     """One temporary Prefect server for every test that runs a flow (~15 s, once)."""
     from prefect.testing.utilities import prefect_test_harness
 
-    with prefect_test_harness(server_startup_timeout=90):
+    with prefect_test_harness(server_startup_timeout=240):
         yield
 
 

@@ -1,4 +1,8 @@
-"""Corpus conversion through Prefect: caching, failure isolation, runners, reproducibility."""
+"""Corpus conversion through Prefect: caching, failure isolation, runners, reproducibility.
+
+These run the corpus-level stages (``--until calibration``) on tiny hand-made corpora; the
+method stages run end to end in tests/flows/test_pipeline_e2e.py.
+"""
 
 from __future__ import annotations
 
@@ -13,6 +17,7 @@ from storage.runs import latest_run
 from storage.store import ArtifactStore
 
 pytestmark = pytest.mark.usefixtures("prefect_harness")
+UNTIL = ["--until", "calibration"]
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +35,7 @@ def _statuses(out):
 
 def test_bad_inputs_are_reported_and_the_good_demo_converts(tmp_path, capsys):
     expected = make_bad_corpus(tmp_path / "corpus")
-    rc = main(["convert", str(tmp_path / "corpus"), "--out", str(tmp_path / "out"), "--quiet"])
+    rc = main(["convert", str(tmp_path / "corpus"), "--out", str(tmp_path / "out"), "--quiet", *UNTIL])
     assert rc == 1
     capsys.readouterr()
     assert main(["status", str(tmp_path / "out"), "--json"]) == 0
@@ -47,8 +52,8 @@ def test_bad_inputs_are_reported_and_the_good_demo_converts(tmp_path, capsys):
 
 def test_second_convert_computes_nothing(corpus, tmp_path):
     out = str(tmp_path / "out")
-    assert main(["convert", str(corpus), "--out", out, "--quiet"]) == 0
-    assert main(["convert", str(corpus), "--out", out, "--quiet"]) == 0
+    assert main(["convert", str(corpus), "--out", out, "--quiet", *UNTIL]) == 0
+    assert main(["convert", str(corpus), "--out", out, "--quiet", *UNTIL]) == 0
     assert {s for st in _statuses(out).values() for s in st.values()} == {"cached"}
 
 
@@ -61,13 +66,14 @@ def test_demos_and_until_select_the_work(corpus, tmp_path):
 def test_usage_and_config_errors_exit_2(corpus, tmp_path):
     out = str(tmp_path / "out")
     assert main(["convert", str(corpus), "--out", out, "--set", "ingest.bogus=1"]) == 2
+    assert main(["convert", str(corpus), "--out", out, "--set", "hands_2d.backend=nosuch"]) == 2
     assert main(["convert", str(corpus), "--out", out, "--until", "nosuchstage"]) == 2
     assert main(["rerun", "ingest", "--out", out]) == 2  # nothing to rerun yet
 
 
 def test_rerun_recomputes_the_stage_and_only_what_changes(corpus, tmp_path):
     out = str(tmp_path / "out")
-    assert main(["convert", str(corpus), "--out", out, "--quiet"]) == 0
+    assert main(["convert", str(corpus), "--out", out, "--quiet", *UNTIL]) == 0
     assert main(["rerun", "calibration", "--out", out, "--quiet", "--demos", "d0"]) == 0
     assert _statuses(out) == {"d0": {"ingest": "cached", "calibration": "computed"}}
 
@@ -79,15 +85,15 @@ def _keys_and_tables(out):
 
 def test_two_output_folders_hold_identical_keys_and_tables(corpus, tmp_path):
     for name in ("a", "b"):
-        assert main(["convert", str(corpus), "--out", str(tmp_path / name), "--quiet"]) == 0
+        assert main(["convert", str(corpus), "--out", str(tmp_path / name), "--quiet", *UNTIL]) == 0
     assert _keys_and_tables(tmp_path / "a") == _keys_and_tables(tmp_path / "b")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("runner", ["process", "dask"])
 def test_other_runners_give_the_same_keys(corpus, tmp_path, runner):
-    assert main(["convert", str(corpus), "--out", str(tmp_path / "t"), "--quiet"]) == 0
-    assert main(["convert", str(corpus), "--out", str(tmp_path / runner), "--quiet", "--runner", runner]) == 0
+    assert main(["convert", str(corpus), "--out", str(tmp_path / "t"), "--quiet", *UNTIL]) == 0
+    assert main(["convert", str(corpus), "--out", str(tmp_path / runner), "--quiet", "--runner", runner, *UNTIL]) == 0
     a = {k: v[0] for k, v in _keys_and_tables(tmp_path / "t").items()}
     b = {k: v[0] for k, v in _keys_and_tables(tmp_path / runner).items()}
     assert a == b and len(a) == 4

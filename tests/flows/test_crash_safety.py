@@ -28,7 +28,7 @@ def _env() -> dict[str, str]:
 
 
 def _convert(corpus: Path, out: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "flows.cli", "convert", str(corpus), "--out", str(out), "--quiet"],
+    return subprocess.Popen([sys.executable, "-m", "flows.cli", "convert", str(corpus), "--out", str(out), "--quiet", "--until", "calibration"],
                             env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
