@@ -57,6 +57,10 @@ class SynthConfig(BaseModel):
     n_distractors: tuple[int, int] = (0, 2)
     baseline_m: tuple[float, float] = (0.4, 1.3)  # camera centre distance range [m]
     camera_distance_m: tuple[float, float] = (0.65, 1.05)  # camera to workspace centre [m]
+    # both views keep every hand keypoint of the demo and the task objects this far (fraction of
+    # the image width) inside the image: a stereo rig set up for the task frames its workspace
+    frame_margin: float = Field(0.04, ge=0.0, lt=0.5)
+    table_clearance_m: float = 0.0  # wrist and knuckle keypoints stay at or above z = this [m]
     max_attempts: int = 20  # resample a script whose held object would enter the table
 
     @field_validator("image_size")

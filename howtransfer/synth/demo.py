@@ -10,7 +10,7 @@ poses, the object held in each contact. Frames are rendered lazily by ``Syntheti
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -20,7 +20,8 @@ from howtransfer.synth import detector, hand, motion, render, scene, tasks
 from howtransfer.synth.config import TASK_FAMILIES, SynthConfig
 
 GRAVITY = 9.81  # [m/s^2]
-GENERATOR_VERSION = "1"
+PALM_KEYPOINTS = (0, 1, 5, 9, 13, 17)  # wrist, thumb CMC, finger MCPs: never below the table top
+GENERATOR_VERSION = "2"  # 2: cameras frame the hand path; hand never below the table
 
 
 @dataclass(frozen=True)
@@ -198,18 +199,26 @@ def generate_demo(
     family = family or family_for(index)
     if family not in tasks.FAMILIES:
         raise ValueError(f"unknown task family {family!r}; valid: {', '.join(TASK_FAMILIES)}")
-    ss_scene, ss_script, ss_det = np.random.SeedSequence([seed, index]).spawn(3)
+    ss_scene, ss_script, ss_det, ss_cam = np.random.SeedSequence([seed, index]).spawn(4)
     sc = scene.sample_scene(family, np.random.default_rng(ss_scene), cfg)
+    cam_rng = np.random.default_rng(ss_cam)
     err = None
     for ss in ss_script.spawn(cfg.max_attempts):
         try:
             T_wh, kappa, grasp, events, tracks, free = _plan(family, sc, cfg, np.random.default_rng(ss))
+            kp = hand.keypoints_world(T_wh, kappa, grasp, sc.hand_scale)
+            z_palm = kp[:, list(PALM_KEYPOINTS), 2].min()
+            if z_palm < cfg.table_clearance_m:
+                raise ValueError(f"the palm enters the table (keypoint z {z_palm:.3f} m)")
+            cams = scene.sample_cameras(cam_rng, cfg.image_size, cfg, workspace=_workspace(sc, kp, tracks))
+            if cams is None:
+                raise ValueError("no camera pair frames the hand path")
+            sc = replace(sc, cameras=cams)
             break
         except ValueError as e:  # resample the script; the scene stays
             err = e
     else:
         raise ValueError(f"no valid {family} script for seed {seed} index {index}: {err}")
-    kp = hand.keypoints_world(T_wh, kappa, grasp, sc.hand_scale)
     uv = {v: detector.project_keypoints(c, kp) for v, c in sc.cameras.items()}
     vis = _visibility(sc, T_wh, kp, tracks, uv)
     det_rng = np.random.default_rng(ss_det)
@@ -235,6 +244,13 @@ def generate_demo(
         visible=vis,
         detections=dets,
     )
+
+
+def _workspace(sc: scene.Scene, kp: np.ndarray, tracks: dict[str, np.ndarray]) -> np.ndarray:
+    """Points both views must frame: every hand keypoint of the demo and the task objects'
+    centres along their tracks (approach, object, place positions and the hand path) [m]."""
+    objs = [tracks[o.object_id][:, :3, 3] for o in sc.objects if not o.distractor]
+    return np.concatenate([kp.reshape(-1, 3), *objs], axis=0)
 
 
 def _visibility(sc, T_wh, kp, tracks, uv) -> dict[str, np.ndarray]:

@@ -245,46 +245,84 @@ def _look_at(center: np.ndarray, target: np.ndarray, roll: float) -> np.ndarray:
     return T
 
 
-def sample_cameras(rng: np.random.Generator, image_size: tuple[int, int], cfg) -> dict[str, CameraModel]:
-    """Two RealSense-D435-like views of the workspace, baseline in cfg.baseline_m."""
+def _camera_draw(rng: np.random.Generator, image_size: tuple[int, int], cfg, target0: np.ndarray):
+    """One random view: (centre, target) and intrinsics, looking at target0 (+ 3 cm jitter)."""
     W, H = image_size
     s = W / 640.0
-    for _ in range(1000):
-        cams = []
-        for _v in range(2):
-            az = rng.uniform(np.deg2rad(-35), np.deg2rad(215))  # not from behind the person (-y)
-            el = rng.uniform(np.deg2rad(28), np.deg2rad(62))
-            d = rng.uniform(*cfg.camera_distance_m)
-            target = np.array([0.0, 0.02, 0.05]) + rng.normal(0, 0.03, 3)
-            c = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-            cams.append((c, target))
-        b = np.linalg.norm(cams[0][0] - cams[1][0])
-        if cfg.baseline_m[0] <= b <= cfg.baseline_m[1]:
-            break
-    out = {}
-    for name, (c, target) in zip(("left", "right"), cams, strict=True):
-        f = rng.uniform(605, 625) * s
-        K = np.array(
+    az = rng.uniform(np.deg2rad(-35), np.deg2rad(215))  # not from behind the person (-y)
+    el = rng.uniform(np.deg2rad(28), np.deg2rad(62))
+    d = rng.uniform(*cfg.camera_distance_m)
+    target = target0 + rng.normal(0, 0.03, 3)
+    c = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    f = rng.uniform(605, 625) * s
+    K = np.array(
+        [
+            [f, 0, (W - 1) / 2 + rng.uniform(-6, 6) * s],
+            [0, f * rng.uniform(0.998, 1.002), (H - 1) / 2 + rng.uniform(-5, 5) * s],
+            [0, 0, 1],
+        ]
+    )
+    dist = np.zeros(5)
+    if rng.random() < cfg.distortion_prob:
+        dist = np.array(
             [
-                [f, 0, (W - 1) / 2 + rng.uniform(-6, 6) * s],
-                [0, f * rng.uniform(0.998, 1.002), (H - 1) / 2 + rng.uniform(-5, 5) * s],
-                [0, 0, 1],
+                rng.uniform(-0.08, 0.08),
+                rng.uniform(-0.05, 0.05),
+                rng.uniform(-1e-3, 1e-3),
+                rng.uniform(-1e-3, 1e-3),
+                0.0,
             ]
         )
-        dist = np.zeros(5)
-        if rng.random() < cfg.distortion_prob:
-            dist = np.array(
-                [
-                    rng.uniform(-0.08, 0.08),
-                    rng.uniform(-0.05, 0.05),
-                    rng.uniform(-1e-3, 1e-3),
-                    rng.uniform(-1e-3, 1e-3),
-                    0.0,
-                ]
-            )
-        T = _look_at(c, target, rng.normal(0, np.deg2rad(3)))
-        out[name] = CameraModel(name, K, dist, T, (W, H))
-    return out
+    return c, target, K, dist, rng.normal(0, np.deg2rad(3))
+
+
+def frames_points(cam: CameraModel, points_world: np.ndarray, margin_px: float) -> bool:
+    """True when every point (N, 3) [m] is in front of the camera and projects inside the image
+    with ``margin_px`` to spare on every side."""
+    Tcw = np.linalg.inv(cam.T_world_camera)
+    z = points_world @ Tcw[2, :3] + Tcw[2, 3]
+    if not np.all(z > 0.1):
+        return False
+    uv = cam.project(points_world)
+    W, H = cam.image_size
+    with np.errstate(invalid="ignore"):
+        return bool(
+            np.isfinite(uv).all()
+            and np.all((uv[:, 0] >= margin_px - 0.5) & (uv[:, 0] <= W - 0.5 - margin_px))
+            and np.all((uv[:, 1] >= margin_px - 0.5) & (uv[:, 1] <= H - 0.5 - margin_px))
+        )
+
+
+def sample_cameras(
+    rng: np.random.Generator, image_size: tuple[int, int], cfg, workspace: np.ndarray | None = None
+) -> dict[str, CameraModel] | None:
+    """Two RealSense-D435-like views of the workspace, baseline in cfg.baseline_m.
+
+    workspace: optional (N, 3) points [m] the rig must frame (the hand keypoints along the whole
+    demo and the task objects): both cameras aim at the centre of their bounding box, and a draw
+    is kept only when every point lies inside both images with cfg.frame_margin (a fraction of
+    the image width) to spare, as a person setting up a stereo rig would check. Viewpoints
+    (azimuth, elevation, distance) and baselines keep their full random ranges. Returns None
+    when no draw in 1000 frames the workspace (the caller resamples the script).
+    """
+    W, H = image_size
+    target0 = np.array([0.0, 0.02, 0.05])
+    if workspace is not None:
+        target0 = 0.5 * (workspace.min(axis=0) + workspace.max(axis=0))
+    margin = cfg.frame_margin * W
+    out = None
+    for _ in range(1000):
+        draws = [_camera_draw(rng, image_size, cfg, target0) for _v in range(2)]
+        b = np.linalg.norm(draws[0][0] - draws[1][0])
+        if not cfg.baseline_m[0] <= b <= cfg.baseline_m[1]:
+            continue
+        out = {
+            name: CameraModel(name, K, dist, _look_at(c, target, roll), (W, H))
+            for name, (c, target, K, dist, roll) in zip(("left", "right"), draws, strict=True)
+        }
+        if workspace is None or all(frames_points(cam, workspace, margin) for cam in out.values()):
+            return out
+    return None if workspace is not None else out
 
 
 def sample_appearance(rng: np.random.Generator) -> Appearance:
@@ -314,7 +352,7 @@ def sample_appearance(rng: np.random.Generator) -> Appearance:
 
 
 def sample_scene(family: str, rng: np.random.Generator, cfg) -> Scene:
-    """A full static scene for one demo of ``family``."""
+    """The static scene of one demo of ``family`` without cameras: they are placed once the
+    hand path is known (``sample_cameras`` with a workspace, in demo.py)."""
     objects = sample_objects(family, rng, cfg.n_distractors)
-    cameras = sample_cameras(rng, cfg.image_size, cfg)
-    return Scene(objects, cameras, sample_appearance(rng), hand_scale=float(rng.uniform(0.92, 1.08)))
+    return Scene(objects, {}, sample_appearance(rng), hand_scale=float(rng.uniform(0.92, 1.08)))
