@@ -50,7 +50,8 @@ class SynthConfig(BaseModel):
     outlier_rate: float = Field(0.005, ge=0.0, le=1.0)  # frames with one gross outlier keypoint
     outlier_shift_px: tuple[float, float] = (30.0, 80.0)
     occluded_noise_factor: float = 2.5  # noise multiplier for occluded keypoints
-    min_visible_fraction: float = 0.35  # below this the detection is dropped
+    min_visible_fraction: float = 0.35  # a new detection needs this visible fraction
+    min_tracked_fraction: float = 0.2  # a hand tracked in the previous frame is kept down to this
     min_in_image: int = 10  # fewer keypoints inside the image: dropped
     depth: bool = False  # render depth_<view>/ (uint16 mm)
     distortion_prob: float = Field(0.5, ge=0.0, le=1.0)  # chance a view has lens distortion
@@ -60,6 +61,10 @@ class SynthConfig(BaseModel):
     # both views keep every hand keypoint of the demo and the task objects this far (fraction of
     # the image width) inside the image: a stereo rig set up for the task frames its workspace
     frame_margin: float = Field(0.04, ge=0.0, lt=0.5)
+    # a rig set up for the task sees the hand: camera pairs that lose it behind an object or the
+    # table (visible fraction < min_visible_fraction) for longer than this in a view are redrawn
+    max_occluded_s: float = Field(0.5, ge=0.0)
+    camera_attempts: int = Field(20, ge=1)
     table_clearance_m: float = 0.0  # wrist and knuckle keypoints stay at or above z = this [m]
     max_attempts: int = 20  # resample a script whose held object would enter the table
 

@@ -21,7 +21,7 @@ from howtransfer.synth.config import TASK_FAMILIES, SynthConfig
 
 GRAVITY = 9.81  # [m/s^2]
 PALM_KEYPOINTS = (0, 1, 5, 9, 13, 17)  # wrist, thumb CMC, finger MCPs: never below the table top
-GENERATOR_VERSION = "2"  # 2: cameras frame the hand path; hand never below the table
+GENERATOR_VERSION = "3"  # 2: cameras frame the hand path, palm never below the table; 3: rig sees the hand (occlusions <= 0.5 s), detector tracks partly occluded hands
 
 
 @dataclass(frozen=True)
@@ -210,17 +210,25 @@ def generate_demo(
             z_palm = kp[:, list(PALM_KEYPOINTS), 2].min()
             if z_palm < cfg.table_clearance_m:
                 raise ValueError(f"the palm enters the table (keypoint z {z_palm:.3f} m)")
-            cams = scene.sample_cameras(cam_rng, cfg.image_size, cfg, workspace=_workspace(sc, kp, tracks))
-            if cams is None:
-                raise ValueError("no camera pair frames the hand path")
-            sc = replace(sc, cameras=cams)
+            for _ in range(cfg.camera_attempts):
+                cams = scene.sample_cameras(cam_rng, cfg.image_size, cfg, workspace=_workspace(sc, kp, tracks))
+                if cams is None:
+                    raise ValueError("no camera pair frames the hand path")
+                sc_c = replace(sc, cameras=cams)
+                vis = _visibility(sc_c, T_wh, kp, tracks, {v: detector.project_keypoints(c, kp) for v, c in cams.items()})
+                if max(_longest_run(v.mean(axis=1) < cfg.min_visible_fraction) for v in vis.values()) <= (
+                    cfg.max_occluded_s * cfg.fps
+                ):
+                    break
+            else:
+                raise ValueError("no camera pair sees the hand without long occlusions")
+            sc = sc_c
             break
         except ValueError as e:  # resample the script; the scene stays
             err = e
     else:
         raise ValueError(f"no valid {family} script for seed {seed} index {index}: {err}")
     uv = {v: detector.project_keypoints(c, kp) for v, c in sc.cameras.items()}
-    vis = _visibility(sc, T_wh, kp, tracks, uv)
     det_rng = np.random.default_rng(ss_det)
     dets = {v: detector.simulate(uv[v], vis[v], sc.cameras[v], cfg, det_rng) for v in sc.cameras}
     return SyntheticDemo(
@@ -244,6 +252,15 @@ def generate_demo(
         visible=vis,
         detections=dets,
     )
+
+
+def _longest_run(mask: np.ndarray) -> int:
+    """Length of the longest run of True in a (T,) bool array."""
+    best = run = 0
+    for m in mask:
+        run = run + 1 if m else 0
+        best = max(best, run)
+    return best
 
 
 def _workspace(sc: scene.Scene, kp: np.ndarray, tracks: dict[str, np.ndarray]) -> np.ndarray:

@@ -2,7 +2,8 @@
 
 Ground-truth keypoints are projected through the view's calibration (with its distortion),
 then: Gaussian pixel noise (larger on occluded keypoints), random frame dropouts, dropouts
-when the hand is mostly out of view or occluded, rare gross outliers, and a score that falls
+when the hand is mostly out of view or occluded (a tracked hand is kept down to a lower visible
+fraction than a new one needs, like MediaPipe's detect-then-track VIDEO mode), rare gross outliers, and a score that falls
 with occlusion. Pixels are raw (distorted) image pixels, (0, 0) the centre of the top-left one.
 """
 
@@ -50,8 +51,15 @@ def simulate(
     T = len(uv_clean)
     inside = in_image(cam, uv_clean)
     vis_frac = visible.sum(axis=1) / 21.0
-    keep = (inside.sum(axis=1) >= cfg.min_in_image) & (vis_frac >= cfg.min_visible_fraction)
-    keep &= rng.random(T) >= cfg.dropout
+    in_view = inside.sum(axis=1) >= cfg.min_in_image
+    acquire = in_view & (vis_frac >= cfg.min_visible_fraction)
+    track = in_view & (vis_frac >= min(cfg.min_tracked_fraction, cfg.min_visible_fraction))
+    ok = rng.random(T) >= cfg.dropout
+    # MediaPipe VIDEO mode: the palm detector must find the hand, then the landmark model tracks
+    # it from frame to frame and keeps a partly occluded hand (e.g. behind the held object)
+    keep = np.zeros(T, dtype=bool)
+    for t in range(T):
+        keep[t] = ok[t] and (acquire[t] or (t > 0 and keep[t - 1] and track[t]))
     sigma = np.where(visible, cfg.detector_noise_px, cfg.detector_noise_px * cfg.occluded_noise_factor)
     uv = uv_clean + rng.normal(0.0, 1.0, uv_clean.shape) * sigma[..., None]
     outlier = rng.random(T) < cfg.outlier_rate
