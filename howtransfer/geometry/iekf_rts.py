@@ -1,26 +1,34 @@
 """Iterated EKF + Rauch-Tung-Striebel smoother on SE(3) (paper App. A, "IEKF-RTS").
 
-State ``x_k = (T_k, xi_k[, a_k])``: the pose ``T_k = T_world_wrist`` in SE(3), the body twist
-``xi_k = [v, w]`` in R^6 (translation first) and, for the default constant-acceleration model,
-its rate ``a_k`` in R^6; twists are in units *per step* (one step = ``dt``; dt = 1: per frame).
-Errors are right (body-frame) perturbations: ``T = T_hat exp(dT)``, ``xi = xi_hat + dxi``,
-``a = a_hat + da``, so the error state is ``[dT, dxi(, da)]`` (12-D or 18-D).
+State ``x_k = (T_k, d1_k, ..., dm_k)``: the pose ``T_k = T_world_wrist`` in SE(3) and m derivatives
+of it in R^6 each: the body twist ``xi = [v, w]`` (translation first), its rate, ... (m = 1..4,
+``MOTION_MODELS``); derivatives are in units *per step* (one step = ``dt``; dt = 1: per frame).
+Errors are right (body-frame) perturbations: ``T = T_hat exp(dT)``, ``d = d_hat + dd``, so the
+error state is ``[dT, dd_1, ..., dd_m]`` (6 (m + 1)-D).
 
-Motion models (the process noise enters the highest derivative, discretised exactly)::
+Motion models: the pose follows the Taylor series of its derivatives over one step and white
+noise enters the increment of the highest one (discretised exactly)::
 
-    constant_velocity:      T' = T exp(dt xi),               xi' = xi + w
-    constant_acceleration:  T' = T exp(dt xi + dt^2/2 a),    xi' = xi + dt a,   a' = a + w
+    constant_velocity (m=1):      T' = T exp(dt xi),               xi' = xi + w
+    constant_acceleration (m=2):  T' = T exp(dt xi + dt^2/2 a),    xi' = xi + dt a,   a' = a + w
+    constant_jerk / constant_snap (m=3/4): likewise with one / two more derivatives
 
-with ``w ~ N(0, Q)`` per step, i.e. Q_d = Q (x) [[dt^3/3, dt^2/2], [dt^2/2, dt]] or the 3x3
-white-noise-jerk equivalent. Measurement: a pose ``Z_k = T_k exp(n_k)``, ``n_k ~ N(0, R_k)``; the
-innovation is ``log(T_k^-1 Z_k)`` in the 6-D tangent space. The update is iterated (Gauss-Newton
-on the posterior, re-linearising the innovation and the prior tangent at the current iterate).
+with ``w ~ N(0, Q)`` per step. Measurement: a pose ``Z_k = T_k exp(n_k)``, ``n_k ~ N(0, R_k)``;
+the innovation is ``log(T_k^-1 Z_k)`` in the 6-D tangent space. The update is iterated
+(Gauss-Newton on the posterior, re-linearising the innovation and the prior tangent).
 
-Why constant acceleration: with the paper's Q = 1e-5 I6 and R = 1e-2 I6 per frame (q/r = 1e-3),
-a constant-velocity smoother's bandwidth is (q/r)^(1/4) ~ 0.18 rad/frame (0.85 Hz at 30 fps) and
-it lags hand motion by several millimetres; with the noise on the twist *rate* the bandwidth is
-(q/r)^(1/6) ~ 0.32 rad/frame (1.5 Hz) and a quadratic motion is followed without bias, so the
-paper's small Q still suppresses jitter ~20x while tracking (numbers in bench/hands_bench.py).
+Units and the paper's numbers: only the ratio q/r of each tangent block shapes the smoother (a
+common rescaling of the translational tangent by a characteristic length L multiplies Q and R
+by L^2 alike and changes nothing). With Q = 1e-5 I6, R = 1e-2 I6 (q/r = 1e-3 per frame) the
+two-sided (RTS) smoother of an m-th-order model is, per block, a low-pass of order 2(m+1) with
+corner (q/r)^(1/(2m+2)) rad/frame: m = 1: 0.18 rad/frame (0.85 Hz at 30 fps), m = 2: 0.32
+(1.5 Hz), m = 3: 0.42 (2.0 Hz), m = 4: 0.50 (2.4 Hz). Hand reaching is close to minimum-jerk
+(a quintic between rests), so a higher-order model both passes more of it and follows polynomial motion of degree m without
+bias. On the synthetic corpus generator (seed 0, motions up to 1.3 m/s, 10 m/s^2) the lag of
+the wrist position on noise-free input is 22 / 9.3 / 5.1 / 3.2 mm RMS for m = 1..4, while the
+jitter reduction stays >= 7x (bench/hands_accuracy_bench.py); m = 5 is numerically fragile with
+the near-zero anchor variance and not offered. The function's default stays
+constant_acceleration; the wrist_track stage default is constant_snap (hands/config.py).
 
 Anchors: the first pose starts with (near) zero covariance and the last measurement gets (near)
 zero noise, and the returned first and last poses are exactly the measurements. Because every
@@ -143,15 +151,23 @@ def _Ad_inv_exp(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return A
 
 
-def _process_blocks(model: str, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(transition of the derivative states, discretised noise coefficients) for one step."""
-    if model == "constant_velocity":
-        return np.array([[1.0]]), np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
-    if model == "constant_acceleration":
-        return (np.array([[1.0, dt], [0.0, 1.0]]),
-                np.array([[dt**5 / 20, dt**4 / 8, dt**3 / 6], [dt**4 / 8, dt**3 / 3, dt**2 / 2],
-                          [dt**3 / 6, dt**2 / 2, dt]]))
-    raise ValueError(f"motion model must be 'constant_velocity' or 'constant_acceleration', got {model!r}")
+MOTION_MODELS = {"constant_velocity": 1, "constant_acceleration": 2, "constant_jerk": 3, "constant_snap": 4}
+
+
+def _process_blocks(model: str, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(transition of the m derivative states (m, m), discretised noise coefficients of
+    [pose, derivatives] (m+1, m+1), pose increment coefficients (m,)) for one step, with white
+    noise on the increment of the highest derivative (m = 1..4 for velocity / acceleration /
+    jerk / snap models): Qd_ij = dt^(2m+1-i-j) / ((m-i)! (m-j)! (2m+1-i-j)), i, j = 0..m."""
+    if model not in MOTION_MODELS:
+        raise ValueError(f"motion model must be one of {sorted(MOTION_MODELS)}, got {model!r}")
+    m = MOTION_MODELS[model]
+    f = math.factorial
+    Fd = np.array([[dt ** (j - i) / f(j - i) if j >= i else 0.0 for j in range(m)] for i in range(m)])
+    qc = np.array([[dt ** (2 * m + 1 - i - j) / (f(m - i) * f(m - j) * (2 * m + 1 - i - j))
+                    for j in range(m + 1)] for i in range(m + 1)])
+    B = np.array([dt**k / f(k) for k in range(1, m + 1)])
+    return Fd, qc, B
 
 
 # -- the smoother --------------------------------------------------------------------------------
@@ -185,13 +201,12 @@ def iekf_rts(
     Q = np.asarray(Q, dtype=np.float64)
     Rm = np.asarray(R, dtype=np.float64)
     scale = np.ones(N) if r_scale is None else np.asarray(r_scale, dtype=np.float64)
-    Fd, qc = _process_blocks(motion_model, dt)
+    Fd, qc, Bc = _process_blocks(motion_model, dt)
     m = Fd.shape[0]  # number of derivative blocks (1: twist; 2: twist and rate)
     n = 6 * (m + 1)
     Qd = np.kron(qc, Q)
     Fd_full = np.kron(Fd, _I6)
-    # pose increment per step: s = B @ derivs, B = [dt] or [dt, dt^2/2]
-    Bc = np.array([dt] if m == 1 else [dt, dt * dt / 2.0])
+    # pose increment per step: s = B @ derivs, B = [dt, dt^2/2, dt^3/6][:m]
     Bfull = np.kron(Bc[None, :], _I6)  # (6, 6m)
     In = np.eye(n)
     Ranchor = _I6 * anchor_var

@@ -42,8 +42,12 @@ class WristTrackConfig(BaseModel):
     # optional separate R for the translational block [m^2] (None: measurement_noise, the paper's I6)
     measurement_noise_translation: float | None = Field(None, gt=0.0)
     noise_per: Literal["frame", "second"] = "frame"  # "second": twist per second, dt = 1/fps
-    # process noise on the twist rate (default) or on the twist; see howtransfer/geometry/iekf_rts.py
-    motion_model: Literal["constant_acceleration", "constant_velocity"] = "constant_acceleration"
+    # design: white noise on the 5th pose derivative (constant snap): with the paper's q/r = 1e-3
+    # per frame the RTS corner is 0.50 rad/frame (2.4 Hz at 30 fps) instead of 1.5 Hz for constant
+    # acceleration, which lags fast reaches by ~9 mm; see howtransfer/geometry/iekf_rts.py
+    motion_model: Literal[
+        "constant_velocity", "constant_acceleration", "constant_jerk", "constant_snap"
+    ] = "constant_snap"
     init_twist_var: float = Field(1e-2, gt=0.0)  # prior variance of the initial twist [per frame]
     iekf_iterations: int = Field(3, ge=1, le=20)
     # a view whose median keypoint reprojection error exceeds this for a frame counts as missing
@@ -56,7 +60,10 @@ class WristTrackConfig(BaseModel):
     outlier_gate_m: float = Field(0.03, gt=0.0)
     outlier_window: int = Field(7, ge=3)
     # wrist pose per frame: "root_joint" = triangulated keypoint 0 + 3-point palm frame (paper);
-    # "palm_fit" = rigid fit of the demo's median palm shape (wrist + 4 MCPs) to each frame
-    wrist_estimate: Literal["root_joint", "palm_fit"] = "root_joint"
+    # "palm_fit" = rigid fit of the demo's median palm shape (wrist + 4 MCPs) to each frame.
+    # design: palm_fit estimates the same root joint and palm frame by least squares over the five
+    # rigid palm joints; it lowers the raw position error ~17 % and the raw rotation error ~14 %
+    # on the synthetic corpus (bench/hands_accuracy_bench.py)
+    wrist_estimate: Literal["root_joint", "palm_fit"] = "palm_fit"
     orientation: Literal["auto", "palm", "mano"] = "auto"  # auto: MANO fusion when given, else palm frame
     articulation: Literal["auto", "mano", "flexion"] = "auto"  # closure-cue vector (paper App. B.3)

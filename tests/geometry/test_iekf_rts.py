@@ -33,7 +33,7 @@ def _errors(A, B):
     return np.sqrt(np.mean(pos**2)), np.median(rot)
 
 
-@pytest.mark.parametrize("model", ["constant_acceleration", "constant_velocity"])
+@pytest.mark.parametrize("model", ["constant_acceleration", "constant_velocity", "constant_jerk", "constant_snap"])
 def test_smoother_reduces_noise_and_keeps_anchors(model):
     T, rng = _truth()
     Z = _noisy(T, rng)
@@ -43,24 +43,26 @@ def test_smoother_reduces_noise_and_keeps_anchors(model):
     raw_p, raw_r = _errors(Z, T)
     sm_p, sm_r = _errors(out[1:-1], T[1:-1])
     assert sm_r < 0.5 * raw_r
-    if model == "constant_acceleration":
+    if model != "constant_velocity":
         assert sm_p < 0.6 * raw_p
 
 
-def test_frame_independence_under_rigid_world_transform():
+@pytest.mark.parametrize("model", ["constant_acceleration", "constant_snap"])
+def test_frame_independence_under_rigid_world_transform(model):
     T, rng = _truth(150, seed=1)
     Z = _noisy(T, rng)
     G = se3.exp(np.array([0.5, -1.0, 2.0, 0.7, -1.2, 2.5]))
-    a = iekf_rts(Z, Q, R).T_world_wrist_seq
-    b = iekf_rts(G @ Z, Q, R).T_world_wrist_seq
+    a = iekf_rts(Z, Q, R, motion_model=model).T_world_wrist_seq
+    b = iekf_rts(G @ Z, Q, R, motion_model=model).T_world_wrist_seq
     np.testing.assert_allclose(b, G @ a, atol=1e-8)
 
 
-def test_constant_twist_motion_is_reproduced_without_noise():
+@pytest.mark.parametrize("model", ["constant_acceleration", "constant_snap"])
+def test_constant_twist_motion_is_reproduced_without_noise(model):
     step = se3.exp(np.array([0.004, 0.001, -0.002, 0.01, 0.02, -0.015]))
     T = np.stack([np.linalg.matrix_power(step, k) for k in range(100)])
     # with an uninformative prior on the initial twist the model fits such a motion exactly
-    out = iekf_rts(T, Q, R, init_twist_var=1e4).T_world_wrist_seq
+    out = iekf_rts(T, Q, R, motion_model=model, init_twist_var=1e4).T_world_wrist_seq
     np.testing.assert_allclose(out, T, atol=1e-5)
 
 

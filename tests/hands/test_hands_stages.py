@@ -58,7 +58,7 @@ def test_stages_compute_cache_and_rerun_only_downstream(tmp_path):
     assert track.num_rows == 40 and sum(track.column("valid").to_pylist()) >= 35
     again = _run_all(corpus, store, _Config())
     assert {r.status for r in again.values()} == {CACHED}
-    changed = _run_all(corpus, store, _Config(wrist_track=WristTrackConfig(wrist_estimate="palm_fit")))
+    changed = _run_all(corpus, store, _Config(wrist_track=WristTrackConfig(wrist_estimate="root_joint")))
     assert changed["hands_2d"].status == CACHED and changed["wrist_track"].status == COMPUTED
 
 

@@ -64,8 +64,8 @@ def test_default_noise_accuracy_and_jitter(seed):
 def test_palm_fit_and_translation_noise_options_lower_the_error():
     scene = trajectory(300, seed=15)
     dets = simulate_detections(scene, seed=16)
-    base = _metrics(_run(scene, dets), scene)
-    fit = _metrics(_run(scene, dets, WristTrackConfig(wrist_estimate="palm_fit")), scene)
+    base = _metrics(_run(scene, dets, WristTrackConfig(wrist_estimate="root_joint")), scene)  # paper
+    fit = _metrics(_run(scene, dets, WristTrackConfig(wrist_estimate="palm_fit")), scene)  # default
     assert fit[0][0] < base[0][0]  # raw position: five palm joints average the noise
     assert fit[1][0] < base[1][0]  # raw rotation
     tuned = _metrics(_run(scene, dets, WristTrackConfig(wrist_estimate="palm_fit", measurement_noise_translation=1e-4)),
