@@ -12,14 +12,14 @@ Steps (paper App. A):
    are triangulated. A robust temporal gate (running median over ``outlier_window`` measured
    frames) drops frames whose wrist jumps more than ``outlier_gate_m`` (e.g. a wrong detection
    along the epipolar line, which triangulates without reprojection error but at a wrong depth).
-4. Wrist pose (``root_joint``, the paper): position = triangulated root joint; orientation = the 3D palm frame (wrist.py),
-   or with per-view MANO orientations the sign-aligned normalised quaternion mean of the views.
+4. Wrist pose (``root_joint``, the paper): position = triangulated root joint; orientation =
+   the 3D palm frame (wrist.py), or with per-view MANO orientations the sign-aligned normalised
+   quaternion mean of the views.
    Default ``wrist_estimate="palm_fit"``: a rigid fit of the demo's median palm shape (wrist and
    the four MCPs) to each frame gives both, with less noise.
 5. Completion by lerp/slerp inside [first, last measured]; then IEKF-RTS on SE(3) with
    Q = q I6, R = r I6 and the ``motion_model`` (default constant snap; iekf_rts.py; optionally a
-   separate translational R), anchored at the
-   first and last valid poses.
+   separate translational R), anchored at the first and last valid poses.
 """
 
 from __future__ import annotations
