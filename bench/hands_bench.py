@@ -7,8 +7,9 @@
 2. wrist_track: CPU seconds per 1000 frames (tests/hands/hand_sim.py scene);
 3. accuracy with the default simulated detector: position RMSE [mm], median rotation error
    [deg], jitter ratio raw / smoothed, on the hand_sim scene and on the synthetic corpus
-   generator's default demos (howtransfer.synth), for the paper defaults and for the options
-   ``wrist_estimate=palm_fit, measurement_noise_translation=1e-4``.
+   generator's default demos (howtransfer.synth), for the stage defaults, the paper-literal
+   smoother (root joint, constant acceleration) and ``measurement_noise_translation=1e-4``.
+   The pipeline-level figures of issue 4 are in bench/hands_accuracy_bench.py.
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ from howtransfer.hands.reconstruct import reconstruct_wrist_track  # noqa: E402
 from howtransfer.hands.types import HandDetection  # noqa: E402
 
 CONFIGS = {
-    "paper defaults": WristTrackConfig(),
+    "stage defaults": WristTrackConfig(),  # paper Q, R; palm_fit; constant-snap model
+    "paper-literal": WristTrackConfig(wrist_estimate="root_joint", motion_model="constant_acceleration"),
     "palm_fit + R_t=1e-4": WristTrackConfig(wrist_estimate="palm_fit", measurement_noise_translation=1e-4),
 }
 
