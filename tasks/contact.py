@@ -15,7 +15,7 @@ from howtransfer.contact import pipeline as P
 from howtransfer.contact import rle
 from howtransfer.contact.binding import Binding, PairScore
 from howtransfer.contact.config import ObjectProposalsConfig
-from howtransfer.contact.cues import HandCues, compute_hand_cues
+from howtransfer.contact.cues import HandCues, articulation_for_closure, compute_hand_cues
 from howtransfer.contact.decode import intervals_to_mask, mask_to_intervals
 from howtransfer.contact.evidence import Evidence
 from howtransfer.contact.proposals import Proposal
@@ -86,8 +86,9 @@ def _meta(table: pa.Table, payload: dict) -> pa.Table:
 
 # ---- stages ------------------------------------------------------------------------------
 def compute_hand_cues_stage(ctx: StageContext) -> pa.Table:
-    valid, _, art, wrist = _hand_stream(ctx)
-    c = compute_hand_cues(valid, art, wrist, ctx.demo_info()["fps"], ctx.config)
+    valid, joints, art, wrist = _hand_stream(ctx)
+    fps = ctx.demo_info()["fps"]
+    c = compute_hand_cues(valid, articulation_for_closure(art, joints, valid, fps, ctx.config), wrist, fps, ctx.config)
     T = len(valid)
     tab = pa.table({
         "frame": pa.array(np.arange(T), pa.int32()), "closure": c.closure,
@@ -141,7 +142,7 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
     normal, height = _table_plane(ctx)
     cap = P.object_capsule(frames, actors, vms, _load_proposals(ctx), cams, joints, _cues(ctx).active_ranges,
                            normal, height, pcfg, ctx.config)
-    P.require_object(cap)
+    P.require_object(cap, normal, height, ctx.config)
     cols: dict[str, list] = {k: [] for k in OBJECT_CAPSULE_SCHEMA.names}
     for v in sorted(cap.tracks):
         tr = cap.tracks[v]
@@ -240,7 +241,8 @@ def compute_contacts_stage(ctx: StageContext) -> pa.Table:
 
         e = ctx.table("evidence").sort_by("frame").to_pydict()
         ev = Evidence(**{k: np.array(e[k], float) for k in EVIDENCE_FIELDS})
-        dec, _ = P.contacts(ev, fps, EvidenceConfig(), cfg)
+        speed = np.array(ctx.table("hand_cues").sort_by("frame").column("wrist_speed").to_pylist(), float)
+        dec, _ = P.contacts(ev, fps, EvidenceConfig(), cfg, speed)
     rows = ([("contact", s, e, None) for s, e in dec.contacts] + [("verifier", s, e, None) for s, e in dec.verifier]
             + [("backbone", s, e, None) for s, e in dec.backbone] + [("phase", s, e, lab) for s, e, lab in dec.phases])
     return pa.table({"kind": [r[0] for r in rows], "start": pa.array([r[1] for r in rows], pa.int32()),
@@ -258,7 +260,7 @@ def _geo_backend(section) -> tuple[str, str]:
     return section.backend, str(section.da3_checkpoint or "")
 
 
-HAND_CUES = Stage("hand_cues", "1", ("calibration", "wrist_track"), HAND_CUES_SCHEMA, compute_hand_cues_stage,
+HAND_CUES = Stage("hand_cues", "2", ("calibration", "wrist_track"), HAND_CUES_SCHEMA, compute_hand_cues_stage,
                   config_section="hand_cues")
 OBJECT_PROPOSALS = Stage("object_proposals", "1", ("ingest", "calibration", "wrist_track", "hand_cues"),
                          OBJECT_PROPOSALS_SCHEMA, compute_object_proposals, config_section="object_proposals",
@@ -269,7 +271,7 @@ SCENE_GEOMETRY = Stage("scene_geometry", "1", ("ingest", "calibration", "wrist_t
                        SCENE_GEOMETRY_SCHEMA, compute_scene_geometry, config_section="scene_geometry", backend=_geo_backend)
 EVIDENCE = Stage("evidence", "1", ("calibration", "wrist_track", "hand_cues", "object_capsule", "scene_geometry"),
                  EVIDENCE_SCHEMA, compute_evidence_stage, config_section="evidence")
-CONTACTS = Stage("contacts", "1", ("calibration", "wrist_track", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
+CONTACTS = Stage("contacts", "2", ("calibration", "wrist_track", "hand_cues", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
                  config_section="contacts")
 
 CONTACT_STAGES = (HAND_CUES, OBJECT_PROPOSALS, OBJECT_CAPSULE, SCENE_GEOMETRY, EVIDENCE, CONTACTS)

@@ -3,7 +3,7 @@ argmax.
 
 Φ_bind is a gated additive score. A pair (i, j) of proposals from the two views is
 feasible when it passes every hard constraint (frame compatibility, minimum support,
-size plausibility, centroid-ray consistency, centroid not under the table, actor overlap);
+size plausibility, cross-view size agreement, centroid-ray consistency, centroid not under the table, actor overlap);
 a feasible pair scores
 
     S_ij = w_G·G_ij + w_A·A_ij + w_U·U_ij + w_Q·Q_ij − w_R·R_ij,
@@ -94,9 +94,12 @@ def score_pair(p1: Proposal, p2: Proposal, cams: tuple[CameraModel, CameraModel]
     if p1.kind != p2.kind or (p1.kind == "dynamic" and p1.frame != p2.frame):
         return infeasible("frame_incompatible")
     x, gap = triangulate_midpoint(list(cams), [np.array(p1.centroid_px), np.array(p2.centroid_px)])
-    r = 0.5 * (radius_m(cams[0], p1.area_px, x) + radius_m(cams[1], p2.area_px, x))
     if not np.isfinite(x).all():
         return infeasible("ray_inconsistent")
+    r1, r2 = radius_m(cams[0], p1.area_px, x), radius_m(cams[1], p2.area_px, x)
+    r = 0.5 * (r1 + r2)
+    if max(r1, r2) > cfg.max_radius_ratio * min(r1, r2):
+        return infeasible("size_inconsistent", x, r)
     if r > cfg.max_object_radius_m:
         return infeasible("size_implausible", x, r)
     if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):

@@ -23,6 +23,7 @@ class HandCuesConfig(_Section):
     closure_window_s: float = 0.2  # paper App. B.3: short SG window for closure (high-frequency cue)
     visibility_window_s: float = 0.2  # paper App. B.3: ν = S(ν̄)
     speed_window_s: float = 0.4  # paper App. B.2: longer window for slow motion cues (wrist speed)
+    joint_smooth_s: float = 0.3  # design: 3D joints SG-smoothed over this before flexion angles (triangulation noise ≈ bone length / 3)
     savgol_order: int = 2  # design: quadratic SG keeps peaks of closure ramps
     p_lo: float = 10.0  # paper App. B.2: robust normalisation lower percentile
     p_hi: float = 90.0  # paper App. B.2: robust normalisation upper percentile
@@ -66,7 +67,9 @@ class ObjectCapsuleConfig(_Section):
     max_ray_distance_m: float = 0.08  # design: absolute cap of the centroid-ray gap
     max_actor_overlap: float = 0.5  # paper App. B.5: actor-overlap threshold
     table_margin_m: float = 0.05  # design: triangulated centroid may lie at most this below the table
-    max_object_radius_m: float = 0.25  # design: size plausibility (hand-held objects)
+    max_object_radius_m: float = 0.07  # design: size plausibility: one-hand objects have an equivalent-disc radius ≤ 7 cm (larger proposals were arm / background blobs)
+    rest_margin_m: float = 0.04  # design: a manipulated object rests on the table at some frame: centroid height − radius ≤ this (else contact.no_object)
+    max_radius_ratio: float = 2.0  # paper App. B.5 (cross-view inconsistency); design value: the two views' radii at the triangulated point agree within this factor
     # additive score weights (gated additive Φ_bind)
     w_geometry: float = 1.0  # paper App. B.5: G_ij
     w_approach: float = 2.0  # paper App. B.5: A_ij^app (interaction evidence dominates)
@@ -81,6 +84,8 @@ class ObjectCapsuleConfig(_Section):
     reassoc_min_overlap: float = 0.3  # design: a foreground component re-associates above this overlap
     max_area_growth: float = 2.0  # design: re-associated mask may not grow beyond this × reference area
     flow_min_px: float = 0.5  # design: flow below this [px/frame] counts as static
+    occlusion_model: Literal["rigid", "none"] = "rigid"  # design: hidden object parts follow the visible part (tracking.py)
+    full_visible_rel: float = 0.8  # design: a mask this × reference area is "fully visible" and becomes the rigid template
 
 
 class SceneGeometryConfig(_Section):
@@ -119,6 +124,7 @@ class EvidenceConfig(_Section):
     release_speed_mps: float = 0.12  # design: midpoint of hand-object separation speed in Z_release
     decouple_speed_mps: float = 0.15  # design: midpoint of wrist speed in Z_decouple
     actor_overlap_mid: float = 0.97  # design: Z_actor fires only when the mask lies wholly in the hand hull in every view (the track has become the actor; a grasped object is normally partly covered)
+    actor_growth_mid: float = 1.5  # design: ... and its area exceeds this × the reference object area (grown onto the arm)
     incons_mid_rel: float = 4.0  # design: midpoint of centroid-ray gap / radius in Z_incons
     breaker_lo: float = 0.7  # design: B(ξ)=0 below (smoothstep), so weak breakers never touch χ
     breaker_hi: float = 0.95  # design: B(ξ)=1 above
@@ -138,12 +144,20 @@ class ContactsConfig(_Section):
     snap_level: float = 0.25  # design: boundary snapping walks out while χ stays above this
     snap_max_s: float = 0.2  # design: boundary snapping moves a boundary at most this far
     end_pad_frames: int = 0  # paper App. B.9: end padding
+    hand_snap: bool = True  # paper App. B.9 boundary snapping, to hand events (decode.refine_with_hand)
+    hand_snap_s: float = 0.4  # design: hand-event snapping moves a boundary at most this far
+    plateau_rel: float = 0.85  # design: closure "at plateau" = this fraction of the segment's closure rise
+    min_rise: float = 0.2  # design: snap only when κ rises / falls this much around the boundary
+    onset_lead_s: float = 0.07  # design: fingers meet the object this long before closure settles
+    rest_speed_mps: float = 0.05  # design: the hand rests at the place pose below this wrist speed
+    release_lead_s: float = 0.25  # design: without a rest frame, the release precedes finger opening by this
     backbone_window_s: float = 0.5  # design: backbone C̃ = hysteresis of χ smoothed over this window
     backbone_level_rel: float = 0.8  # design: ... at τ_on, τ_off scaled by this (the backbone is more permissive)
     merge_gap_s: float = 0.4  # paper App. B.9: Ψ_seg merges spans closer than this ...
     merge_max_breaker: float = 0.5  # paper App. B.9: ... when the breaker stays below this in the gap
     merge_min_chi: float = 0.2  # paper App. B.9: ... and χ in the gap stays above this
     split_min_cover: float = 0.6  # paper App. B.9: split a backbone covered this much by ≥2 verifier spans
+    min_object_support: float = 0.3  # paper App. B.8 ("hand closure without object support is insufficient"); design level of max(μ, δ) in a segment
     add_min_s: float = 0.3  # paper App. B.9: phase-supported additions: minimum length
     add_max_s: float = 1.5  # paper App. B.9: maximum length
     add_min_chi: float = 0.45  # paper App. B.9: positive-evidence check of additions (mean χ)

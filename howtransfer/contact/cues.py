@@ -91,6 +91,29 @@ def closure_raw(articulation: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return out
 
 
+def articulation_for_closure(articulation: np.ndarray, joints_world: np.ndarray, valid: np.ndarray, fps: float, cfg: HandCuesConfig) -> np.ndarray:
+    """θ_t for the closure cue. MANO local pose (D = 45) is used as given. Flexion angles
+    (D = 15) are recomputed from the 3D joints smoothed over ``joint_smooth_s``: each bone is
+    only 2–4 cm long, so triangulation noise of ~1 cm makes per-frame angles noisy by
+    ~0.5 rad, and ‖θ‖ of noisy angles is biased upwards; smoothing positions first removes
+    both (design)."""
+    art = np.asarray(articulation, dtype=np.float64)
+    if art.ndim != 2 or art.shape[1] != 15 or joints_world is None:
+        return art
+    from howtransfer.hands.articulation import flexion_angles
+
+    j = np.asarray(joints_world, dtype=np.float64).copy()
+    ok = np.asarray(valid, bool) & np.isfinite(j).all(axis=(1, 2))
+    if ok.sum() < 3:
+        return art
+    j[~ok] = np.nan
+    w = frames(cfg.joint_smooth_s, fps)
+    js = np.stack([np.stack([smooth(j[:, a, k], w, cfg.savgol_order) for k in range(3)], axis=1) for a in range(21)], axis=1)
+    out = flexion_angles(js)
+    out[~ok] = np.nan
+    return out
+
+
 def compute_hand_cues(valid: np.ndarray, articulation: np.ndarray, wrist_pos: np.ndarray, fps: float, cfg: HandCuesConfig) -> HandCues:
     """Initial temporal pass over the fused hand stream.
 

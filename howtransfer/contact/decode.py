@@ -94,6 +94,64 @@ def refine_boundaries(spans: list[Interval], chi: np.ndarray, level: float, max_
     return out
 
 
+def _first(cond: np.ndarray) -> int | None:
+    idx = np.flatnonzero(cond)
+    return int(idx[0]) if len(idx) else None
+
+
+def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.ndarray, fps: float, cfg: ContactsConfig) -> list[Interval]:
+    """Onset / release snapping to hand events (design; the paper names "boundary snapping").
+
+    Contact starts when the closing fingers meet the object, i.e. just before closure
+    reaches its plateau: the onset moves to (first frame within ``hand_snap_s`` of it where
+    κ reaches ``plateau_rel`` of the segment's closure rise) − ``onset_lead_s``. The release
+    lies after the hand has come to rest at the place pose and before the fingers open:
+    with t_open = first frame after the segment's plateau where κ falls below that level
+    again and t_rest = the last frame before it with wrist speed ≥ ``rest_speed_mps``, the
+    release moves to their midpoint (t_open − ``release_lead_s`` without a rest frame).
+    A boundary moves only when κ rises (falls) by at least ``min_rise`` around it and never
+    by more than ``hand_snap_s``; spans keep at least one frame.
+    """
+    n = len(kappa)
+    k = np.nan_to_num(np.asarray(kappa, dtype=np.float64))
+    v = np.nan_to_num(np.asarray(wrist_speed, dtype=np.float64))
+    W = frames(cfg.hand_snap_s, fps)
+    out: list[Interval] = []
+    for s, e in spans:
+        ns, ne = s, e
+        lo, hi = max(0, s - W), min(n - 1, e + W)
+        seg = k[max(s, 0) : e + 1]
+        peak = float(seg.max()) if len(seg) else 0.0
+        base_on = float(k[lo : s + 1].min())
+        if peak - base_on >= cfg.min_rise:
+            level = base_on + cfg.plateau_rel * (peak - base_on)
+            t = _first(k[lo : min(n, s + W + 1)] >= level)
+            if t is not None:
+                ns = max(0, lo + t - frames(cfg.onset_lead_s, fps, 0))
+        base_off = float(k[e : hi + 1].min())
+        if peak - base_off >= cfg.min_rise:
+            level = base_off + cfg.plateau_rel * (peak - base_off)
+            last_hi = np.flatnonzero(k[max(ns, e - W) : hi + 1] >= level)
+            if len(last_hi):
+                t_open = max(ns, e - W) + int(last_hi[-1]) + 1
+                moving = np.flatnonzero(v[max(ns, t_open - 2 * W) : t_open] >= cfg.rest_speed_mps)
+                if len(moving):
+                    t_rest = max(ns, t_open - 2 * W) + int(moving[-1]) + 1
+                    cand = (t_rest + t_open) // 2
+                else:
+                    cand = t_open - frames(cfg.release_lead_s, fps, 0)
+                if abs(cand - e) <= W:
+                    ne = cand
+        ns, ne = max(0, min(ns, s + W)), min(n - 1, max(ne, e - W))
+        if ne < ns:
+            ns, ne = s, e
+        if out and ns <= out[-1][1] + 1:
+            out[-1] = (out[-1][0], max(ne, out[-1][1]))
+        else:
+            out.append((ns, ne))
+    return out
+
+
 def segment_gate(
     verifier: list[Interval],
     backbone: list[Interval],
@@ -101,6 +159,7 @@ def segment_gate(
     xi: np.ndarray,
     fps: float,
     cfg: ContactsConfig,
+    object_support: np.ndarray | None = None,
 ) -> list[Interval]:
     """Ψ_seg(V, C̃, χ, ξ): deterministic interval-consistency rules (paper App. B.9).
 
@@ -111,7 +170,10 @@ def segment_gate(
        represented by those spans (the verifier splits it), which rule 1 already keeps;
     3. add: a backbone interval without any verifier span is added when its length lies in
        [add_min_s, add_max_s], its mean χ ≥ ``add_min_chi`` and its max ξ < ``add_max_breaker``;
-    4. verifier spans shorter than ``min_segment_s`` are dropped.
+    4. verifier spans shorter than ``min_segment_s`` are dropped, and so are spans whose
+       object-side support (motion μ / geometry δ, when given) never reaches
+       ``min_object_support``: hand closure without object support is insufficient
+       (paper App. B.8); additions must pass the same check.
     The breaker can only veto merges and additions, never create an interval.
     """
     gap_max = frames(cfg.merge_gap_s, fps)
@@ -131,12 +193,15 @@ def segment_gate(
         merged.append((s, e))
     min_len = frames(cfg.min_segment_s, fps)
     out = [iv for iv in merged if iv[1] - iv[0] + 1 >= min_len]
+    if object_support is not None:  # closure near an object that never moves is not a contact
+        out = [(s, e) for s, e in out if np.max(object_support[s : e + 1]) >= cfg.min_object_support]
     lo, hi = frames(cfg.add_min_s, fps), frames(cfg.add_max_s, fps)
     for bs, be in backbone:
         if any(s <= be and bs <= e for s, e in out):
             continue
         length = be - bs + 1
-        if lo <= length <= hi and np.mean(chi[bs : be + 1]) >= cfg.add_min_chi and np.max(xi[bs : be + 1]) < cfg.add_max_breaker:
+        supported = object_support is None or np.max(object_support[bs : be + 1]) >= cfg.min_object_support
+        if supported and lo <= length <= hi and np.mean(chi[bs : be + 1]) >= cfg.add_min_chi and np.max(xi[bs : be + 1]) < cfg.add_max_breaker:
             out.append((bs, be))
     return sorted(out)
 
@@ -185,7 +250,9 @@ def phase_intervals(contacts: list[Interval], alpha: np.ndarray, motion: np.ndar
     return out
 
 
-def decode_contacts(chi: np.ndarray, xi: np.ndarray, alpha: np.ndarray, motion: np.ndarray, fps: float, cfg: ContactsConfig) -> Decoded:
+def decode_contacts(chi: np.ndarray, xi: np.ndarray, alpha: np.ndarray, motion: np.ndarray, fps: float, cfg: ContactsConfig,
+                    kappa: np.ndarray | None = None, wrist_speed: np.ndarray | None = None,
+                    object_support: np.ndarray | None = None) -> Decoded:
     """χ, ξ, α, motion support (T,) -> contacts C via V = refine(Decode_hyst(χ)) and Ψ_seg."""
     chi = np.nan_to_num(np.asarray(chi, dtype=np.float64))
     xi = np.nan_to_num(np.asarray(xi, dtype=np.float64))
@@ -194,6 +261,8 @@ def decode_contacts(chi: np.ndarray, xi: np.ndarray, alpha: np.ndarray, motion: 
     verifier = refine_boundaries(v0, chi, cfg.snap_level, frames(cfg.snap_max_s, fps, 0), cfg.end_pad_frames)
     smooth = rolling_mean(chi, frames(cfg.backbone_window_s, fps))
     backbone = hysteresis(smooth, cfg.tau_on * cfg.backbone_level_rel, cfg.tau_off * cfg.backbone_level_rel, gap)
-    contacts = segment_gate(verifier, backbone, chi, xi, fps, cfg)
+    contacts = segment_gate(verifier, backbone, chi, xi, fps, cfg, object_support)
+    if cfg.hand_snap and kappa is not None and wrist_speed is not None:
+        contacts = refine_with_hand(contacts, kappa, wrist_speed, fps, cfg)
     phases = phase_intervals(contacts, np.asarray(alpha, dtype=np.float64), np.asarray(motion, dtype=np.float64), cfg.phase_motion_level)
     return Decoded(contacts=contacts, verifier=verifier, backbone=backbone, phases=phases)

@@ -19,6 +19,10 @@ Designs (the paper names the inputs only; every constant is in EvidenceConfig):
   Z_incons = σ(centroid-ray gap / radius) (the two views disagree).
 - Branches (B.8), soft AND = min of calibrated cues:
   F_hand = min(σ_κ(κ), ν, α), F_motion = min(μ, α), F_geo = min(δ, α).
+- Z_actor (breaker): the track has become the actor = its mask lies wholly in the hand /
+  forearm hull *and* has grown beyond the object's reference area (``actor_growth_mid``), in
+  every view. Overlap alone fired during every grasp of a small object (the dilated hull
+  covers a held object) and vetoed true contacts.
 - B(ξ) = smoothstep((ξ − lo)/(hi − lo)): 0 for weak breakers, 1 for strong ones.
 Breakers only multiply χ down; nothing here can raise χ above its positive branches.
 """
@@ -134,6 +138,7 @@ def compute_evidence(
     alpha_views: list[np.ndarray],
     mu_views: list[np.ndarray],
     actor_views: list[np.ndarray],
+    area_rel_views: list[np.ndarray] | None = None,
     delta: np.ndarray,
     object_motion: np.ndarray,
     separation_speed: np.ndarray,
@@ -159,9 +164,10 @@ def compute_evidence(
     z_release = logistic(sep, cfg.release_speed_mps, 0.3 * cfg.release_speed_mps) * (1 - kappa)
     obj_move = np.maximum(np.nan_to_num(object_motion), mu)
     z_decouple = logistic(wrist_speed, cfg.decouple_speed_mps, 0.3 * cfg.decouple_speed_mps) * (1 - obj_move)
-    act = np.stack(actor_views)
-    act_min = np.where(np.isfinite(act).any(0), np.nanmin(np.where(np.isfinite(act), act, np.inf), axis=0), 0.0)
-    z_actor = logistic(act_min, cfg.actor_overlap_mid, 0.01)
+    act = logistic(np.stack(actor_views), cfg.actor_overlap_mid, 0.01)
+    if area_rel_views is not None:  # ... and only when the mask has grown beyond the object (onto the arm)
+        act = act * logistic(np.stack(area_rel_views), cfg.actor_growth_mid, 0.1 * cfg.actor_growth_mid)
+    z_actor = np.where(np.isfinite(act).any(0), np.nanmin(np.where(np.isfinite(act), act, np.inf), axis=0), 0.0)
     gap = np.where(np.isfinite(ray_gap_rel), ray_gap_rel, 0.0)
     z_incons = logistic(gap, cfg.incons_mid_rel, 0.25 * cfg.incons_mid_rel)
     xi = np.maximum.reduce([z_release, z_decouple, z_actor, z_incons])

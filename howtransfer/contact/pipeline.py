@@ -236,6 +236,7 @@ def final_evidence(
     alpha_v = [proximity_view(cams[v], joints_world, tracks[v].masks, mask_scale, ref_area_px[v], cfg) for v in views]
     mu_v = [motion_view(np.nan_to_num(tracks[v].hand_flow), np.nan_to_num(tracks[v].obj_flow), tracks[v].obj_support, cfg) for v in views]
     act_v = [np.where([s != LOST for s in tracks[v].state], tracks[v].actor_overlap, np.nan) for v in views]
+    grow_v = [np.array([np.nan if m is None else m.sum() / mask_scale**2 for m in tracks[v].masks]) / max(ref_area_px[v], 1.0) for v in views]
     tips = joints_world[:, list(FINGERTIPS)]
     o = np.stack([fill_nan(centroid_world[:, k]) for k in range(3)], axis=1)
     d = np.linalg.norm(tips - o[:, None, :], axis=-1)
@@ -257,6 +258,7 @@ def final_evidence(
         alpha_views=alpha_v,
         mu_views=mu_v,
         actor_views=act_v,
+        area_rel_views=grow_v,
         delta=delta,
         object_motion=object_motion,
         separation_speed=sep,
@@ -266,11 +268,14 @@ def final_evidence(
     )
 
 
-def contacts(ev: Evidence, fps: float, ecfg: EvidenceConfig, cfg: ContactsConfig) -> tuple[Decoded, np.ndarray]:
-    """Decode contacts from evidence with the ablation switches; returns (decoded, χ used)."""
+def contacts(ev: Evidence, fps: float, ecfg: EvidenceConfig, cfg: ContactsConfig, wrist_speed: np.ndarray | None = None) -> tuple[Decoded, np.ndarray]:
+    """Decode contacts from evidence with the ablation switches; returns (decoded, χ used).
+    wrist_speed (T,) [m/s] (hand_cues) enables the release snapping to the hand's rest."""
     chi = fuse_chi(ev.f_hand, ev.f_motion, ev.f_geo, ev.beta, fps, ecfg, cfg.use_motion, cfg.use_geometry)
     support = np.maximum(ev.mu, ev.delta)
-    return decode_contacts(chi, ev.xi, ev.alpha, support, fps, cfg), chi
+    obj = [x for x, on in ((ev.mu, cfg.use_motion), (ev.delta, cfg.use_geometry)) if on]
+    obj_support = np.maximum.reduce(obj) if obj else None
+    return decode_contacts(chi, ev.xi, ev.alpha, support, fps, cfg, ev.kappa, wrist_speed, obj_support), chi
 
 
 def threshold_baseline(joints_world: np.ndarray, fps: float, cfg: ContactsConfig) -> tuple[Decoded, np.ndarray]:
@@ -288,8 +293,21 @@ def threshold_baseline(joints_world: np.ndarray, fps: float, cfg: ContactsConfig
     return Decoded(contacts=spans, verifier=spans, backbone=spans, phases=phases), score
 
 
-def require_object(capsule: Capsule) -> None:
-    """contact.no_object when the track never observed the object in some view."""
+def require_object(capsule: Capsule, table_normal=None, table_height: float = 0.0, cfg: ObjectCapsuleConfig | None = None) -> None:
+    """contact.no_object when the track never observed the object in some view, or (with a
+    table plane and cfg) when the bound support never rests on the table: a manipulated
+    object lies on a support before or after it is handled, while a blob that follows the
+    arm (shadow, sleeve, forearm outside the actor hull) stays in the air."""
     for v, tr in capsule.tracks.items():
         if all(s == LOST for s in tr.state):
             raise ContactError("contact.no_object", f"the bound object was never observed in view {v!r}")
+    if table_normal is None or cfg is None:
+        return
+    n = np.asarray(table_normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    ok = np.isfinite(capsule.centroid_world).all(axis=1) & np.isfinite(capsule.radius)
+    if not ok.any():
+        raise ContactError("contact.no_object", "the bound object was never triangulated")
+    clearance = capsule.centroid_world[ok] @ n - table_height - capsule.radius[ok]
+    if float(np.min(clearance)) > cfg.rest_margin_m:
+        raise ContactError("contact.no_object", f"the bound support never rests on the table (lowest clearance {float(np.min(clearance)):.3f} m)")

@@ -7,6 +7,13 @@ re-associated with the per-frame object foreground (:func:`proposals.object_fore
 components overlapping the warped mask replace it, bounded by ``max_area_growth``.
 Without a match the warped mask is kept ("propagated"), e.g. while the hand covers it.
 
+Rigid occlusion model (``occlusion_model="rigid"``, design): the object is rigid, so what
+the hand hides is not gone. The last fully visible mask (template) is moved by the median
+flow of the visible object part (or of the hand while the object is wholly hidden in it);
+a partly hidden frame's mask is the visible part ∪ (moved template ∩ actor region), a
+wholly hidden one is the moved template. Without it the mask shrinks to the visible
+fragment under a grasp, which biases the centroid and weakens proximity.
+
 The same flow gives the raw motion-coupling statistics of the frame (hand-side and
 object-side median flow and the object-side support), stored with the capsule (η_t) so
 that the evidence stage does not recompute flow.
@@ -107,6 +114,15 @@ def _warp(mask_prev: np.ndarray, flow_cur_to_prev: np.ndarray, roi) -> np.ndarra
     return out | outside
 
 
+def _shift(mask: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """mask translated by offset (dx, dy) [px], nearest neighbour, zero fill."""
+    if not np.any(np.abs(offset) >= 0.5):
+        return mask.copy()
+    M = np.float32([[1, 0, offset[0]], [0, 1, offset[1]]])
+    h, w = mask.shape
+    return cv2.warpAffine(mask.astype(np.uint8), M, (w, h), flags=cv2.INTER_NEAREST, borderValue=0).astype(bool)
+
+
 def _reassociate(warped: np.ndarray, fg: np.ndarray, ref_area: float, cfg: ObjectCapsuleConfig) -> np.ndarray | None:
     n, lab, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
     if n <= 1 or not warped.any():
@@ -155,13 +171,17 @@ def track_view(
     ref_area = float(seed_mask.sum())
     masks[seed_frame] = seed_mask.copy()
     state[seed_frame] = OBSERVED
+    rigid = cfg.occlusion_model == "rigid"
     for order in (range(seed_frame + 1, T), range(seed_frame - 1, -1, -1)):
         prev_t = seed_frame
+        # rigid occlusion model: the last fully visible mask (template) and its offset since
+        template, offset = seed_mask.copy(), np.zeros(2)
         for t in order:
             m_prev = masks[prev_t]
             actor = actor_masks[t]
             use_flow = bool(flow_frames[t] and flow_frames[prev_t])
             warped = m_prev
+            step = np.zeros(2)
             if use_flow:
                 roi = _roi([_box(m_prev)], m_prev.shape, cfg.roi_pad_rel)
                 flow = _flow_step(grays[prev_t], grays[t], roi, cfg.flow_max_side_px)
@@ -179,9 +199,28 @@ def track_view(
                     tol = max(cfg.flow_min_px * vm.scale, 0.5 * float(np.linalg.norm(med)))
                     moving = np.linalg.norm(med) * inv > cfg.flow_min_px
                     support[t] = float(np.mean(np.linalg.norm(fo - med, axis=1) < tol)) if moving else 0.0
+                    step = -med  # the visible object part moves the whole object (small-scale px, prev -> t)
+                elif a_sub.any():
+                    step = -np.median(flow[a_sub], axis=0)  # wholly hidden in the hand: it moves with the hand
+            offset = offset + step
             fg = object_foreground(vm, to_lab(frames_small[t]), actor, pcfg)
             m = _reassociate(warped, fg, ref_area, cfg)
-            if m is not None:
+            if rigid:
+                moved = _shift(template, offset)
+                if m is not None:
+                    m = clean(m) | m
+                    if m.sum() >= cfg.full_visible_rel * ref_area:
+                        template, offset = m.copy(), np.zeros(2)
+                    else:  # partly hidden: the hidden part is where the moved template lies under the actor
+                        m = m | (moved & actor)
+                    masks[t], state[t] = m, OBSERVED
+                elif moved.any():
+                    masks[t], state[t] = moved, PROPAGATED
+                else:
+                    masks[t], state[t] = m_prev, LOST
+                if m is not None:
+                    ref_area = 0.9 * ref_area + 0.1 * float(min(m.sum(), cfg.max_area_growth * ref_area))
+            elif m is not None:
                 masks[t], state[t] = clean(m) | m, OBSERVED
                 ref_area = 0.9 * ref_area + 0.1 * float(min(m.sum(), cfg.max_area_growth * ref_area))
             elif warped.any():
