@@ -124,7 +124,7 @@ class EvidenceConfig(_Section):
     release_speed_mps: float = 0.12  # design: midpoint of hand-object separation speed in Z_release
     decouple_speed_mps: float = 0.15  # design: midpoint of wrist speed in Z_decouple
     actor_overlap_mid: float = 0.97  # design: Z_actor fires only when the mask lies wholly in the hand hull in every view (the track has become the actor; a grasped object is normally partly covered)
-    actor_growth_mid: float = 1.5  # design: ... and its area exceeds this × the reference object area (grown onto the arm)
+    actor_growth_mid: float = 1.9  # design: ... and its area reaches the growth cap (≈ max_area_growth × reference area): it is absorbing the arm
     incons_mid_rel: float = 4.0  # design: midpoint of centroid-ray gap / radius in Z_incons
     breaker_lo: float = 0.7  # design: B(ξ)=0 below (smoothstep), so weak breakers never touch χ
     breaker_hi: float = 0.95  # design: B(ξ)=1 above
@@ -146,9 +146,8 @@ class ContactsConfig(_Section):
     end_pad_frames: int = 0  # paper App. B.9: end padding
     hand_snap: bool = True  # paper App. B.9 boundary snapping, to hand events (decode.refine_with_hand)
     hand_snap_s: float = 0.4  # design: hand-event snapping moves a boundary at most this far
-    plateau_rel: float = 0.85  # design: closure "at plateau" = this fraction of the segment's closure rise
     min_rise: float = 0.2  # design: snap only when κ rises / falls this much around the boundary
-    onset_lead_s: float = 0.07  # design: fingers meet the object this long before closure settles
+    onset_delay_s: float = 0.1  # design: fingers meet the object this long after closure is half way
     rest_speed_mps: float = 0.05  # design: the hand rests at the place pose below this wrist speed
     release_lead_s: float = 0.25  # design: without a rest frame, the release precedes finger opening by this
     backbone_window_s: float = 0.5  # design: backbone C̃ = hysteresis of χ smoothed over this window

@@ -102,15 +102,15 @@ def _first(cond: np.ndarray) -> int | None:
 def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.ndarray, fps: float, cfg: ContactsConfig) -> list[Interval]:
     """Onset / release snapping to hand events (design; the paper names "boundary snapping").
 
-    Contact starts when the closing fingers meet the object, i.e. just before closure
-    reaches its plateau: the onset moves to (first frame within ``hand_snap_s`` of it where
-    κ reaches ``plateau_rel`` of the segment's closure rise) − ``onset_lead_s``. The release
-    lies after the hand has come to rest at the place pose and before the fingers open:
-    with t_open = first frame after the segment's plateau where κ falls below that level
-    again and t_rest = the last frame before it with wrist speed ≥ ``rest_speed_mps``, the
-    release moves to their midpoint (t_open − ``release_lead_s`` without a rest frame).
-    A boundary moves only when κ rises (falls) by at least ``min_rise`` around it and never
-    by more than ``hand_snap_s``; spans keep at least one frame.
+    Per span, the closure plateau is the median κ inside it and the base level the minimum
+    κ within ``hand_snap_s`` outside it; half-level crossings are robust to κ noise.
+    Onset: contact starts when the closing fingers meet the object, late in the closure:
+    the onset moves to the rising half-level crossing + ``onset_delay_s``. Release: the
+    object is let go after the hand has come to rest at the place pose and before the
+    fingers open, so it moves to the midpoint of t_rest (first frame of the last rest, wrist
+    speed < ``rest_speed_mps``, before the opening) and t_open (falling half-level
+    crossing); without a rest, t_open − ``release_lead_s``. A boundary moves only when κ
+    rises / falls by ≥ ``min_rise`` around it, and never by more than ``hand_snap_s``.
     """
     n = len(kappa)
     k = np.nan_to_num(np.asarray(kappa, dtype=np.float64))
@@ -119,30 +119,33 @@ def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.n
     out: list[Interval] = []
     for s, e in spans:
         ns, ne = s, e
+        plateau = float(np.median(k[s : e + 1]))
         lo, hi = max(0, s - W), min(n - 1, e + W)
-        seg = k[max(s, 0) : e + 1]
-        peak = float(seg.max()) if len(seg) else 0.0
         base_on = float(k[lo : s + 1].min())
-        if peak - base_on >= cfg.min_rise:
-            level = base_on + cfg.plateau_rel * (peak - base_on)
-            t = _first(k[lo : min(n, s + W + 1)] >= level)
+        if plateau - base_on >= cfg.min_rise:
+            half = base_on + 0.5 * (plateau - base_on)
+            win = k[lo : min(n, s + W + 1)]
+            below = np.flatnonzero(win < half)
+            start = int(below[0]) if len(below) else 0
+            t = _first(win[start:] >= half)
             if t is not None:
-                ns = max(0, lo + t - frames(cfg.onset_lead_s, fps, 0))
+                ns = lo + start + t + frames(cfg.onset_delay_s, fps, 0)
         base_off = float(k[e : hi + 1].min())
-        if peak - base_off >= cfg.min_rise:
-            level = base_off + cfg.plateau_rel * (peak - base_off)
-            last_hi = np.flatnonzero(k[max(ns, e - W) : hi + 1] >= level)
-            if len(last_hi):
-                t_open = max(ns, e - W) + int(last_hi[-1]) + 1
-                moving = np.flatnonzero(v[max(ns, t_open - 2 * W) : t_open] >= cfg.rest_speed_mps)
-                if len(moving):
-                    t_rest = max(ns, t_open - 2 * W) + int(moving[-1]) + 1
-                    cand = (t_rest + t_open) // 2
+        if plateau - base_off >= cfg.min_rise:
+            half = base_off + 0.5 * (plateau - base_off)
+            w0 = max(ns, e - W)
+            high = np.flatnonzero(k[w0 : hi + 1] >= half)
+            if len(high):
+                t_open = w0 + int(high[-1]) + 1
+                rest = v[w0 : t_open] < cfg.rest_speed_mps
+                if rest.any() and rest[-1]:
+                    r = len(rest) - 1
+                    while r > 0 and rest[r - 1]:
+                        r -= 1
+                    ne = (w0 + r + t_open) // 2
                 else:
-                    cand = t_open - frames(cfg.release_lead_s, fps, 0)
-                if abs(cand - e) <= W:
-                    ne = cand
-        ns, ne = max(0, min(ns, s + W)), min(n - 1, max(ne, e - W))
+                    ne = t_open - frames(cfg.release_lead_s, fps, 0)
+        ns, ne = max(0, min(max(ns, s - W), s + W)), min(n - 1, max(min(ne, e + W), e - W))
         if ne < ns:
             ns, ne = s, e
         if out and ns <= out[-1][1] + 1:

@@ -123,16 +123,19 @@ def resize(img: np.ndarray, scale: float, nearest: bool = False) -> np.ndarray:
 
 def background_model(frames: Sequence[np.ndarray], actor_masks: Sequence[np.ndarray]) -> np.ndarray:
     """Median of frames (h, w, 3) uint8 over samples where the pixel is not actor; a pixel
-    always covered by the actor takes the plain median."""
+    always covered by the actor takes the plain median. (Sort-based masked median: the
+    actor samples sort last as +inf; ~5x faster than nanmedian.)"""
     stack = np.stack(frames).astype(np.float32)
-    masked = stack.copy()
     act = np.stack(actor_masks)
-    masked[act] = np.nan
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: handled below
-        bg = np.nanmedian(masked, axis=0)
+    n = len(stack)
+    masked = np.where(act[..., None], np.inf, stack)
+    masked.sort(axis=0)
+    k = (n - act.sum(0))[..., None].repeat(3, axis=-1)  # valid samples per pixel
+    lo = np.take_along_axis(masked, np.clip((k - 1) // 2, 0, n - 1)[None], 0)[0]
+    hi = np.take_along_axis(masked, np.clip(k // 2, 0, n - 1)[None], 0)[0]
+    bg = 0.5 * (lo + hi)
     plain = np.median(stack, axis=0)
-    bg = np.where(np.isfinite(bg), bg, plain)
+    bg = np.where(k > 0, bg, plain)
     return np.clip(bg, 0, 255).astype(np.uint8)
 
 

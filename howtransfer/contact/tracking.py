@@ -75,6 +75,8 @@ def _box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
 
 def _roi(boxes, shape, pad_rel: float) -> tuple[int, int, int, int]:
     bs = [b for b in boxes if b is not None]
+    if not bs:
+        return 0, 0, shape[1], shape[0]
     x0, y0 = min(b[0] for b in bs), min(b[1] for b in bs)
     x1, y1 = max(b[2] for b in bs), max(b[3] for b in bs)
     pad = int(pad_rel * max(x1 - x0, y1 - y0)) + 4
@@ -112,6 +114,18 @@ def _warp(mask_prev: np.ndarray, flow_cur_to_prev: np.ndarray, roi) -> np.ndarra
     outside = mask_prev.copy()
     outside[y0:y1, x0:x1] = False
     return out | outside
+
+
+def _foreground_roi(vm: ViewModel, rgb: np.ndarray, actor: np.ndarray, roi, pcfg: ObjectProposalsConfig) -> np.ndarray:
+    """:func:`proposals.object_foreground` evaluated inside roi only (zeros elsewhere)."""
+    x0, y0, x1, y1 = roi
+    out = np.zeros(actor.shape, bool)
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        return out
+    sub = ViewModel(vm.background[y0:y1, x0:x1], vm.background_lab[y0:y1, x0:x1], vm.table_bins, vm.bin_width,
+                    vm.off_plane[y0:y1, x0:x1], vm.scale)
+    out[y0:y1, x0:x1] = object_foreground(sub, to_lab(rgb[y0:y1, x0:x1]), actor[y0:y1, x0:x1], pcfg)
+    return out
 
 
 def _shift(mask: np.ndarray, offset: np.ndarray) -> np.ndarray:
@@ -203,7 +217,15 @@ def track_view(
                 elif a_sub.any():
                     step = -np.median(flow[a_sub], axis=0)  # wholly hidden in the hand: it moves with the hand
             offset = offset + step
-            fg = object_foreground(vm, to_lab(frames_small[t]), actor, pcfg)
+            if not flow_frames[t] and not use_flow and state[prev_t] != LOST:
+                # outside the hand-active ranges nothing moves the object: keep it (speed)
+                masks[t], state[t] = m_prev, state[prev_t] if state[prev_t] == OBSERVED else PROPAGATED
+                a = float(m_prev.sum())
+                overlap[t] = float((m_prev & actor).sum() / a) if a else 0.0
+                visible[t] = float((m_prev & ~actor).sum() / max(ref_area, 1.0))
+                prev_t = t
+                continue
+            fg = _foreground_roi(vm, frames_small[t], actor, _roi([_box(warped), _box(m_prev)], m_prev.shape, cfg.roi_pad_rel), pcfg)
             m = _reassociate(warped, fg, ref_area, cfg)
             if rigid:
                 moved = _shift(template, offset)
