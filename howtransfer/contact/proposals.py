@@ -92,8 +92,9 @@ def hand_hull_mask(keypoints_px: np.ndarray | None, shape: tuple[int, int], scal
     if ok.sum() < 3:
         return m.astype(bool)
     pts = k[ok]
-    cv2.fillConvexPoly(m, cv2.convexHull(pts.astype(np.float32)).astype(np.int32), 1)
     size = float(np.linalg.norm(pts.max(0) - pts.min(0)))
+    r = max(1, int(round(cfg.hand_dilate_rel * size)))
+    polys = [cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2)]
     if ok[WRIST] and ok[MIDDLE_MCP]:
         w, mc = k[WRIST], k[MIDDLE_MCP]
         palm = float(np.linalg.norm(mc - w))
@@ -101,10 +102,13 @@ def hand_hull_mask(keypoints_px: np.ndarray | None, shape: tuple[int, int], scal
             d = (w - mc) / palm
             nrm = np.array([-d[1], d[0]]) * palm * 0.5
             end = w + d * palm * cfg.forearm_length_rel
-            poly = np.array([w + nrm, w - nrm, end - nrm, end + nrm], dtype=np.float32)
-            cv2.fillConvexPoly(m, poly.astype(np.int32), 1)
-    r = max(1, int(round(cfg.hand_dilate_rel * size)))
-    m = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+            polys.append(np.array([w + nrm, w - nrm, end - nrm, end + nrm], dtype=np.float32))
+    # dilation by a disc of radius r = Minkowski sum of each convex polygon with the disc:
+    # the polygon plus its outline drawn 2r+1 thick (round caps); ~20x faster than cv2.dilate
+    for poly in polys:
+        q = np.round(poly).astype(np.int32)
+        cv2.fillConvexPoly(m, q, 1)
+        cv2.polylines(m, [q], True, 1, thickness=2 * r + 1, lineType=cv2.LINE_8)
     return m.astype(bool)
 
 
