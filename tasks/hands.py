@@ -141,7 +141,7 @@ def compute_wrist_track(ctx: StageContext) -> pa.Table:
     }, schema=WRIST_TRACK_SCHEMA)
     return table.replace_schema_metadata({
         "views": json.dumps(names), "handedness": wt.handedness, "articulation_kind": wt.articulation_kind,
-        "orientation_source": wt.orientation_source,
+        "orientation_source": wt.orientation_source, "motion_model": wt.motion_model,
     })
 
 
@@ -170,5 +170,5 @@ def hands_eval_input(hands: pa.Table, track: pa.Table, annotations: dict | None)
 
 HANDS_2D = Stage("hands_2d", "1", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
                  config_section="hands_2d", backend=hands_2d_backend)
-WRIST_TRACK = Stage("wrist_track", "1", ("calibration", "hands_2d"), WRIST_TRACK_SCHEMA, compute_wrist_track,
+WRIST_TRACK = Stage("wrist_track", "2", ("calibration", "hands_2d"), WRIST_TRACK_SCHEMA, compute_wrist_track,
                     config_section="wrist_track")

@@ -141,6 +141,15 @@ def _jr_inv(xi: np.ndarray) -> np.ndarray:
     return _I6 - A / 2.0 + A2 / 12.0 - (A2 @ A2) / 720.0
 
 
+def _rts_gains(P_pred: np.ndarray, FP: np.ndarray) -> np.ndarray:
+    """C_k = (F_k P_k)^T P_pred,k+1^-1 for a batch; a numerically singular prediction covariance
+    (high-order motion models make the derivative blocks tiny) falls back to the pseudo-inverse."""
+    try:
+        return np.swapaxes(np.linalg.solve(P_pred, FP), -1, -2)
+    except np.linalg.LinAlgError:
+        return np.swapaxes(np.linalg.pinv(P_pred, hermitian=True) @ FP, -1, -2)
+
+
 def _Ad_inv_exp(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Ad(exp(s)^-1) for exp(s) = (R, p)."""
     RT = R.T
@@ -184,6 +193,7 @@ def iekf_rts(
     anchor_var: float = 1e-12,
     max_iterations: int = 3,
     tol: float = 1e-6,
+    innovation_gate: float | None = None,
 ) -> SmootherResult:
     """Smooth a dense pose sequence.
 
@@ -192,7 +202,9 @@ def iekf_rts(
     the tangent space [rho (m), phi (rad)]; dt: step length in the twist's time unit (1 = per
     frame); motion_model: see the module docstring; r_scale: optional (N,) factor on R per frame;
     init_twist_var: prior variance of the initial twist (and its rate); anchor_var: variance that
-    pins the first and last poses.
+    pins the first and last poses; innovation_gate: when set, a measurement whose squared
+    Mahalanobis innovation r^T S^-1 r exceeds it is skipped (predict only) — a robust IEKF that
+    keeps a flipped palm frame from driving the high-order state off (anchors are never gated).
     """
     Z = np.asarray(Z_seq, dtype=np.float64)
     N = len(Z)
@@ -225,6 +237,7 @@ def iekf_rts(
     fR[0], fp[0], fx[0] = ZR[0], Zp[0], 0.0
     fP[0] = np.diag([anchor_var] * 6 + [init_twist_var] * (6 * m))
     H = np.zeros((6, n))
+    gated = False
     for k in range(1, N):
         # predict
         x_prev = fx[k - 1]
@@ -239,11 +252,21 @@ def iekf_rts(
         p_pred = fR[k - 1] @ dp + fp[k - 1]
         x_pred = Fd_full @ x_prev
         P_pred = Fk @ fP[k - 1] @ Fk.T + Qd
+        P_pred = 0.5 * (P_pred + P_pred.T)
         pR[k], pp[k], px[k], pP[k] = R_pred, p_pred, x_pred, P_pred
         # iterated update; u is the error w.r.t. the prediction (tangent at the prediction)
         Rk = Ranchor if k == N - 1 else Rm * scale[k]
         Ri, pi_, xi_ = R_pred, p_pred, x_pred
         u = np.zeros(n)
+        if innovation_gate is not None and k < N - 1 and not gated:
+            r0 = _between(R_pred, p_pred, ZR[k], Zp[k])
+            H[:, :6] = _jr_inv(-r0)
+            S0 = H @ P_pred @ H.T + Rk
+            if float(r0 @ np.linalg.solve(S0, r0)) > innovation_gate:  # gross outlier: predict only
+                fR[k], fp[k], fx[k], fP[k] = R_pred, p_pred, x_pred, P_pred
+                gated = True  # never twice in a row: a coasting high-order state runs away
+                continue
+        gated = False
         for it in range(max_iterations):
             r = _between(Ri, pi_, ZR[k], Zp[k])
             H[:, :6] = _jr_inv(-r)  # innovation r(delta) ~ r - J_l^-1(r) delta
@@ -267,12 +290,13 @@ def iekf_rts(
         P_post = IKH @ P_pred @ IKH.T + K @ Rk @ K.T
         J_post = In.copy()
         J_post[:6, :6] = _jr(u[:6])  # transport to the tangent at the posterior
-        fR[k], fp[k], fx[k], fP[k] = Ri, pi_, xi_, J_post @ P_post @ J_post.T
+        P_post = J_post @ P_post @ J_post.T
+        fR[k], fp[k], fx[k], fP[k] = Ri, pi_, xi_, 0.5 * (P_post + P_post.T)
 
     # RTS backward pass; the gains depend on the covariances only, so solve them in one batch
     sR, sp, sx = fR.copy(), fp.copy(), fx.copy()
     if N > 1:
-        gains = np.swapaxes(np.linalg.solve(pP[1:], F[:-1] @ fP[:-1]), -1, -2)  # C_k, k = 0..N-2
+        gains = _rts_gains(pP[1:], F[:-1] @ fP[:-1])  # C_k, k = 0..N-2
     for k in range(N - 2, -1, -1):
         C = gains[k]
         d = np.empty(n)

@@ -49,6 +49,10 @@ class WristTrackConfig(BaseModel):
         "constant_velocity", "constant_acceleration", "constant_jerk", "constant_snap"
     ] = "constant_snap"
     init_twist_var: float = Field(1e-2, gt=0.0)  # prior variance of the initial twist [per frame]
+    # optional robust gate: skip a measurement whose squared Mahalanobis innovation (6 dof) exceeds
+    # this (never two frames in a row). Off by default: measured on the default synthetic corpus it
+    # also skips genuine fast motion (position RMSE 4.66 -> 5.85 mm at 50)
+    innovation_gate: float | None = Field(None, gt=0.0)
     iekf_iterations: int = Field(3, ge=1, le=20)
     # a view whose median keypoint reprojection error exceeds this for a frame counts as missing
     gross_reproj_px: float = Field(20.0, gt=0.0)

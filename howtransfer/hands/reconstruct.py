@@ -71,6 +71,7 @@ class WristTrack:
     view_used: dict[str, np.ndarray]
     handedness: str
     orientation_source: str
+    motion_model: str  # the smoother's motion model actually used (see _smooth)
 
     @property
     def measured(self) -> np.ndarray:
@@ -126,6 +127,33 @@ def _temporal_gate(pos: np.ndarray, measured: np.ndarray, window: int, gate_m: f
         if np.linalg.norm(P[n] - med) > gate_m:
             keep[t] = False
     return keep
+
+
+FALLBACK_MOTION_MODEL = "constant_acceleration"
+
+
+def _smooth(Z: np.ndarray, R: np.ndarray, dt: float, config: WristTrackConfig):
+    """IEKF-RTS with the configured motion model; returns (result, model used).
+
+    The jerk/snap models are numerically fragile: on a noisy sequence their covariance can lose
+    definiteness and the filter diverges (seen on a 320x240 demo). Then the smoother is rerun
+    with the constant-acceleration model, which is stable, and the artifact says so.
+    """
+    models = [config.motion_model]
+    if config.motion_model != FALLBACK_MOTION_MODEL:
+        models.append(FALLBACK_MOTION_MODEL)
+    for i, model in enumerate(models):
+        try:
+            res = iekf_rts(Z, config.process_noise * np.eye(6), R, dt=dt, motion_model=model,
+                           init_twist_var=config.init_twist_var, max_iterations=config.iekf_iterations,
+                           innovation_gate=config.innovation_gate)
+        except np.linalg.LinAlgError:
+            if i + 1 == len(models):
+                raise
+            continue
+        if np.isfinite(res.T_world_wrist_seq).all() or i + 1 == len(models):
+            return res, model
+    raise AssertionError("unreachable")
 
 
 def reconstruct_wrist_track(
@@ -195,10 +223,7 @@ def reconstruct_wrist_track(
     dt = 1.0 if config.noise_per == "frame" else 1.0 / float(fps)
     r_t = config.measurement_noise if config.measurement_noise_translation is None else config.measurement_noise_translation
     R = np.diag([r_t] * 3 + [config.measurement_noise] * 3)
-    res = iekf_rts(
-        Z, config.process_noise * np.eye(6), R, dt=dt, motion_model=config.motion_model,
-        init_twist_var=config.init_twist_var, max_iterations=config.iekf_iterations,
-    )
+    res, model_used = _smooth(Z, R, dt, config)
     pos_s[rng], quat_s[rng] = se3.to_pos_quat(res.T_world_wrist_seq)
 
     mano = np.stack([views[v].mano_pose for v in names])
@@ -218,5 +243,5 @@ def reconstruct_wrist_track(
         articulation=art, articulation_kind=kind,
         reproj_err_px={v: np.where(used[i], med[i], np.nan) for i, v in enumerate(names)},
         view_used={v: used[i] for i, v in enumerate(names)}, handedness=handedness,
-        orientation_source=source,
+        orientation_source=source, motion_model=model_used,
     )

@@ -54,3 +54,27 @@ def test_set_recomputes_exactly_that_stage_and_downstream_then_back_is_cached(sy
         for name, e in stages.items():
             if before[demo][name]["status"] in ("computed", "cached"):
                 assert e["status"] == "cached" and e["key"] == before[demo][name]["key"], (demo, name)
+
+
+def test_evaluate_reports_follow_their_json_contracts(synth, capsys):
+    import json
+
+    corpus, out = synth
+    capsys.readouterr()
+    assert main(["evaluate", "hands", str(out), "--corpus", str(corpus), "--json"]) == 0
+    hands = json.loads(capsys.readouterr().out)
+    assert set(hands["demos"]) == {"s0000_pick_place", "s0001_neg_wave"}
+    for block in (hands["overall"], *hands["demos"].values()):
+        assert set(block["detection_rate"]) == {"left", "right"}
+        assert all(0.0 <= r <= 1.0 for r in block["detection_rate"].values())
+        assert block["reprojection_median_px"] >= 0.0
+        for k in ("position_rmse_mm", "rotation_median_deg", "jitter"):
+            assert set(block[k]) == {"raw", "smoothed"}
+    assert main(["evaluate", "contacts", str(out), "--json"]) == 0  # corpus taken from the run record
+    contacts = json.loads(capsys.readouterr().out)
+    for metric in ("SR(3)", "SR(5)", "SR(10)", "MAE", "MoF", "IoU", "Precision", "F1"):
+        assert metric in contacts["overall"], metric
+    gt = json.loads((corpus / "s0000_pick_place" / "annotations.json").read_text())["contacts"]
+    assert contacts["demos"]["s0000_pick_place"]["ground_truth"] == gt
+    assert contacts["demos"]["s0001_neg_wave"]["ground_truth"] == []
+    assert all(isinstance(iv, list) and len(iv) == 2 for d in contacts["demos"].values() for iv in d["predicted"])
