@@ -25,7 +25,6 @@ from tasks.base import BLOCKED, CACHED, COMPUTED, FAILED, StageResult, run_stage
 from tasks.registry import SCHEMAS, STAGES, get_stage, stages_until
 
 
-
 def _stage_task_fn(stage_name: str, demo_id: str, corpus: str, out: str, config_json: dict,
                    upstream: dict[str, StageResult], force: bool) -> StageResult:
     stage = get_stage(stage_name)

@@ -146,7 +146,7 @@ def _scan_view(demo_dir: Path, demo_id: str, name: str, video: str) -> ViewSourc
         try:
             files = list_frame_files(path)
         except HowTransferError as exc:
-            raise exc.located(demo=demo_id)
+            raise exc.located(demo=demo_id) from None
         if not files:
             raise VideoError("video.missing", f"view {name!r}: frame folder {video} has no 000000.png ...",
                              demo=demo_id, file=video)
@@ -160,7 +160,7 @@ def _scan_view(demo_dir: Path, demo_id: str, name: str, video: str) -> ViewSourc
         try:
             depth_files = tuple(f"depth_{name}/{f.name}" for f in list_frame_files(depth_dir))
         except HowTransferError as exc:
-            raise exc.located(demo=demo_id)
+            raise exc.located(demo=demo_id) from None
         for f in depth_files:
             _inside(demo_dir, f, demo_id)
     hands = f"hands_{name}.parquet"
@@ -196,7 +196,7 @@ def check_media(demo: DemoSource) -> int:
             else:
                 n, size = probe_video(demo.demo_dir / v.video)
         except HowTransferError as exc:
-            raise exc.located(demo=demo.demo_id, file=v.video)
+            raise exc.located(demo=demo.demo_id, file=v.video) from None
         if size != want:
             raise VideoError("video.size_mismatch", f"view {name!r}: frames are {size[0]}x{size[1]}, demo.json "
                              f"says {want[0]}x{want[1]}", demo=demo.demo_id, file=v.video)
@@ -208,7 +208,7 @@ def check_media(demo: DemoSource) -> int:
             try:
                 read_depth(demo.demo_dir / v.depth_files[0])
             except HowTransferError as exc:
-                raise exc.located(demo=demo.demo_id, file=v.depth_files[0])
+                raise exc.located(demo=demo.demo_id, file=v.depth_files[0]) from None
     if len(set(counts.values())) != 1:
         raise VideoError("video.frame_count_mismatch", f"views have different frame counts {counts}",
                          demo=demo.demo_id, file=", ".join(v.video for v in demo.views.values()))
