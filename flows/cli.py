@@ -82,6 +82,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.add_argument("--plots", type=Path, help="contacts: write a diagnostic PNG per demo here")
 
+    p = sub.add_parser("serve", help="serve a Prefect deployment that converts CORPUS on a cron schedule")
+    p.add_argument("corpus", type=Path)
+    p.add_argument("--out", required=True)
+    p.add_argument("--cron", default="0 * * * *", help="schedule (default: hourly)")
+    p.add_argument("--name", default="howtransfer-corpus")
+    p.add_argument("--config", type=Path)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="STAGE.PARAM=VALUE")
+    p.add_argument("--until")
+
     p = sub.add_parser("demo", help="generate the default synthetic corpus (cached) and convert it")
     p.add_argument("--out", default="out/demo")
     p.add_argument("--cache", type=Path, default=Path(".cache/corpora"), help="where the default corpus is kept")
@@ -251,6 +260,19 @@ def _flatten(d: dict, prefix: str = "") -> dict:
     return out
 
 
+def cmd_serve(args) -> int:
+    from schemas.config import load_config
+
+    config = load_config(args.config, args.overrides)
+    _quiet_prefect()
+    from flows.convert import scheduled_convert
+
+    params = {"corpus": str(args.corpus.resolve()), "out": args.out, "config_json": config.model_dump(mode="json"),
+              "until": args.until}
+    scheduled_convert.serve(name=args.name, cron=args.cron, parameters=params)  # blocks until interrupted
+    return 0
+
+
 def cmd_demo(args) -> int:
     from flows.sample_corpus import default_corpus
     from schemas.config import load_config
@@ -265,7 +287,8 @@ def cmd_demo(args) -> int:
 
 
 COMMANDS = {"convert": cmd_convert, "rerun": cmd_rerun, "status": cmd_status, "stages": cmd_stages,
-            "sample-corpus": cmd_sample_corpus, "evaluate": cmd_evaluate, "demo": cmd_demo}
+            "sample-corpus": cmd_sample_corpus, "evaluate": cmd_evaluate, "demo": cmd_demo,
+            "serve": cmd_serve}
 
 
 def main(argv: list[str] | None = None) -> int:

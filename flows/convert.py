@@ -118,3 +118,12 @@ def summarize(record: dict[str, Any]) -> dict[str, int]:
 
 def demo_failed(stages: dict[str, Any]) -> bool:
     return any(e["status"] in (FAILED, BLOCKED) for e in stages.values())
+
+
+@flow(name="howtransfer-scheduled-convert", validate_parameters=False, log_prints=False)
+def scheduled_convert(corpus: str, out: str, config_json: dict[str, Any], until: str | None = None
+                      ) -> dict[str, Any]:
+    """The scheduled job: list the corpus *now* (it grows), then convert; cache hits make the
+    unchanged demos nearly free. Served by ``howtransfer serve`` with a cron schedule."""
+    demos = select_demos(Path(corpus), None)
+    return convert_flow(corpus, out, demos, until, config_json, None, new_run_id(), "scheduled")

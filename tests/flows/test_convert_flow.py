@@ -97,3 +97,18 @@ def test_other_runners_give_the_same_keys(corpus, tmp_path, runner):
     a = {k: v[0] for k, v in _keys_and_tables(tmp_path / "t").items()}
     b = {k: v[0] for k, v in _keys_and_tables(tmp_path / runner).items()}
     assert a == b and len(a) == 4
+
+
+def test_scheduled_flow_picks_up_new_demos(tmp_path):
+    from flows.convert import scheduled_convert
+    from schemas.config import build_config
+
+    corpus, out = tmp_path / "corpus", str(tmp_path / "out")
+    make_demo(corpus, "first")
+    cfg = build_config().model_dump(mode="json")
+    scheduled_convert(str(corpus), out, cfg, "calibration")
+    make_demo(corpus, "second", seed=5)
+    rec = scheduled_convert(str(corpus), out, cfg, "calibration")
+    assert {d: {s: e["status"] for s, e in st.items()} for d, st in rec["demos"].items()} == {
+        "first": {"ingest": "cached", "calibration": "cached"},
+        "second": {"ingest": "computed", "calibration": "computed"}}
