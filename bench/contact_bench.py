@@ -133,6 +133,36 @@ def main() -> None:
     if not corpus.exists():
         sample_corpus(corpus, demos=a.demos, seed=a.seed, workers=a.workers)
     reports, extra, seconds = run_corpus(corpus, out / "artifacts", ROWS, a.workers)
+    fps_len = []
+    for d in sorted(corpus.iterdir()):
+        ann = d / "annotations.json"
+        if ann.is_file():
+            n = len(json.loads(ann.read_text()).get("closure", []))
+            fps_len.append(n / 30.0)
+    real = "not run yet"
+
+    def write() -> None:  # after every part, so a long run leaves a table behind
+        table = markdown(reports, extra)
+        ours = seconds["ours"]["per_stage_s"] or seconds["ours w/o geometry"]["per_stage_s"]
+        per_stage = {**seconds["Threshold"]["per_stage_s"], **ours}
+        text = "\n".join([
+            f"Contact benchmark: {a.demos} synthetic demos, seed {a.seed} (sample-corpus, all families cycled), "
+            f"precomputed detections; mean demo length {statistics.mean(fps_len):.1f} s." if fps_len else "",
+            "", table, "",
+            f"Real handpose3d recording: {real}", "",
+            "Mean seconds per demo per contact stage (first computation, 2 workers): "
+            + ", ".join(f"{k} {v}" for k, v in per_stage.items()),
+            "Wall seconds per row: " + ", ".join(f"{k} {v['wall_s']}" for k, v in seconds.items()),
+        ])
+        print(text, flush=True)
+        Path(a.table).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.table).write_text(text + "\n")
+        (out / "report.json").write_text(json.dumps({"reports": reports, "seconds": seconds, "real": real}, indent=1))
+
+    write()
+    if not a.no_real:
+        real = real_recording(out, a.workers)
+        write()
     if not a.no_robust:
         rc = out / "corpus_robust"
         if not rc.exists():
@@ -140,30 +170,7 @@ def main() -> None:
         r2, e2, s2 = run_corpus(rc, out / "artifacts_robust", {"ours": []}, a.workers)
         name = f"ours ({a.robust_noise:g} px noise, {a.robust_dropout:g} dropout)"
         reports[name], extra[name], seconds[name] = r2["ours"], e2["ours"], s2["ours"]
-    real = "not run" if a.no_real else real_recording(out, a.workers)
-    fps_len = []
-    for d in sorted(corpus.iterdir()):
-        ann = d / "annotations.json"
-        if ann.is_file():
-            n = len(json.loads(ann.read_text()).get("closure", []))
-            fps_len.append(n / 30.0)
-    table = markdown(reports, extra)
-    ours = seconds["ours"]["per_stage_s"] or seconds["ours w/o geometry"]["per_stage_s"]
-    first = seconds["Threshold"]["per_stage_s"]
-    per_stage = {**first, **ours}
-    text = "\n".join([
-        f"Contact benchmark: {a.demos} synthetic demos, seed {a.seed} (sample-corpus, all families cycled), "
-        f"precomputed detections; mean demo length {statistics.mean(fps_len):.1f} s." if fps_len else "",
-        "", table, "",
-        f"Real handpose3d recording: {real}", "",
-        "Mean seconds per demo per contact stage (first computation, 2 workers): "
-        + ", ".join(f"{k} {v}" for k, v in per_stage.items()),
-        "Wall seconds per row: " + ", ".join(f"{k} {v['wall_s']}" for k, v in seconds.items()),
-    ])
-    print(text)
-    Path(a.table).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.table).write_text(text + "\n")
-    (out / "report.json").write_text(json.dumps({"reports": reports, "seconds": seconds, "real": real}, indent=1))
+        write()
 
 
 if __name__ == "__main__":
