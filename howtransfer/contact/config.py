@@ -85,6 +85,7 @@ class ObjectCapsuleConfig(_Section):
     max_area_growth: float = 2.0  # design: re-associated mask may not grow beyond this × reference area
     flow_min_px: float = 0.5  # design: flow below this [px/frame] counts as static
     occlusion_model: Literal["rigid", "none"] = "rigid"  # design: hidden object parts follow the visible part (tracking.py)
+    hidden_motion: Literal["still", "hand"] = "hand"  # design: a wholly hidden object moves with the hand ("still" avoids a hovering hand dragging the track; dev corpus: mixed, F1 0.43 vs 0.46)
     full_visible_rel: float = 0.8  # design: a mask this × reference area is "fully visible" and becomes the rigid template
 
 

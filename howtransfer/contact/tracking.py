@@ -9,7 +9,8 @@ Without a match the warped mask is kept ("propagated"), e.g. while the hand cove
 
 Rigid occlusion model (``occlusion_model="rigid"``, design): the object is rigid, so what
 the hand hides is not gone. The last fully visible mask (template) is moved by the median
-flow of the visible object part (or of the hand while the object is wholly hidden in it);
+flow of the visible object part (``hidden_motion``: a wholly hidden object stays, or moves
+with the hand);
 a partly hidden frame's mask is the visible part ∪ (moved template ∩ actor region), a
 wholly hidden one is the moved template. Without it the mask shrinks to the visible
 fragment under a grasp, which biases the centroid and weakens proximity.
@@ -214,7 +215,7 @@ def track_view(
                     moving = np.linalg.norm(med) * inv > cfg.flow_min_px
                     support[t] = float(np.mean(np.linalg.norm(fo - med, axis=1) < tol)) if moving else 0.0
                     step = -med  # the visible object part moves the whole object (small-scale px, prev -> t)
-                elif a_sub.any():
+                elif a_sub.any() and cfg.hidden_motion == "hand":
                     step = -np.median(flow[a_sub], axis=0)  # wholly hidden in the hand: it moves with the hand
             offset = offset + step
             if not flow_frames[t] and not use_flow and state[prev_t] != LOST:
