@@ -23,7 +23,6 @@ that the evidence stage does not recompute flow.
 from __future__ import annotations
 
 import threading
-import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
