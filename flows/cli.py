@@ -64,6 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("stages", help="list the stages in execution order")
 
+    p = sub.add_parser("config", help="print the effective configuration (paper defaults + overrides) as YAML")
+    p.add_argument("--config", type=Path)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="STAGE.PARAM=VALUE")
+
     p = sub.add_parser("sample-corpus", help="render a synthetic two-view corpus with ground truth")
     p.add_argument("dir", type=Path)
     p.add_argument("--demos", type=int, default=8)
@@ -182,6 +186,15 @@ def cmd_status(args) -> int:
     return 0
 
 
+def cmd_config(args) -> int:
+    import yaml
+
+    from schemas.config import load_config
+
+    print(yaml.safe_dump(load_config(args.config, args.overrides).model_dump(mode="json"), sort_keys=False), end="")
+    return 0
+
+
 def cmd_stages(args) -> int:
     from tasks.registry import STAGES
 
@@ -286,7 +299,7 @@ def cmd_demo(args) -> int:
     return rc
 
 
-COMMANDS = {"convert": cmd_convert, "rerun": cmd_rerun, "status": cmd_status, "stages": cmd_stages,
+COMMANDS = {"convert": cmd_convert, "rerun": cmd_rerun, "status": cmd_status, "stages": cmd_stages, "config": cmd_config,
             "sample-corpus": cmd_sample_corpus, "evaluate": cmd_evaluate, "demo": cmd_demo,
             "serve": cmd_serve}
 

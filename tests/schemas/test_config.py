@@ -34,3 +34,13 @@ def test_config_file_yaml_and_toml(tmp_path):
     with pytest.raises(ConfigError) as info:
         load_config(tmp_path / "bad.yaml")
     assert info.value.code == "config.malformed"
+
+
+def test_config_command_prints_a_file_that_loads_back(tmp_path, capsys):
+    from flows.cli import main
+
+    assert main(["config", "--set", "wrist_track.motion_model=constant_acceleration"]) == 0
+    (tmp_path / "c.yaml").write_text(capsys.readouterr().out)
+    cfg = load_config(tmp_path / "c.yaml")
+    assert cfg.wrist_track.motion_model == "constant_acceleration"
+    assert cfg.wrist_track.process_noise == 1e-5 and cfg.wrist_track.measurement_noise == 1e-2  # paper App. A
