@@ -115,6 +115,8 @@ def _run(args, config, corpus: Path, *, until, force_stage, command) -> int:
     from flows.progress import progress_hook
     from tasks.registry import stages_until
 
+    if not Path(corpus).is_dir():
+        raise ConfigError("config.no_corpus", f"corpus folder {corpus} does not exist")
     demos = conv.select_demos(corpus, _csv(args.demos))
     n_stages = len(stages_until(until))
     with progress_hook(len(demos), n_stages, enabled=not args.quiet):

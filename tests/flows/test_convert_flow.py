@@ -69,6 +69,7 @@ def test_usage_and_config_errors_exit_2(corpus, tmp_path):
     assert main(["convert", str(corpus), "--out", out, "--set", "hands_2d.backend=nosuch"]) == 2
     assert main(["convert", str(corpus), "--out", out, "--until", "nosuchstage"]) == 2
     assert main(["rerun", "ingest", "--out", out]) == 2  # nothing to rerun yet
+    assert main(["convert", str(corpus / "nope"), "--out", out]) == 2
 
 
 def test_rerun_recomputes_the_stage_and_only_what_changes(corpus, tmp_path):
