@@ -39,8 +39,10 @@ models: $(MODEL)
 $(MODEL): scripts/fetch_hand_model.py | $(UV)
 	.tools/bin/python scripts/fetch_hand_model.py --dest $@
 
+# exit 1 from howtransfer means "some demo failed" (listed in the summary); that is a result, not
+# a broken job: make fails only on usage/config errors (2) or a crash
 demo: env
-	$(BIN)/howtransfer demo --out $(OUT)
+	$(BIN)/howtransfer demo --out $(OUT) || [ $$? -eq 1 ]
 
 test: env
 	$(BIN)/python -m pytest -q
