@@ -165,7 +165,8 @@ def main() -> None:
     print(format_table(rows["ours"]["families"]))
     errs = [r for r in results if "error" in r]
     print(f"errors: {len(errs)}", [(r["id"], r["error"]) for r in errs][:10])
-    print("method seconds per demo: mean %.2f max %.2f; frames mean %.0f" % (np.mean([r["method_s"] for r in results]), np.max([r["method_s"] for r in results]), np.mean([r["n"] for r in results])))
+    secs, frames = [r["method_s"] for r in results], [r["n"] for r in results]
+    print(f"method seconds per demo: mean {np.mean(secs):.2f} max {np.max(secs):.2f}; frames mean {np.mean(frames):.0f}")
     for r in results:
         print(r["id"], "gt", r["gt"], "ours", r["pred"]["ours"], "thr", r["pred"]["Threshold"], r.get("error", ""))
     if a.dump:

@@ -19,7 +19,6 @@ frames inside the hand-active ranges, near the hand (hand-approach seeding).
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 

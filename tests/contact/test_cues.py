@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from howtransfer.contact.config import ContactsConfig, HandCuesConfig, ObjectProposalsConfig, SceneGeometryConfig
+from howtransfer.contact.config import (
+    ContactsConfig,
+    HandCuesConfig,
+    ObjectProposalsConfig,
+    SceneGeometryConfig,
+)
 from howtransfer.contact.cues import compute_hand_cues, robust_normalize, robust_normalize_dec
 from howtransfer.contact.threshold import threshold_contacts
 from howtransfer.errors import BackendUnavailableError

@@ -3,7 +3,13 @@
 import numpy as np
 
 from howtransfer.contact.config import ContactsConfig
-from howtransfer.contact.decode import decode_contacts, hysteresis, intervals_to_mask, mask_to_intervals, segment_gate
+from howtransfer.contact.decode import (
+    decode_contacts,
+    hysteresis,
+    intervals_to_mask,
+    mask_to_intervals,
+    segment_gate,
+)
 
 
 def test_hysteresis_opens_above_on_and_closes_after_gap():
