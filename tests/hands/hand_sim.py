@@ -119,3 +119,16 @@ def simulate_detections(scene: Scene, sigma_px: float = 2.5, dropout: float = 0.
             dets.append(HandDetection(frame=f, score=0.9, handedness=handedness, keypoints_2d=k))
         out[cam.name] = dets
     return out
+
+
+def write_hands_parquet(detections: list[HandDetection], path) -> None:
+    """Write one view's detections as a CORPUS_FORMAT ``hands_<view>.parquet``."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    pq.write_table(pa.table({
+        "frame": pa.array([x.frame for x in detections], pa.int32()),
+        "score": pa.array([x.score for x in detections], pa.float32()),
+        "handedness": pa.array([x.handedness for x in detections]),
+        "keypoints_2d": pa.array([x.keypoints_2d.reshape(-1).tolist() for x in detections], pa.list_(pa.float32(), 42)),
+    }), path)

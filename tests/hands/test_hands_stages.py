@@ -2,11 +2,9 @@
 
 import json
 
-import pyarrow as pa
-import pyarrow.parquet as pq
 import pytest
 from corpus_factory import make_demo
-from hands.hand_sim import simulate_detections, trajectory
+from hands.hand_sim import simulate_detections, trajectory, write_hands_parquet
 
 from howtransfer.hands.config import Hands2DConfig, WristTrackConfig
 from schemas.config import PipelineConfig
@@ -32,12 +30,7 @@ def _corpus(tmp_path, n=40):
         meta["views"][cam.name].update(K=cam.K.tolist(), dist=cam.dist.tolist(), T_world_camera=cam.T_world_camera.tolist())
     (d / "demo.json").write_text(json.dumps(meta))
     for view, dets in simulate_detections(scene, seed=32).items():
-        pq.write_table(pa.table({
-            "frame": pa.array([x.frame for x in dets], pa.int32()),
-            "score": pa.array([x.score for x in dets], pa.float32()),
-            "handedness": pa.array([x.handedness for x in dets]),
-            "keypoints_2d": pa.array([x.keypoints_2d.reshape(-1).tolist() for x in dets], pa.list_(pa.float32(), 42)),
-        }), d / f"hands_{view}.parquet")
+        write_hands_parquet(dets, d / f"hands_{view}.parquet")
     return tmp_path / "corpus"
 
 

@@ -3,10 +3,8 @@
 import json
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 import pytest
-from hands.hand_sim import simulate_detections, trajectory
+from hands.hand_sim import simulate_detections, trajectory, write_hands_parquet
 
 from howtransfer.errors import HandsError
 from howtransfer.evaluation.hands import evaluate_hands
@@ -45,12 +43,7 @@ def demo(tmp_path_factory):
     d.mkdir()
     scene = trajectory(150, seed=21)
     for view, dets in simulate_detections(scene, seed=22).items():
-        pq.write_table(pa.table({
-            "frame": pa.array([x.frame for x in dets], pa.int32()),
-            "score": pa.array([x.score for x in dets], pa.float32()),
-            "handedness": pa.array([x.handedness for x in dets]),
-            "keypoints_2d": pa.array([x.keypoints_2d.reshape(-1).tolist() for x in dets], pa.list_(pa.float32(), 42)),
-        }), d / f"hands_{view}.parquet")
+        write_hands_parquet(dets, d / f"hands_{view}.parquet")
     return d, scene
 
 
