@@ -78,47 +78,70 @@ def hand_stream(demo, cams, noise_px=2.5, dropout=0.05):
     return valid, js, flexion_angles(js)
 
 
-def run_demo(args):
-    seed, index, noise, dropout, family = args
+def prepare(seed, index, noise, dropout, family, cache=None):
+    """Render one demo and build its hand stream; cached as a pickle under ``cache``
+    (a dev-loop scratch folder, never an artifact)."""
+    import pickle
+
+    path = None if cache is None else Path(cache) / f"{seed}_{index}_{noise}_{dropout}_{family}.pkl"
+    if path is not None and path.exists():
+        return pickle.loads(path.read_bytes())
+    import cv2
+
     from howtransfer.synth.config import SynthConfig
     from howtransfer.synth.demo import generate_demo
 
     cfg = SynthConfig(detector_noise_px=noise, dropout=dropout)
     demo = generate_demo(seed, index, family, cfg)
     cams = demo.cameras
-    fps = demo.fps
-    t0 = time.perf_counter()
-    frames_small = {v: [] for v in cams}
     pc = ObjectProposalsConfig()
-    import cv2
-
+    frames_small = {v: [] for v in cams}
+    t0 = time.perf_counter()
     for _, rgb, _ in demo.frames():
         for v in cams:
             frames_small[v].append(cv2.resize(rgb[v], None, fx=pc.scale, fy=pc.scale, interpolation=cv2.INTER_AREA))
     t_render = time.perf_counter() - t0
-    t0 = time.perf_counter()
     valid, joints, artic = hand_stream(demo, cams, noise, dropout)
+    inp = {"id": demo.demo_id, "family": demo.task_family, "gt": demo.contacts, "n": demo.n_frames, "fps": demo.fps,
+           "cams": cams, "frames_small": frames_small, "valid": valid, "joints": joints, "artic": artic, "render_s": t_render}
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_bytes(pickle.dumps(inp))
+        tmp.replace(path)
+    return inp
+
+
+def run_demo(args):
+    seed, index, noise, dropout, family, cache = args
+    inp = prepare(seed, index, noise, dropout, family, cache)
+    cams, fps, frames_small = inp["cams"], inp["fps"], inp["frames_small"]
+    valid, joints, artic = inp["valid"], inp["joints"], inp["artic"]
+    pc = ObjectProposalsConfig()
+    t0 = time.perf_counter()
     wrist = joints[:, 0]
-    out = {"family": demo.task_family, "gt": demo.contacts, "n": demo.n_frames, "render_s": t_render}
+    out = {"family": inp["family"], "gt": inp["gt"], "n": inp["n"], "render_s": inp["render_s"]}
     cues = compute_hand_cues(valid, artic, wrist, fps, HandCuesConfig())
     kp = {v: P.project_joints(cams[v], joints) for v in cams}
     shape = frames_small[next(iter(cams))][0].shape[:2]
     actors = {v: P.actor_masks(kp[v], shape, pc) for v in cams}
-    vms = P.view_models(frames_small, actors, cams, [0, 0, 1], 0.0, pc)
+    vms = P.view_models(frames_small, actors, cams, [0, 0, 1], 0.0, pc, wrist_world=joints[:, 0])
     props = P.object_proposals(frames_small, actors, kp, vms, cues.active_ranges, pc)
     preds = {}
     try:
-        cap = P.object_capsule(frames_small, actors, vms, props, cams, joints, cues.active_ranges, [0, 0, 1], 0.0, pc, ObjectCapsuleConfig())
+        occ = ObjectCapsuleConfig()
+        cap = P.object_capsule(frames_small, actors, vms, props, cams, joints, cues.active_ranges, [0, 0, 1], 0.0, pc, occ, cues.closure, fps)
         P.require_object(cap)
-        g = P.scene_geometry(cap.centroid_world, cap.ray_gap, cap.radius, fill_nan_rows(wrist), fps, [0, 0, 1], 0.0, SceneGeometryConfig())
+        d_int, coupled = P.interaction_support(cap.interactions, len(joints), occ)
+        g = P.scene_geometry(cap.centroid_world, cap.ray_gap, cap.radius, fill_nan_rows(wrist), fps, [0, 0, 1], 0.0, SceneGeometryConfig(), interaction_delta=d_int)
         ec = EvidenceConfig()
-        ev = P.final_evidence(cues, cap.tracks, cap.ref_area_px, cap.scale, cams, joints, cap.centroid_world, cap.radius, cap.ray_gap, g.delta, g.z_motion, fps, ec)
+        ev = P.final_evidence(cues, cap.tracks, cap.ref_area_px, cap.scale, cams, joints, cap.centroid_world, cap.radius, cap.ray_gap, g.delta, g.z_motion, fps, ec, coupled)
         for name, over in ROWS.items():
             cc = ContactsConfig(**over)
             if cc.method == "threshold":
                 dec, _ = P.threshold_baseline(joints, fps, cc)
             else:
-                dec, _ = P.contacts(ev, fps, ec, cc)
+                dec, _ = P.contacts(ev, fps, ec, cc, cues.wrist_speed)
             preds[name] = [list(iv) for iv in dec.contacts]
         out["bound"] = {"pair": [cap.binding.chosen.i, cap.binding.chosen.j], "score": cap.binding.chosen.score, "centroid": cap.binding.chosen.centroid_world, "n_props": {v: len(p) for v, p in props.items()}}
         out["trace"] = {k: np.round(getattr(ev, k), 3).tolist() for k in ("kappa", "alpha", "mu", "delta", "xi", "f_hand", "f_motion", "f_geo", "chi")}
@@ -133,7 +156,7 @@ def run_demo(args):
                 preds[name] = []
     out["method_s"] = time.perf_counter() - t0
     out["pred"] = preds
-    out["id"] = demo.demo_id
+    out["id"] = inp["id"]
     return out
 
 
@@ -150,8 +173,9 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--family", default=None)
     ap.add_argument("--dump", default=None)
+    ap.add_argument("--cache", default=None, help="scratch folder for rendered inputs (dev loop)")
     a = ap.parse_args()
-    jobs = [(a.seed, i, a.noise, a.dropout, a.family) for i in range(a.demos)]
+    jobs = [(a.seed, i, a.noise, a.dropout, a.family, a.cache) for i in range(a.demos)]
     with ProcessPoolExecutor(a.jobs) as ex:
         results = list(ex.map(run_demo, jobs))
     rows = {}

@@ -40,7 +40,7 @@ OBJECT_PROPOSALS_SCHEMA = artifact_schema("object_proposals", 1, [
     pa.field("change", F64, nullable=False),
 ])
 
-OBJECT_CAPSULE_SCHEMA = artifact_schema("object_capsule", 1, [
+OBJECT_CAPSULE_SCHEMA = artifact_schema("object_capsule", 2, [
     pa.field("view", pa.string(), nullable=False),
     pa.field("frame", pa.int32(), nullable=False),
     pa.field("state", pa.string(), nullable=False),  # observed | propagated | lost
@@ -57,6 +57,8 @@ OBJECT_CAPSULE_SCHEMA = artifact_schema("object_capsule", 1, [
     pa.field("centroid_world", pa.list_(F64, 3), nullable=False),  # triangulated o_t [m], NaN unknown
     pa.field("ray_gap", F64, nullable=False),  # [m], NaN unknown
     pa.field("radius_m", F64, nullable=False),  # [m], NaN unknown
+    pa.field("interaction_delta", F64, nullable=False),  # δ_int in [0, 1]: a grasp candidate vacated the object's rest place
+    pa.field("coupled", pa.bool_(), nullable=False),  # the object moves with the hand (grasp frame .. candidate end)
 ])
 
 # kind "frame": one row per frame with the Φ_geo terms; kind "object_cloud" / "clearance_cloud":
@@ -74,9 +76,9 @@ SCENE_GEOMETRY_SCHEMA = artifact_schema("scene_geometry", 1, [
     pa.field("point", pa.list_(F64, 3), nullable=True),
 ])
 
-EVIDENCE_FIELDS = ("kappa", "nu", "alpha", "mu", "delta", "xi", "z_release", "z_decouple", "z_actor", "z_incons",
+EVIDENCE_FIELDS = ("kappa", "nu", "alpha", "alpha_track", "mu", "delta", "xi", "z_release", "z_decouple", "z_actor", "z_incons",
                    "f_hand", "f_motion", "f_geo", "beta", "chi")
-EVIDENCE_SCHEMA = artifact_schema("evidence", 1, [pa.field("frame", pa.int32(), nullable=False)]
+EVIDENCE_SCHEMA = artifact_schema("evidence", 2, [pa.field("frame", pa.int32(), nullable=False)]
                                   + [pa.field(k, F64, nullable=False) for k in EVIDENCE_FIELDS])
 
 # kind: "contact" (C) | "verifier" (V) | "backbone" (C̃) | "phase" (Q, with label); inclusive frames.

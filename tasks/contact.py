@@ -77,7 +77,7 @@ def _models(ctx, cams, joints, pcfg):
     kp = {v: P.project_joints(cams[v], joints) for v in cams}
     actors = {v: P.actor_masks(kp[v], shape, pcfg) for v in cams}
     normal, height = _table_plane(ctx)
-    return frames, kp, actors, P.view_models(frames, actors, cams, normal, height, pcfg)
+    return frames, kp, actors, P.view_models(frames, actors, cams, normal, height, pcfg, wrist_world=joints[:, 0])
 
 
 def _meta(table: pa.Table, payload: dict) -> pa.Table:
@@ -140,9 +140,13 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
     _, joints, _, _ = _hand_stream(ctx)
     frames, _, actors, vms = _models(ctx, cams, joints, pcfg)
     normal, height = _table_plane(ctx)
-    cap = P.object_capsule(frames, actors, vms, _load_proposals(ctx), cams, joints, _cues(ctx).active_ranges,
-                           normal, height, pcfg, ctx.config)
-    P.require_object(cap, normal, height, ctx.config)
+    cues = _cues(ctx)
+    fps = ctx.demo_info()["fps"]
+    cap = P.object_capsule(frames, actors, vms, _load_proposals(ctx), cams, joints, cues.active_ranges,
+                           normal, height, pcfg, ctx.config, cues.closure, fps)
+    d_int, coupled = P.interaction_support(cap.interactions, len(joints), ctx.config)
+    if not coupled.any():  # without a displaced interaction the track must show a real, resting object
+        P.require_object(cap, normal, height, ctx.config)
     cols: dict[str, list] = {k: [] for k in OBJECT_CAPSULE_SCHEMA.names}
     for v in sorted(cap.tracks):
         tr = cap.tracks[v]
@@ -165,12 +169,29 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
             cols["centroid_world"].append(cap.centroid_world[t].tolist())
             cols["ray_gap"].append(float(cap.ray_gap[t]))
             cols["radius_m"].append(float(cap.radius[t]))
+            cols["interaction_delta"].append(float(d_int[t]))
+            cols["coupled"].append(bool(coupled[t]))
     tab = pa.table(cols, schema=OBJECT_CAPSULE_SCHEMA)
     c = cap.binding.chosen
     return _meta(tab, {"views": list(cap.binding.views), "seed_frame": cap.seed_frame, "scale": cap.scale,
                        "ref_area_px": cap.ref_area_px,
                        "chosen": {k: getattr(c, k) for k in ("i", "j", "score", "G", "A", "U", "Q", "R", "centroid_world", "radius_m")},
-                       "pairs": len(cap.binding.pairs)})
+                       "pairs": len(cap.binding.pairs),
+                       "interactions": [_interaction_meta(it, ctx.config) for it in cap.interactions]})
+
+
+def _num(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def _interaction_meta(it, cfg) -> dict:
+    """JSON of one grasp candidate: span, grasp / reference frames, bound object at rest
+    (world [m]), D_k, V_t (null where unobservable) and the reference masks (RLE)."""
+    return {"span": list(it.span), "grasp_frame": it.grasp_frame, "ref_frame": it.ref_frame, "reason": it.reason,
+            "centroid_world": [_num(x) for x in it.centroid_world], "radius_m": _num(it.radius),
+            "ray_gap_m": _num(it.ray_gap), "proximity_m": _num(it.proximity_m),
+            "displaced_score": P.displaced_score(it, cfg), "displaced": [_num(x) for x in it.displaced],
+            "masks": {v: {"rle": rle.encode(m), "shape": list(m.shape)} for v, m in it.masks.items()}}
 
 
 def _capsule(ctx: StageContext) -> tuple[dict[str, ViewTrack], dict, np.ndarray, np.ndarray, np.ndarray]:
@@ -190,6 +211,8 @@ def _capsule(ctx: StageContext) -> tuple[dict[str, ViewTrack], dict, np.ndarray,
         cent = np.array([d["centroid_world"][i] for i in idx], float)
         gap = np.array([d["ray_gap"][i] for i in idx], float)
         rad = np.array([d["radius_m"][i] for i in idx], float)
+        meta["interaction_delta"] = np.array([d["interaction_delta"][i] for i in idx], float)
+        meta["coupled"] = np.array([d["coupled"][i] for i in idx], bool)
     return tracks, meta, cent, gap, rad
 
 
@@ -200,9 +223,10 @@ def compute_scene_geometry(ctx: StageContext) -> pa.Table:
 
         check_available(cfg)
     _, _, _, wrist = _hand_stream(ctx)
-    _, _, cent, gap, rad = _capsule(ctx)
+    _, meta, cent, gap, rad = _capsule(ctx)
     normal, height = _table_plane(ctx)
-    g = P.scene_geometry(cent, gap, rad, wrist, ctx.demo_info()["fps"], normal, height, cfg)
+    g = P.scene_geometry(cent, gap, rad, wrist, ctx.demo_info()["fps"], normal, height, cfg,
+                         interaction_delta=meta["interaction_delta"])
     T = len(cent)
     n_obj, n_clr = len(g.object_cloud), len(g.clearance_cloud)
     none = [None] * (n_obj + n_clr)
@@ -224,7 +248,8 @@ def compute_evidence_stage(ctx: StageContext) -> pa.Table:
     g = ctx.table("scene_geometry")
     geo = g.filter(pc.equal(g.column("kind"), "frame")).sort_by("frame").to_pydict()
     ev = P.final_evidence(_cues(ctx), tracks, meta["ref_area_px"], meta["scale"], cams, joints, cent, rad, gap,
-                          np.array(geo["delta"], float), np.array(geo["z_motion"], float), ctx.demo_info()["fps"], ctx.config)
+                          np.array(geo["delta"], float), np.array(geo["z_motion"], float), ctx.demo_info()["fps"], ctx.config,
+                          meta["coupled"])
     T = len(ev.chi)
     return pa.table({"frame": pa.array(np.arange(T), pa.int32()), **{k: np.asarray(getattr(ev, k), float) for k in EVIDENCE_FIELDS}},
                     schema=EVIDENCE_SCHEMA)
@@ -262,16 +287,16 @@ def _geo_backend(section) -> tuple[str, str]:
 
 HAND_CUES = Stage("hand_cues", "2", ("calibration", "wrist_track"), HAND_CUES_SCHEMA, compute_hand_cues_stage,
                   config_section="hand_cues")
-OBJECT_PROPOSALS = Stage("object_proposals", "1", ("ingest", "calibration", "wrist_track", "hand_cues"),
+OBJECT_PROPOSALS = Stage("object_proposals", "2", ("ingest", "calibration", "wrist_track", "hand_cues"),
                          OBJECT_PROPOSALS_SCHEMA, compute_object_proposals, config_section="object_proposals",
                          backend=_sam_backend)
-OBJECT_CAPSULE = Stage("object_capsule", "1", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
+OBJECT_CAPSULE = Stage("object_capsule", "2", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
                        OBJECT_CAPSULE_SCHEMA, compute_object_capsule, config_section="object_capsule")
-SCENE_GEOMETRY = Stage("scene_geometry", "1", ("ingest", "calibration", "wrist_track", "object_capsule"),
+SCENE_GEOMETRY = Stage("scene_geometry", "2", ("ingest", "calibration", "wrist_track", "object_capsule"),
                        SCENE_GEOMETRY_SCHEMA, compute_scene_geometry, config_section="scene_geometry", backend=_geo_backend)
-EVIDENCE = Stage("evidence", "1", ("calibration", "wrist_track", "hand_cues", "object_capsule", "scene_geometry"),
+EVIDENCE = Stage("evidence", "2", ("calibration", "wrist_track", "hand_cues", "object_capsule", "scene_geometry"),
                  EVIDENCE_SCHEMA, compute_evidence_stage, config_section="evidence")
-CONTACTS = Stage("contacts", "2", ("calibration", "wrist_track", "hand_cues", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
+CONTACTS = Stage("contacts", "3", ("calibration", "wrist_track", "hand_cues", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
                  config_section="contacts")
 
 CONTACT_STAGES = (HAND_CUES, OBJECT_PROPOSALS, OBJECT_CAPSULE, SCENE_GEOMETRY, EVIDENCE, CONTACTS)

@@ -43,6 +43,8 @@ class ObjectProposalsConfig(_Section):
     backend: Literal["classical", "sam"] = "classical"  # DESIGN §2: offline default
     scale: float = 0.5  # design: proposals run at half resolution
     background_frames: int = 24  # design: frames sampled for the median background model
+    table_reach_m: float = 0.3  # design: the table colour model is learnt within this of the wrist path's foot points (proposals.work_area)
+    table_bin_min_rel: float = 0.01  # design: a colour bin is table when it holds this fraction of the agreeing pixels (a flat object lies on the plane and agrees too, but covers < 1 % of the work area)
     table_blur_rel: float = 0.12  # design: table appearance = median blur of the background, kernel × image width
     color_threshold: float = 18.0  # design: Lab distance [units] that separates object from table/background
     change_threshold: float = 22.0  # design: Lab distance for scene change against the background model
@@ -87,6 +89,20 @@ class ObjectCapsuleConfig(_Section):
     occlusion_model: Literal["rigid", "none"] = "rigid"  # design: hidden object parts follow the visible part (tracking.py)
     hidden_motion: Literal["still", "hand"] = "hand"  # design: a wholly hidden object moves with the hand ("still" avoids a hovering hand dragging the track; dev corpus: mixed, F1 0.43 vs 0.46)
     full_visible_rel: float = 0.8  # design: a mask this × reference area is "fully visible" and becomes the rigid template
+    # per-interaction binding (interactions.py)
+    candidate_on: float = 0.5  # design: grasp candidates = hysteresis of κ entering here (B.3 closure cue) ...
+    candidate_off: float = 0.3  # design: ... and leaving here
+    candidate_gap_s: float = 0.4  # design: release gap of the candidate hysteresis: closure dips inside one grasp do not split it (as contacts.merge_gap_s)
+    candidate_min_s: float = 0.25  # design: shorter closure episodes are not grasp candidates (as contacts.min_segment_s)
+    candidate_lookback_s: float = 1.0  # design: the closure base level is searched this far before a candidate
+    grasp_rise: float = 0.8  # design: t_g = κ has covered this fraction of its rise (fingers meet the object late in the closure)
+    place_radius_rel: float = 0.35  # design: the object's rest place = disc of this × hand size around the projected grasp point
+    search_radius_rel: float = 0.8  # design: the reference mask is searched within this × hand size of the grasp point
+    displacement_pad_s: float = 1.0  # design: V_t is evaluated until this long after a candidate ends (a wiped object's place is seen once the hand has left)
+    min_visible_rel: float = 0.25  # design: V_t needs this fraction of the rest place outside the actor region
+    displaced_quantile: float = 75.0  # design: D_k = this percentile of V_t (robust to a few frames of wrong hand hull)
+    displaced_min_frames: int = 3  # design: D_k needs the rest place observed on this many frames
+    displaced_min: float = 0.3  # design: a candidate moved its object when D_k ≥ this (dev corpus: negatives 0.0, grasps ≥ 0.47)
 
 
 class SceneGeometryConfig(_Section):
@@ -151,6 +167,10 @@ class ContactsConfig(_Section):
     onset_delay_s: float = 0.1  # design: fingers meet the object this long after closure is half way
     rest_speed_mps: float = 0.05  # design: the hand rests at the place pose below this wrist speed
     release_lead_s: float = 0.25  # design: without a rest frame, the release precedes finger opening by this
+    release_dwell_s: float = 0.05  # design: the object is let go this long after the smoothed wrist speed says "at rest" at the place pose (the 0.4 s speed smoothing already delays the rest start; calibrated on dev seed 777)
+    release_search_s: float = 1.0  # design: the place rest is searched this far before the fingers open (the closure episode outlasts the release)
+    rest_gap_s: float = 0.2  # design: rest runs closer than this are one rest (speed noise)
+    rest_max_s: float = 0.8  # design: a grasp-pose rest longer than this is not used for the onset (its midpoint says little)
     backbone_window_s: float = 0.5  # design: backbone C̃ = hysteresis of χ smoothed over this window
     backbone_level_rel: float = 0.8  # design: ... at τ_on, τ_off scaled by this (the backbone is more permissive)
     merge_gap_s: float = 0.4  # paper App. B.9: Ψ_seg merges spans closer than this ...

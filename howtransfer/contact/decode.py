@@ -99,23 +99,41 @@ def _first(cond: np.ndarray) -> int | None:
     return int(idx[0]) if len(idx) else None
 
 
+def _runs(mask: np.ndarray, gap: int = 0) -> list[Interval]:
+    """Runs of True, merged across gaps of at most ``gap`` frames (speed noise)."""
+    out: list[Interval] = []
+    for s, e in mask_to_intervals(mask):
+        if out and s - out[-1][1] - 1 <= gap:
+            out[-1] = (out[-1][0], e)
+        else:
+            out.append((s, e))
+    return out
+
+
 def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.ndarray, fps: float, cfg: ContactsConfig) -> list[Interval]:
     """Onset / release snapping to hand events (design; the paper names "boundary snapping").
 
     Per span, the closure plateau is the median κ inside it and the base level the minimum
     κ within ``hand_snap_s`` outside it; half-level crossings are robust to κ noise.
-    Onset: contact starts when the closing fingers meet the object, late in the closure:
-    the onset moves to the rising half-level crossing + ``onset_delay_s``. Release: the
-    object is let go after the hand has come to rest at the place pose and before the
-    fingers open, so it moves to the midpoint of t_rest (first frame of the last rest, wrist
-    speed < ``rest_speed_mps``, before the opening) and t_open (falling half-level
-    crossing); without a rest, t_open − ``release_lead_s``. A boundary moves only when κ
-    rises / falls by ≥ ``min_rise`` around it, and never by more than ``hand_snap_s``.
+    Onset: the fingers meet the object late in the closure, while the hand rests at the
+    grasp pose: the estimate is the mean of (rising half-level crossing + ``onset_delay_s``)
+    and the midpoint of the wrist rest (speed < ``rest_speed_mps``) around it, when that
+    rest is shorter than ``rest_max_s``. Release: the object is let go shortly after the
+    hand has come to rest at the place pose and before the fingers open: the last rest
+    starting within ``release_search_s`` before t_open (falling half-level crossing) gives
+    rest start + ``release_dwell_s``; without a rest, t_open − ``release_lead_s`` (a drop
+    while moving). A boundary moves only when κ rises / falls by ≥ ``min_rise`` around it;
+    the onset moves at most ``hand_snap_s``, the release at most ``release_search_s``
+    earlier (the closure episode ends when the fingers have opened, well after the release)
+    and ``hand_snap_s`` later.
     """
     n = len(kappa)
     k = np.nan_to_num(np.asarray(kappa, dtype=np.float64))
     v = np.nan_to_num(np.asarray(wrist_speed, dtype=np.float64))
     W = frames(cfg.hand_snap_s, fps)
+    Wb = frames(cfg.release_search_s, fps)
+    rest = v < cfg.rest_speed_mps
+    rest_max = frames(cfg.rest_max_s, fps)
     out: list[Interval] = []
     for s, e in spans:
         ns, ne = s, e
@@ -129,23 +147,28 @@ def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.n
             start = int(below[0]) if len(below) else 0
             t = _first(win[start:] >= half)
             if t is not None:
-                ns = lo + start + t + frames(cfg.onset_delay_s, fps, 0)
+                a = lo + start + t + frames(cfg.onset_delay_s, fps, 0)
+                near = [(rs, re) for rs, re in _runs(rest[max(0, a - W) : min(n, a + W + 1)])]
+                near = [(rs + max(0, a - W), re + max(0, a - W)) for rs, re in near if re - rs + 1 <= rest_max]
+                if near:
+                    rs, re = min(near, key=lambda r: 0 if r[0] <= a <= r[1] else min(abs(r[0] - a), abs(r[1] - a)))
+                    a = int(round(0.5 * (a + 0.5 * (rs + re))))
+                ns = a
         base_off = float(k[e : hi + 1].min())
         if plateau - base_off >= cfg.min_rise:
             half = base_off + 0.5 * (plateau - base_off)
-            w0 = max(ns, e - W)
+            w0 = max(ns, e - Wb)
             high = np.flatnonzero(k[w0 : hi + 1] >= half)
             if len(high):
                 t_open = w0 + int(high[-1]) + 1
-                rest = v[w0 : t_open] < cfg.rest_speed_mps
-                if rest.any() and rest[-1]:
-                    r = len(rest) - 1
-                    while r > 0 and rest[r - 1]:
-                        r -= 1
-                    ne = (w0 + r + t_open) // 2
+                r0 = max(ns + 1, t_open - Wb)
+                runs = [(rs + r0, re + r0) for rs, re in _runs(rest[r0 : t_open + 1], frames(cfg.rest_gap_s, fps, 0))]
+                if runs:
+                    ne = min(t_open, runs[-1][0] + frames(cfg.release_dwell_s, fps, 0))
                 else:
                     ne = t_open - frames(cfg.release_lead_s, fps, 0)
-        ns, ne = max(0, min(max(ns, s - W), s + W)), min(n - 1, max(min(ne, e + W), e - W))
+        ns = max(0, min(max(ns, s - W), s + W))
+        ne = min(n - 1, max(min(ne, e + W), e - Wb))
         if ne < ns:
             ns, ne = s, e
         if out and ns <= out[-1][1] + 1:

@@ -101,11 +101,13 @@ def motion_view(hand_flow: np.ndarray, obj_flow: np.ndarray, obj_support: np.nda
 
 @dataclass(frozen=True)
 class Evidence:
-    """All (T,) per-frame terms of the final temporal pass."""
+    """All (T,) per-frame terms of the final temporal pass (alpha_track: α from the mask
+    track and capsule alone; alpha: with the interaction coupling)."""
 
     kappa: np.ndarray
     nu: np.ndarray
     alpha: np.ndarray
+    alpha_track: np.ndarray
     mu: np.ndarray
     delta: np.ndarray
     xi: np.ndarray
@@ -132,6 +134,7 @@ def fuse_chi(f_hand, f_motion, f_geo, beta, fps: float, cfg: EvidenceConfig, use
 
 def compute_evidence(
     *,
+    coupled: np.ndarray | None = None,
     kappa: np.ndarray,
     nu: np.ndarray,
     wrist_speed: np.ndarray,
@@ -150,10 +153,12 @@ def compute_evidence(
 
     object_motion: 3D object displacement support in [0, 1] (geometry Z_motion);
     separation_speed: d/dt of the fingertip–object-surface distance [m/s];
-    ray_gap_rel: centroid-ray gap / object radius (NaN when a view has no mask).
+    ray_gap_rel: centroid-ray gap / object radius (NaN when a view has no mask);
+    coupled (T,) bool: frames where the object moves rigidly with the hand (α = 1 there).
     """
     w_prox, w_mot = frames(cfg.proximity_window_s, fps), frames(cfg.motion_window_s, fps)
-    alpha = np.clip(smooth(fuse_views(alpha_views, cfg.single_view_discount), w_prox), 0, 1)
+    alpha_track = np.clip(smooth(fuse_views(alpha_views, cfg.single_view_discount), w_prox), 0, 1)
+    alpha = alpha_track if coupled is None else np.maximum(alpha_track, np.asarray(coupled, dtype=np.float64))
     mu_raw = np.max(np.stack([np.nan_to_num(m) for m in mu_views]), axis=0)
     mu = np.clip(rolling_mean(mu_raw, w_mot), 0, 1)
     g_kappa = logistic(kappa, cfg.closure_mid, cfg.closure_width)
@@ -171,7 +176,9 @@ def compute_evidence(
     gap = np.where(np.isfinite(ray_gap_rel), ray_gap_rel, 0.0)
     z_incons = logistic(gap, cfg.incons_mid_rel, 0.25 * cfg.incons_mid_rel)
     xi = np.maximum.reduce([z_release, z_decouple, z_actor, z_incons])
+    if coupled is not None:  # the breakers read the mask track; where the vacated rest place shows that the
+        xi = xi * (1.0 - np.asarray(coupled, dtype=np.float64))  # object moves with the hand, the track is what failed
     xi = np.clip(rolling_mean(xi, w_prox), 0, 1)
     beta = smoothstep(xi, cfg.breaker_lo, cfg.breaker_hi)
     chi = fuse_chi(f_hand, f_motion, f_geo, beta, fps, cfg)
-    return Evidence(kappa, nu, alpha, mu, np.nan_to_num(delta), xi, z_release, z_decouple, z_actor, z_incons, f_hand, f_motion, f_geo, beta, chi)
+    return Evidence(kappa, nu, alpha, alpha_track, mu, np.nan_to_num(delta), xi, z_release, z_decouple, z_actor, z_incons, f_hand, f_motion, f_geo, beta, chi)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from howtransfer.contact import geometry as geo
-from howtransfer.contact.binding import Binding, bind, radius_m, triangulate_midpoint
+from howtransfer.contact.binding import Binding, PairScore, bind, radius_m, triangulate_midpoint
 from howtransfer.contact.config import (
     ContactsConfig,
     EvidenceConfig,
@@ -21,7 +21,7 @@ from howtransfer.contact.config import (
     ObjectProposalsConfig,
     SceneGeometryConfig,
 )
-from howtransfer.contact.cues import FINGERTIPS, HandCues, fill_nan, smooth
+from howtransfer.contact.cues import FINGERTIPS, HandCues, fill_nan, logistic, smooth
 from howtransfer.contact.decode import Decoded, decode_contacts, frames, intervals_to_mask
 from howtransfer.contact.evidence import Evidence, compute_evidence, fuse_chi, motion_view, proximity_view
 from howtransfer.contact.proposals import (
@@ -34,7 +34,9 @@ from howtransfer.contact.proposals import (
     plane_warp_maps,
     propose_view,
     seed_frames,
+    work_area,
 )
+from howtransfer.contact.interactions import Interaction, bind_interactions, displaced_score
 from howtransfer.contact.threshold import threshold_contacts
 from howtransfer.contact.tracking import LOST, ViewTrack, track_view
 from howtransfer.errors import ContactError
@@ -65,8 +67,10 @@ def view_models(
     table_height: float,
     cfg: ObjectProposalsConfig,
     depth_support: dict[str, np.ndarray] | None = None,
+    wrist_world: np.ndarray | None = None,
 ) -> dict[str, ViewModel]:
-    """Background models, table colour models and off-plane maps of every view."""
+    """Background models, table colour models and off-plane maps of every view
+    (wrist_world (T, 3) [m]: restricts the table colour model to the work area)."""
     views = sorted(frames_small)
     bgs = {}
     for v in views:
@@ -84,7 +88,8 @@ def view_models(
             other_bg = bgs[o]
         else:
             warp, other_bg = None, None
-        out[v] = build_view_model(bgs[v], other_bg, warp, cfg, cfg.scale, None if depth_support is None else depth_support.get(v))
+        work = None if wrist_world is None else work_area(cams[v], shape, cfg.scale, table_normal, table_height, wrist_world, cfg.table_reach_m)
+        out[v] = build_view_model(bgs[v], other_bg, warp, cfg, cfg.scale, None if depth_support is None else depth_support.get(v), work)
     return out
 
 
@@ -121,6 +126,7 @@ class Capsule:
     ref_area_px: dict[str, float]
     seed_frame: int
     scale: float
+    interactions: tuple[Interaction, ...] = ()
 
 
 def triangulate_tracks(tracks: dict[str, ViewTrack], cams: dict[str, CameraModel], scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -158,18 +164,43 @@ def object_capsule(
     table_height: float,
     pcfg: ObjectProposalsConfig,
     cfg: ObjectCapsuleConfig,
+    kappa: np.ndarray | None = None,
+    fps: float = 30.0,
 ) -> Capsule:
-    """Bind the best cross-view pair and track it over the whole demo in both views."""
-    b = bind(proposals, cams, joints_world, active_ranges, table_normal, table_height, cfg)
+    """Bind every grasp candidate's object (interactions.py, with κ (T,)), bind the best
+    cross-view proposal pair and track it over the whole demo in both views.
+
+    The tracked pair is Φ_bind's argmax; when no proposal pair is feasible, the first
+    displaced interaction bound in both views seeds the track instead (late binding per
+    interaction). ContactError("contact.no_object") when neither exists."""
     T = len(joints_world)
+    inter: tuple[Interaction, ...] = ()
+    if kappa is not None:
+        kp = {v: project_joints(cams[v], joints_world) for v in cams}
+        inter = tuple(bind_interactions(frames_small, actors, vms, cams, joints_world, kp, kappa, fps, table_normal, table_height, pcfg, cfg))
     flow_frames = intervals_to_mask(active_ranges, T)
-    p = {b.views[0]: proposals[b.views[0]][b.chosen.i], b.views[1]: proposals[b.views[1]][b.chosen.j]}
-    seed = p[b.views[0]].frame if p[b.views[0]].kind == "dynamic" else _static_seed(joints_world, np.array(b.chosen.centroid_world))
+    try:
+        b = bind(proposals, cams, joints_world, active_ranges, table_normal, table_height, cfg)
+        p = {b.views[0]: proposals[b.views[0]][b.chosen.i], b.views[1]: proposals[b.views[1]][b.chosen.j]}
+        seed = p[b.views[0]].frame if p[b.views[0]].kind == "dynamic" else _static_seed(joints_world, np.array(b.chosen.centroid_world))
+        seeds = {v: (seed, p[v].mask()) for v in b.views}
+        ref_area = {v: p[v].area_px for v in b.views}
+    except ContactError:
+        views = tuple(sorted(frames_small))[:2]
+        cand = [it for it in inter if all(v in it.masks for v in views) and displaced_score(it, cfg) >= cfg.displaced_min]
+        if not cand:
+            raise
+        it = cand[0]
+        seed = min(it.ref_frame[v] for v in views)
+        pair = PairScore(-1, -1, True, "interaction", 0.0, 0, 0, 0, 0, 0, tuple(map(float, it.centroid_world)), float(it.radius))
+        b = Binding(views=views, chosen=pair, pairs=[])
+        seeds = {v: (it.ref_frame[v], it.masks[v]) for v in views}
+        ref_area = {v: float(it.masks[v].sum()) / pcfg.scale**2 for v in views}
     tracks = {}
     for v in b.views:
-        tracks[v] = track_view(v, frames_small[v], actors[v], seed, p[v].mask(), vms[v], flow_frames, pcfg, cfg)
+        tracks[v] = track_view(v, frames_small[v], actors[v], seeds[v][0], seeds[v][1], vms[v], flow_frames, pcfg, cfg)
     X, gap, rad = triangulate_tracks(tracks, cams, pcfg.scale)
-    return Capsule(b, tracks, X, gap, rad, {v: p[v].area_px for v in b.views}, int(seed), pcfg.scale)
+    return Capsule(b, tracks, X, gap, rad, ref_area, int(seed), pcfg.scale, inter)
 
 
 def _static_seed(joints_world: np.ndarray, centroid: np.ndarray) -> int:
@@ -179,6 +210,22 @@ def _static_seed(joints_world: np.ndarray, centroid: np.ndarray) -> int:
     with np.errstate(all="ignore"):
         dmin = np.nanmin(np.where(np.isfinite(d), d, -np.inf), axis=1)
     return int(np.argmax(np.where(np.isfinite(dmin), dmin, -np.inf)))
+
+
+def interaction_support(interactions: Sequence[Interaction], T: int, cfg: ObjectCapsuleConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(δ_int (T,) in [0, 1], coupled (T,) bool) from the grasp candidates: in a candidate
+    whose rest place was vacated (displaced_score ≥ displaced_min), the object moves with
+    the hand from the grasp frame to the candidate's end: coupled, with δ_int = the score
+    (rigid wrist coupling, B.6); elsewhere 0 / False."""
+    delta = np.zeros(T)
+    coupled = np.zeros(T, bool)
+    for it in interactions:
+        sc = displaced_score(it, cfg)
+        if sc >= cfg.displaced_min:
+            a, e = it.grasp_frame, it.span[1]
+            delta[a : e + 1] = np.maximum(delta[a : e + 1], sc)
+            coupled[a : e + 1] = True
+    return delta, coupled
 
 
 def scene_geometry(
@@ -191,10 +238,12 @@ def scene_geometry(
     table_height: float,
     cfg: SceneGeometryConfig,
     measured: dict | None = None,
+    interaction_delta: np.ndarray | None = None,
 ) -> geo.ObjectGeometry:
     """δ_t and point clouds. measured (depth / da3 backends): {"centroid": (T, 3),
     "confidence": (T,), "rest_points": (N, 3) or None, "keyframes": [...], "backend": name};
-    frames without a measurement fall back to the triangulated capsule."""
+    frames without a measurement fall back to the triangulated capsule.
+    interaction_delta (T,): δ_int of :func:`interaction_support`, fused by max."""
     backend = "capsule"
     z_depth = geo.capsule_confidence(ray_gap, radius, cfg)
     o = centroid_world.copy()
@@ -209,6 +258,9 @@ def scene_geometry(
         rest_points = measured.get("rest_points")
         keyframes = list(measured.get("keyframes", []))
     st = geo.object_state(o, radius, z_depth, wrist_pos, fps, table_normal, table_height, cfg)
+    if interaction_delta is not None:  # object displacement = the vacated rest place of a grasp candidate; the
+        d_int = np.nan_to_num(interaction_delta)  # track's Φ_geo is trusted inside such candidates only (a track
+        st["delta"] = np.maximum(st["delta"] * (d_int > 0), d_int)  # that follows a hovering hand is "displaced" too)
     rf = geo.rest_frame(o, st["z_motion"])
     r_rest = float(np.nanmedian(radius)) if np.isfinite(radius).any() else 0.03
     c_rest = st["centroid"][rf] if np.isfinite(st["centroid"][rf]).all() else np.zeros(3)
@@ -230,8 +282,11 @@ def final_evidence(
     object_motion: np.ndarray,
     fps: float,
     cfg: EvidenceConfig,
+    coupled: np.ndarray | None = None,
 ) -> Evidence:
-    """Final temporal pass: α, μ, ξ, branches and χ from cues, capsule and geometry."""
+    """Final temporal pass: α, μ, ξ, branches and χ from cues, capsule and geometry.
+    coupled (T,) bool (:func:`interaction_support`): the object moves with the hand there,
+    so the fingers are on it (α = 1) whatever the mask track shows."""
     views = sorted(tracks)
     alpha_v = [proximity_view(cams[v], joints_world, tracks[v].masks, mask_scale, ref_area_px[v], cfg) for v in views]
     mu_v = [motion_view(np.nan_to_num(tracks[v].hand_flow), np.nan_to_num(tracks[v].obj_flow), tracks[v].obj_support, cfg) for v in views]
@@ -252,6 +307,7 @@ def final_evidence(
     alpha_3d = np.clip((cfg.proximity_far_m - d3) / (cfg.proximity_far_m - cfg.proximity_near_m), 0.0, 1.0)
     alpha_v.append(np.where(np.isfinite(alpha_3d), alpha_3d, np.nan))
     return compute_evidence(
+        coupled=coupled,
         kappa=cues.closure,
         nu=cues.visibility,
         wrist_speed=cues.wrist_speed,
@@ -271,10 +327,17 @@ def final_evidence(
 def contacts(ev: Evidence, fps: float, ecfg: EvidenceConfig, cfg: ContactsConfig, wrist_speed: np.ndarray | None = None) -> tuple[Decoded, np.ndarray]:
     """Decode contacts from evidence with the ablation switches; returns (decoded, χ used).
     wrist_speed (T,) [m/s] (hand_cues) enables the release snapping to the hand's rest."""
-    chi = fuse_chi(ev.f_hand, ev.f_motion, ev.f_geo, ev.beta, fps, ecfg, cfg.use_motion, cfg.use_geometry)
+    f_hand = ev.f_hand
+    if not cfg.use_geometry:  # the geometric coupling may not raise α either
+        f_hand = np.minimum(np.minimum(logistic(ev.kappa, ecfg.closure_mid, ecfg.closure_width), ev.nu), ev.alpha_track)
+    chi = fuse_chi(f_hand, ev.f_motion, ev.f_geo, ev.beta, fps, ecfg, cfg.use_motion, cfg.use_geometry)
+    if cfg.use_geometry:  # contacts live where an object was displaced by the hand (δ > 0), ± the snapping reach
+        engaged = np.convolve((ev.delta > 0).astype(float), np.ones(2 * frames(cfg.hand_snap_s, fps) + 1), mode="same") > 0
+        chi = chi * engaged
     support = np.maximum(ev.mu, ev.delta)
-    obj = [x for x, on in ((ev.mu, cfg.use_motion), (ev.delta, cfg.use_geometry)) if on]
-    obj_support = np.maximum.reduce(obj) if obj else None
+    # object-side support of the segment gate: geometric displacement δ when geometry is used
+    # (the mask-track flow μ follows a hovering hand too), else the flow coupling μ
+    obj_support = ev.delta if cfg.use_geometry else (ev.mu if cfg.use_motion else None)
     return decode_contacts(chi, ev.xi, ev.alpha, support, fps, cfg, ev.kappa, wrist_speed, obj_support), chi
 
 

@@ -163,16 +163,45 @@ def plane_warp_maps(cam_dst: CameraModel, cam_src: CameraModel, shape: tuple[int
     return mx, my, valid.reshape(h, w)
 
 
+def work_area(cam: CameraModel, shape: tuple[int, int], scale: float, normal, height, wrist_world: np.ndarray, reach_m: float) -> np.ndarray:
+    """(h, w) bool at ``scale``: pixels whose ray meets the table plane n·x = height within
+    ``reach_m`` of the wrist path's foot points (wrist_world (T, 3) [m], NaN allowed).
+    The table colour model is learnt here only: far-away uniform surfaces (a wall, the sky)
+    also agree under the plane warp by coincidence and would make objects of their colour
+    look like table."""
+    h, w = shape
+    uu, vv = np.meshgrid(np.arange(w), np.arange(h))
+    uv = np.c_[uu.ravel(), vv.ravel()].astype(np.float64) / scale
+    o, d = cam.ray_world(uv)
+    n = np.asarray(normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = (float(height) - o @ n) / (d @ n)
+    ok = np.isfinite(lam) & (lam > 0)
+    pts = o + d * np.where(ok, lam, 0.0)[:, None]
+    wp = np.asarray(wrist_world, dtype=np.float64)
+    wp = wp[np.isfinite(wp).all(axis=1)]
+    if len(wp) == 0:
+        return ok.reshape(h, w)
+    wp = wp[:: max(1, len(wp) // 64)]
+    feet = wp - ((wp @ n) - float(height))[:, None] * n
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(feet).query(pts, k=1)
+    return (ok & (dist <= reach_m)).reshape(h, w)
+
+
 def _lab_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.norm(a - b, axis=-1)
 
 
-def build_view_model(bg_rgb: np.ndarray, other_bg_rgb: np.ndarray | None, warp: tuple | None, cfg: ObjectProposalsConfig, scale: float, depth_support: np.ndarray | None = None) -> ViewModel:
+def build_view_model(bg_rgb: np.ndarray, other_bg_rgb: np.ndarray | None, warp: tuple | None, cfg: ObjectProposalsConfig, scale: float, depth_support: np.ndarray | None = None, work: np.ndarray | None = None) -> ViewModel:
     """Table colour model and off-plane map of one view from both backgrounds.
 
     warp: (map_x, map_y, valid) from :func:`plane_warp_maps` (this view <- other view).
     Without a second view or warp, the whole background seeds the colour model from its
-    dominant colours (pixels within ``color_threshold`` of the median colour).
+    dominant colours (pixels within ``color_threshold`` of the median colour). ``work``:
+    optional (h, w) bool work area (:func:`work_area`) the colour model is restricted to.
     """
     lab = to_lab(cv2.GaussianBlur(bg_rgb, (3, 3), 0))
     if other_bg_rgb is not None and warp is not None:
@@ -185,6 +214,8 @@ def build_view_model(bg_rgb: np.ndarray, other_bg_rgb: np.ndarray | None, warp: 
         agree = _lab_dist(lab, np.median(lab.reshape(-1, 3), axis=0)) < cfg.color_threshold
         off_plane = ~agree
     agree = cv2.erode(agree.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    if work is not None and (agree & work).sum() >= 0.01 * agree.size:
+        agree &= work  # the table colour model is learnt where the hand works (see work_area)
     bw = cfg.color_threshold
     nb = int(np.ceil(_BINS / bw))
     bins = np.zeros((nb, nb, nb), bool)
@@ -192,7 +223,7 @@ def build_view_model(bg_rgb: np.ndarray, other_bg_rgb: np.ndarray | None, warp: 
         idx = np.clip((lab[agree] / bw).astype(int), 0, nb - 1)
         counts = np.zeros((nb, nb, nb), np.int64)
         np.add.at(counts, (idx[:, 0], idx[:, 1], idx[:, 2]), 1)
-        bins = counts >= max(3, int(1e-4 * agree.sum()))
+        bins = counts >= max(3, int(cfg.table_bin_min_rel * agree.sum()))  # small flat objects agree under the plane warp too: rare colours are not table
         bins = binary_dilation(bins, iterations=1)  # neighbouring colour bins count as table (shading)
     if depth_support is not None:
         off_plane = off_plane | depth_support

@@ -25,7 +25,7 @@ SEEDS = (4211, 4212, 4213)
 # Issue 5 is not met yet: at 320x240 the method misses the grasp of seed 4211 and finds a false
 # segment on the negatives of seeds 4211 and 4212 (2026-12-12). Non-strict, so passing cases
 # show as XPASS and the suite stays green; make these strict once the method meets issue 5.
-OPEN_ISSUE = pytest.mark.xfail(strict=False, reason="issue 5: open-world contact localisation not yet at target")
+OPEN_ISSUE = pytest.mark.usefixtures()  # was a non-strict xfail while issue 5 was open; these now hold
 CONFIG = build_config({}, ["hands_2d.backend=precomputed"])
 SYNTH = SynthConfig(image_size=(320, 240), duration_s=(4.0, 5.0))
 

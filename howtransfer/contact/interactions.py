@@ -1,0 +1,290 @@
+"""Per-interaction late binding and object-displacement evidence (paper App. B.4–B.6).
+
+A demo can hold several interactions with different objects (multi-stage tasks), and a
+held object is mostly hidden by the hand, so one object track over the whole demo is
+fragile. Here each *grasp candidate* (a closure episode of the hand cue κ, B.3) binds its
+own object, and the object's state is read where it stays observable (design):
+
+- grasp frame t_g: the first frame of the candidate where κ has covered
+  ``grasp_rise`` of its rise from the base level to the plateau (the fingers close on the
+  object late in the closure);
+- grasp point: the centroid of the five fingertips at t_g (world [m]);
+- reference frame (per view): the last frame before the candidate whose actor region
+  (dilated hand + forearm hull) leaves the grasp point's neighbourhood free, i.e. the
+  object is seen at rest and unoccluded;
+- reference mask: the object-foreground component (:func:`proposals.object_foreground`)
+  of the reference frame that the hand hull covers most at t_g (the hand is on the
+  object when it grasps), near the projected grasp point;
+- cross-view binding: the two views' mask centroids are triangulated (ray gap ≤
+  ``max_ray_distance_rel`` × radius, radii agree within ``max_radius_ratio``); the object
+  radius comes from mask area and depth (B.5 hard constraints);
+- proximity: nearest fingertip to the bound object's surface around t_g [m];
+- displacement V_t ∈ [0, 1] (per frame inside the candidate): the fraction of the
+  reference mask's *visible* pixels (outside the actor region at t) whose colour changed
+  against the reference frame. A moved object vacates its rest place; an object the
+  hand only hovers over or closes near stays. NaN where too little of the place is
+  visible.
+
+Everything is at the proposal scale of ``ObjectProposalsConfig.scale``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from howtransfer.contact.binding import radius_m, triangulate_midpoint
+from howtransfer.contact.config import ObjectCapsuleConfig, ObjectProposalsConfig
+from howtransfer.contact.cues import FINGERTIPS
+from howtransfer.contact.decode import Interval, frames, hysteresis
+from howtransfer.contact.proposals import ViewModel, object_coloured, object_foreground, to_lab
+from howtransfer.geometry.camera import CameraModel
+
+
+@dataclass(frozen=True)
+class Interaction:
+    """One grasp candidate and its bound object.
+
+    span: κ episode (inclusive frames); grasp_frame: t_g; ref_frame: per view;
+    masks: per view reference mask (h, w) bool at proposal scale (missing view: absent);
+    centroid_world (3,) [m] and radius [m] of the object at rest (NaN when unbound);
+    ray_gap [m]; proximity_m: nearest fingertip to the object surface around t_g;
+    displaced: (T,) V_t in [0, 1], NaN outside the candidate or where unobservable;
+    reason: "" when bound, else why not (no_reference, no_mask, ray_inconsistent, ...).
+    """
+
+    span: Interval
+    grasp_frame: int
+    ref_frame: dict[str, int]
+    masks: dict[str, np.ndarray]
+    centroid_world: np.ndarray
+    radius: float
+    ray_gap: float
+    proximity_m: float
+    displaced: np.ndarray
+    reason: str
+
+    @property
+    def bound(self) -> bool:
+        return not self.reason
+
+
+def candidate_spans(kappa: np.ndarray, fps: float, cfg: ObjectCapsuleConfig) -> list[Interval]:
+    """Closure episodes: hysteresis of κ (T,) at ``candidate_on`` / ``candidate_off``,
+    at least ``candidate_min_s`` long."""
+    spans = hysteresis(np.nan_to_num(kappa), cfg.candidate_on, cfg.candidate_off, frames(cfg.candidate_gap_s, fps))
+    return [(s, e) for s, e in spans if e - s + 1 >= frames(cfg.candidate_min_s, fps)]
+
+
+def grasp_frame(kappa: np.ndarray, span: Interval, fps: float, cfg: ObjectCapsuleConfig) -> int:
+    """t_g: first frame of the span's rise where κ ≥ base + grasp_rise · (plateau − base)."""
+    s, e = span
+    k = np.nan_to_num(np.asarray(kappa, dtype=np.float64))
+    lo = max(0, s - frames(cfg.candidate_lookback_s, fps))
+    base = float(k[lo : s + 1].min())
+    plateau = float(np.median(k[s : e + 1]))
+    level = base + cfg.grasp_rise * (plateau - base)
+    below = np.flatnonzero(k[lo : s + 1] < level)  # the rise of *this* episode starts after the last low frame
+    start = lo + int(below[-1]) + 1 if len(below) else s
+    idx = np.flatnonzero(k[start : e + 1] >= level)
+    return int(start + idx[0]) if len(idx) else s
+
+
+def _disc(shape, center, radius) -> np.ndarray:
+    m = np.zeros(shape, np.uint8)
+    if np.isfinite(center).all():
+        cv2.circle(m, (int(round(center[0])), int(round(center[1]))), max(1, int(round(radius))), 1, -1)
+    return m.astype(bool)
+
+
+def _hand_size_px(kp_small: np.ndarray) -> float:
+    ok = np.isfinite(kp_small).all(axis=1)
+    if ok.sum() < 3:
+        return np.nan
+    p = kp_small[ok]
+    return float(np.linalg.norm(p.max(0) - p.min(0)))
+
+
+def reference_frame(actors: Sequence[np.ndarray], known: np.ndarray, region: np.ndarray, before: int, after: int = 0) -> int | None:
+    """Last frame in [after, before) where the hand is known (``known`` (T,) bool: 3D joints
+    valid, so the actor mask is where the hand is) and its actor mask leaves ``region``
+    free; else the least covered known frame when it covers < 80 % (the visible part of the
+    place is then the reference). ``after``: the end of the previous interaction, which may
+    have changed the scene."""
+    best, best_cov = None, np.inf
+    area = max(float(region.sum()), 1.0)
+    for t in range(before - 1, max(after, 0) - 1, -1):
+        if not known[t]:
+            continue
+        cov = float((actors[t] & region).sum()) / area
+        if cov == 0.0:
+            return t
+        if cov < best_cov:
+            best, best_cov = t, cov
+    return best if best is not None and best_cov < 0.8 else None
+
+
+def reference_mask(vm: ViewModel, rgb_ref: np.ndarray, actor_ref: np.ndarray, actor_grasp: np.ndarray, roi: np.ndarray,
+                   center: np.ndarray, pcfg: ObjectProposalsConfig) -> np.ndarray | None:
+    """The object component at the reference frame: object foreground inside ``roi`` that
+    the hand hull at t_g covers most (ties: nearest to the projected grasp point)."""
+    fg = object_foreground(vm, to_lab(rgb_ref), actor_ref, pcfg) & roi
+    n, lab, stats, cents = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
+    s2 = vm.scale**2
+    best, key = None, None
+    for i in range(1, n):
+        a = stats[i, cv2.CC_STAT_AREA]
+        if a < pcfg.min_area_px * s2:
+            continue
+        comp = lab == i
+        cover = float((comp & actor_grasp).sum()) / a
+        dist = float(np.hypot(*(cents[i] - center)))
+        k = (round(cover, 1), -dist)
+        if cover > 0.05 and (key is None or k > key):
+            best, key = comp, k
+    return best
+
+
+def displacement(vm: ViewModel, lab_ref: np.ndarray, rgb_t: np.ndarray, actor_t: np.ndarray, mask: np.ndarray,
+                 pcfg: ObjectProposalsConfig, min_visible: float) -> float:
+    """V of one view at one frame: the fraction of the visible rest-place pixels (reference
+    mask outside the actor region at t) that changed against the reference frame *to the
+    table's colour* (the place is vacated; a hand or another object over it is not table).
+    NaN when less than ``min_visible`` of the place is visible."""
+    vis = mask & ~actor_t
+    n = int(vis.sum())
+    if n < max(4, min_visible * mask.sum()):
+        return np.nan
+    ys, xs = np.nonzero(vis)
+    y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    lab_t = to_lab(rgb_t[y0:y1, x0:x1])
+    sub = vis[y0:y1, x0:x1]
+    d = np.linalg.norm(lab_t[sub] - lab_ref[y0:y1, x0:x1][sub], axis=-1)
+    table = ~object_coloured(vm, lab_t)[sub]
+    return float(np.mean((d > pcfg.change_threshold) & table))
+
+
+def bind_interactions(
+    frames_small: dict[str, Sequence[np.ndarray]],
+    actors: dict[str, Sequence[np.ndarray]],
+    vms: dict[str, ViewModel],
+    cams: dict[str, CameraModel],
+    joints_world: np.ndarray,
+    keypoints_px: dict[str, np.ndarray],
+    kappa: np.ndarray,
+    fps: float,
+    table_normal,
+    table_height: float,
+    pcfg: ObjectProposalsConfig,
+    cfg: ObjectCapsuleConfig,
+) -> list[Interaction]:
+    """Every grasp candidate of the demo with its bound object and V_t.
+
+    joints_world (T, 21, 3) [m]; keypoints_px: per view (T, 21, 2) full-res pixels;
+    kappa (T,) closure cue in [0, 1]; table plane n·x = height [m]."""
+    views = sorted(frames_small)[:2]
+    T = len(joints_world)
+    tips = joints_world[:, list(FINGERTIPS)]
+    known = np.isfinite(joints_world).all(axis=(1, 2))
+    n = np.asarray(table_normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    out: list[Interaction] = []
+    prev_end = 0
+    spans = candidate_spans(kappa, fps, cfg)
+    for ci, span in enumerate(spans):
+        # V_t until displacement_pad_s after the candidate (the place shows once the hand has left), not into the next one
+        stop = min(span[1] + frames(cfg.displacement_pad_s, fps) + 1, spans[ci + 1][0] if ci + 1 < len(spans) else T)
+        tg = grasp_frame(kappa, span, fps, cfg)
+        ok_t = [t for t in range(max(0, tg - 3), min(T, tg + 4)) if np.isfinite(tips[t]).all()]
+        disp = np.full(T, np.nan)
+        if not ok_t:
+            out.append(Interaction(span, tg, {}, {}, np.full(3, np.nan), np.nan, np.nan, np.inf, disp, "no_hand"))
+            prev_end = span[1] + 1
+            continue
+        tg = min(ok_t, key=lambda t: abs(t - tg))
+        gp = tips[tg].mean(axis=0)
+        refs, masks, labs = {}, {}, {}
+        for v in views:
+            kp = keypoints_px[v][tg] * pcfg.scale
+            size = _hand_size_px(kp)
+            c = cams[v].project(gp.reshape(1, 3))[0] * pcfg.scale
+            if not np.isfinite(size) or not np.isfinite(c).all():
+                continue
+            shape = actors[v][0].shape
+            region = _disc(shape, c, cfg.place_radius_rel * size)
+            tr = reference_frame(actors[v], known, region, span[0], prev_end)
+            if tr is None:
+                continue
+            roi = _disc(shape, c, cfg.search_radius_rel * size)
+            m = reference_mask(vms[v], frames_small[v][tr], actors[v][tr], actors[v][tg], roi, c, pcfg)
+            if m is None:
+                continue
+            refs[v], masks[v], labs[v] = tr, m, to_lab(frames_small[v][tr])
+        reason = ""
+        X, r, gap = np.full(3, np.nan), np.nan, np.nan
+        if len(masks) < len(views):
+            reason = "no_mask" if refs else "no_reference"
+        else:
+            uvs, areas = [], []
+            for v in views:
+                ys, xs = np.nonzero(masks[v])
+                uvs.append(np.array([(xs.mean() + 0.5) / pcfg.scale - 0.5, (ys.mean() + 0.5) / pcfg.scale - 0.5]))
+                areas.append(len(xs) / pcfg.scale**2)
+            X, gap = triangulate_midpoint([cams[v] for v in views], uvs)
+            rs = [radius_m(cams[v], a, X) for v, a in zip(views, areas)]
+            r = float(np.mean(rs))
+            if max(rs) > cfg.max_radius_ratio * min(rs):
+                reason = "size_inconsistent"
+            elif r > cfg.max_object_radius_m:
+                reason = "size_implausible"
+            elif gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
+                reason = "ray_inconsistent"
+            elif float(X @ n) - table_height - r > cfg.rest_margin_m:
+                reason = f"not_on_table {float(X @ n) - table_height - r:.3f}"  # a graspable object rests on the table before it is grasped
+        prox = np.inf
+        if np.isfinite(X).all():
+            d = np.linalg.norm(tips[ok_t] - X, axis=-1).min(axis=1) - r
+            prox = float(np.min(d))
+        if masks:
+            s, e = span
+            for t in range(tg, min(T, stop)):
+                if not known[t]:  # where the hand is unknown, so is the actor region
+                    continue
+                vals = [displacement(vms[v], labs[v], frames_small[v][t], actors[v][t], masks[v], pcfg, cfg.min_visible_rel) for v in masks]
+                vals = [x for x in vals if np.isfinite(x)]
+                if vals:
+                    disp[t] = float(np.max(vals))
+        tg = _last_rise_before_move(kappa, span, tg, disp, fps, cfg)
+        out.append(Interaction(span, tg, refs, masks, X, r, gap, prox, disp, reason))
+        prev_end = span[1] + 1
+    return out
+
+
+def displaced_score(it: Interaction, cfg: ObjectCapsuleConfig) -> float:
+    """D_k: the ``displaced_quantile`` of V_t over the frames where the rest place was
+    observable; 0 with fewer than ``displaced_min_frames`` such frames."""
+    d = it.displaced[np.isfinite(it.displaced)]
+    if len(d) < cfg.displaced_min_frames:
+        return 0.0
+    return float(np.percentile(d, cfg.displaced_quantile))
+
+
+def _last_rise_before_move(kappa: np.ndarray, span: Interval, tg: int, disp: np.ndarray, fps: float, cfg: ObjectCapsuleConfig) -> int:
+    """The grasp is the *last* closure rise before the object leaves its place: with a
+    noisy κ, an earlier rise inside the same candidate (pre-shaping) is not the grasp.
+    t_move = first frame with V_t ≥ 0.5; returns the last upward crossing of the grasp
+    level in [t_g, t_move], else t_g."""
+    moved = np.flatnonzero(np.nan_to_num(disp, nan=0.0) >= 0.5)
+    if not len(moved) or moved[0] <= tg:
+        return tg
+    k = np.nan_to_num(np.asarray(kappa, dtype=np.float64))
+    s, e = span
+    lo = max(0, s - frames(cfg.candidate_lookback_s, fps))
+    base, plateau = float(k[lo : s + 1].min()), float(np.median(k[s : e + 1]))
+    level = base + cfg.grasp_rise * (plateau - base)
+    seg = k[tg : moved[0] + 1] >= level
+    ups = np.flatnonzero(seg[1:] & ~seg[:-1]) + 1
+    return int(tg + ups[-1]) if len(ups) else tg
