@@ -24,6 +24,11 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+import os  # noqa: E402
+
+for _k, _v in {"PREFECT_SERVER_ANALYTICS_ENABLED": "false", "PREFECT_LOGGING_LEVEL": "WARNING",
+               "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "240"}.items():  # the server starts slowly on a busy machine
+    os.environ.setdefault(_k, _v)
 
 BASE = ["hands_2d.backend=precomputed"]
 ROWS = {

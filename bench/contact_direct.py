@@ -31,7 +31,7 @@ from howtransfer.contact.config import (  # noqa: E402
     ObjectProposalsConfig,
     SceneGeometryConfig,
 )
-from howtransfer.contact.cues import compute_hand_cues, fill_nan, smooth  # noqa: E402
+from howtransfer.contact.cues import articulation_for_closure, compute_hand_cues, fill_nan, smooth  # noqa: E402
 from howtransfer.errors import HowTransferError  # noqa: E402
 from howtransfer.evaluation.contacts import evaluate, format_table  # noqa: E402
 
@@ -121,7 +121,8 @@ def run_demo(args):
     t0 = time.perf_counter()
     wrist = joints[:, 0]
     out = {"family": inp["family"], "gt": inp["gt"], "n": inp["n"], "render_s": inp["render_s"]}
-    cues = compute_hand_cues(valid, artic, wrist, fps, HandCuesConfig())
+    hc = HandCuesConfig()
+    cues = compute_hand_cues(valid, articulation_for_closure(artic, joints, valid, fps, hc), wrist, fps, hc)  # as the hand_cues stage
     kp = {v: P.project_joints(cams[v], joints) for v in cams}
     shape = frames_small[next(iter(cams))][0].shape[:2]
     actors = {v: P.actor_masks(kp[v], shape, pc) for v in cams}
@@ -145,6 +146,8 @@ def run_demo(args):
             preds[name] = [list(iv) for iv in dec.contacts]
         out["bound"] = {"pair": [cap.binding.chosen.i, cap.binding.chosen.j], "score": cap.binding.chosen.score, "centroid": cap.binding.chosen.centroid_world, "n_props": {v: len(p) for v, p in props.items()}}
         out["trace"] = {k: np.round(getattr(ev, k), 3).tolist() for k in ("kappa", "alpha", "mu", "delta", "xi", "f_hand", "f_motion", "f_geo", "chi")}
+        out["trace"]["speed"] = np.round(cues.wrist_speed, 3).tolist()
+        out["interactions"] = [{"span": list(it.span), "tg": it.grasp_frame, "score": P.displaced_score(it, occ), "reason": it.reason} for it in cap.interactions]
     except HowTransferError as e:
         out["error"] = e.code + ": " + e.reason
         for name, over in ROWS.items():

@@ -145,8 +145,8 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
     cap = P.object_capsule(frames, actors, vms, _load_proposals(ctx), cams, joints, cues.active_ranges,
                            normal, height, pcfg, ctx.config, cues.closure, fps)
     d_int, coupled = P.interaction_support(cap.interactions, len(joints), ctx.config)
-    if not coupled.any():  # without a displaced interaction the track must show a real, resting object
-        P.require_object(cap, normal, height, ctx.config)
+    if not any(it.bound for it in cap.interactions):  # without an object bound at a grasp candidate, the
+        P.require_object(cap, normal, height, ctx.config)  # track must show a real object resting on the table
     cols: dict[str, list] = {k: [] for k in OBJECT_CAPSULE_SCHEMA.names}
     for v in sorted(cap.tracks):
         tr = cap.tracks[v]

@@ -158,9 +158,10 @@ def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.n
         if plateau - base_off >= cfg.min_rise:
             half = base_off + 0.5 * (plateau - base_off)
             w0 = max(ns, e - Wb)
-            high = np.flatnonzero(k[w0 : hi + 1] >= half)
-            if len(high):
-                t_open = w0 + int(high[-1]) + 1
+            # t_open: end of the last *sustained* closed run (≥ open_min_s): short κ blips after the opening are noise
+            held = [(rs, re) for rs, re in _runs(k[w0 : hi + 1] >= half) if re - rs + 1 >= frames(cfg.open_min_s, fps)]
+            if held:
+                t_open = w0 + held[-1][1] + 1
                 r0 = max(ns + 1, t_open - Wb)
                 runs = [(rs + r0, re + r0) for rs, re in _runs(rest[r0 : t_open + 1], frames(cfg.rest_gap_s, fps, 0))]
                 if runs:

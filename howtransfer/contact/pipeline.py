@@ -170,9 +170,9 @@ def object_capsule(
     """Bind every grasp candidate's object (interactions.py, with κ (T,)), bind the best
     cross-view proposal pair and track it over the whole demo in both views.
 
-    The tracked pair is Φ_bind's argmax; when no proposal pair is feasible, the first
-    displaced interaction bound in both views seeds the track instead (late binding per
-    interaction). ContactError("contact.no_object") when neither exists."""
+    The tracked pair is Φ_bind's argmax; when no proposal pair is feasible, an interaction
+    with reference masks in both views (displaced first, then bound) seeds the track instead
+    (late binding per interaction). ContactError("contact.no_object") when neither exists."""
     T = len(joints_world)
     inter: tuple[Interaction, ...] = ()
     if kappa is not None:
@@ -187,10 +187,10 @@ def object_capsule(
         ref_area = {v: p[v].area_px for v in b.views}
     except ContactError:
         views = tuple(sorted(frames_small))[:2]
-        cand = [it for it in inter if all(v in it.masks for v in views) and displaced_score(it, cfg) >= cfg.displaced_min]
+        cand = [it for it in inter if all(v in it.masks for v in views)]
         if not cand:
             raise
-        it = cand[0]
+        it = max(cand, key=lambda c: (displaced_score(c, cfg) >= cfg.displaced_min, c.bound))
         seed = min(it.ref_frame[v] for v in views)
         pair = PairScore(-1, -1, True, "interaction", 0.0, 0, 0, 0, 0, 0, tuple(map(float, it.centroid_world)), float(it.radius))
         b = Binding(views=views, chosen=pair, pairs=[])
