@@ -142,7 +142,7 @@ def run_demo(args):
             if cc.method == "threshold":
                 dec, _ = P.threshold_baseline(joints, fps, cc)
             else:
-                dec, _ = P.contacts(ev, fps, ec, cc, cues.wrist_speed)
+                dec, _ = P.contacts(ev, fps, ec, cc, cues.wrist_speed, fill_nan_rows(wrist)[:, 2])
             preds[name] = [list(iv) for iv in dec.contacts]
         out["bound"] = {"pair": [cap.binding.chosen.i, cap.binding.chosen.j], "score": cap.binding.chosen.score, "centroid": cap.binding.chosen.centroid_world, "n_props": {v: len(p) for v, p in props.items()}}
         out["trace"] = {k: np.round(getattr(ev, k), 3).tolist() for k in ("kappa", "alpha", "mu", "delta", "xi", "f_hand", "f_motion", "f_geo", "chi")}

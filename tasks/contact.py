@@ -267,7 +267,10 @@ def compute_contacts_stage(ctx: StageContext) -> pa.Table:
         e = ctx.table("evidence").sort_by("frame").to_pydict()
         ev = Evidence(**{k: np.array(e[k], float) for k in EVIDENCE_FIELDS})
         speed = np.array(ctx.table("hand_cues").sort_by("frame").column("wrist_speed").to_pylist(), float)
-        dec, _ = P.contacts(ev, fps, EvidenceConfig(), cfg, speed)
+        _, _, _, wrist = _hand_stream(ctx)
+        normal, height = _table_plane(ctx)
+        n = np.asarray(normal, float) / np.linalg.norm(normal)
+        dec, _ = P.contacts(ev, fps, EvidenceConfig(), cfg, speed, wrist @ n - height)
     rows = ([("contact", s, e, None) for s, e in dec.contacts] + [("verifier", s, e, None) for s, e in dec.verifier]
             + [("backbone", s, e, None) for s, e in dec.backbone] + [("phase", s, e, lab) for s, e, lab in dec.phases])
     return pa.table({"kind": [r[0] for r in rows], "start": pa.array([r[1] for r in rows], pa.int32()),
@@ -296,7 +299,7 @@ SCENE_GEOMETRY = Stage("scene_geometry", "2", ("ingest", "calibration", "wrist_t
                        SCENE_GEOMETRY_SCHEMA, compute_scene_geometry, config_section="scene_geometry", backend=_geo_backend)
 EVIDENCE = Stage("evidence", "2", ("calibration", "wrist_track", "hand_cues", "object_capsule", "scene_geometry"),
                  EVIDENCE_SCHEMA, compute_evidence_stage, config_section="evidence")
-CONTACTS = Stage("contacts", "3", ("calibration", "wrist_track", "hand_cues", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
+CONTACTS = Stage("contacts", "4", ("calibration", "wrist_track", "hand_cues", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
                  config_section="contacts")
 
 CONTACT_STAGES = (HAND_CUES, OBJECT_PROPOSALS, OBJECT_CAPSULE, SCENE_GEOMETRY, EVIDENCE, CONTACTS)

@@ -102,7 +102,7 @@ class ObjectCapsuleConfig(_Section):
     min_visible_rel: float = 0.25  # design: V_t needs this fraction of the rest place outside the actor region
     displaced_quantile: float = 75.0  # design: D_k = this percentile of V_t (robust to a few frames of wrong hand hull)
     displaced_min_frames: int = 3  # design: D_k needs the rest place observed on this many frames
-    displaced_min: float = 0.3  # design: a candidate moved its object when D_k ≥ this (dev corpus: negatives 0.0, grasps ≥ 0.47)
+    displaced_min: float = 0.25  # design: a candidate moved its object when D_k ≥ this (dev seed 777: negatives 0.0, grasps ≥ 0.29)
 
 
 class SceneGeometryConfig(_Section):
@@ -168,7 +168,8 @@ class ContactsConfig(_Section):
     rest_speed_mps: float = 0.05  # design: the hand rests at the place pose below this wrist speed
     release_lead_s: float = 0.25  # design: without a rest frame, the release precedes finger opening by this
     release_dwell_s: float = 0.05  # design: the object is let go this long after the smoothed wrist speed says "at rest" at the place pose (the 0.4 s speed smoothing already delays the rest start; calibrated on dev seed 777)
-    release_search_s: float = 1.0  # design: the place rest is searched this far before the fingers open (the closure episode outlasts the release); 2.0 s: dev F1 0.87 -> 0.85 (early releases at mid-contact rests)
+    release_search_s: float = 2.0  # design: the place rest is searched this far before the fingers open (the closure episode outlasts the release)
+    place_height_tol_m: float = 0.05  # design: a place rest has the wrist within this of its grasp height (object back on the table)
     open_min_s: float = 0.3  # design: the fingers open after the last closed run (κ ≥ half level) at least this long
     rest_gap_s: float = 0.2  # design: rest runs closer than this are one rest (speed noise)
     rest_max_s: float = 0.8  # design: a grasp-pose rest longer than this is not used for the onset (its midpoint says little)

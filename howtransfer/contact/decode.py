@@ -110,7 +110,8 @@ def _runs(mask: np.ndarray, gap: int = 0) -> list[Interval]:
     return out
 
 
-def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.ndarray, fps: float, cfg: ContactsConfig) -> list[Interval]:
+def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.ndarray, fps: float, cfg: ContactsConfig,
+                     wrist_height: np.ndarray | None = None) -> list[Interval]:
     """Onset / release snapping to hand events (design; the paper names "boundary snapping").
 
     Per span, the closure plateau is the median κ inside it and the base level the minimum
@@ -122,7 +123,10 @@ def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.n
     hand has come to rest at the place pose and before the fingers open: the last rest
     starting within ``release_search_s`` before t_open (falling half-level crossing) gives
     rest start + ``release_dwell_s``; without a rest, t_open − ``release_lead_s`` (a drop
-    while moving). A boundary moves only when κ rises / falls by ≥ ``min_rise`` around it;
+    while moving). A place rest starts after the hand has left the grasp pose, and (with
+    ``wrist_height`` (T,) [m] over the table) at a wrist height within
+    ``place_height_tol_m`` of the grasp's: the object is back on the table (a hold in the
+    air, e.g. while pouring, is not a release). A boundary moves only when κ rises / falls by ≥ ``min_rise`` around it;
     the onset moves at most ``hand_snap_s``, the release at most ``release_search_s``
     earlier (the closure episode ends when the fingers have opened, well after the release)
     and ``hand_snap_s`` later.
@@ -163,7 +167,14 @@ def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.n
             if held:
                 t_open = w0 + held[-1][1] + 1
                 r0 = max(ns + 1, t_open - Wb)
+                left = np.flatnonzero(~rest[ns:t_open])  # the hand leaves the grasp pose (lift, slide)
+                if len(left):
+                    r0 = max(r0, ns + int(left[0]))
                 runs = [(rs + r0, re + r0) for rs, re in _runs(rest[r0 : t_open + 1], frames(cfg.rest_gap_s, fps, 0))]
+                if wrist_height is not None and len(runs):
+                    h = np.asarray(wrist_height, dtype=np.float64)
+                    h_grasp = float(np.nanmedian(h[max(0, ns - 2) : ns + 3]))
+                    runs = [r for r in runs if abs(float(np.nanmedian(h[r[0] : r[1] + 1])) - h_grasp) <= cfg.place_height_tol_m]
                 if runs:
                     ne = min(t_open, runs[-1][0] + frames(cfg.release_dwell_s, fps, 0))
                 else:
@@ -279,7 +290,7 @@ def phase_intervals(contacts: list[Interval], alpha: np.ndarray, motion: np.ndar
 
 def decode_contacts(chi: np.ndarray, xi: np.ndarray, alpha: np.ndarray, motion: np.ndarray, fps: float, cfg: ContactsConfig,
                     kappa: np.ndarray | None = None, wrist_speed: np.ndarray | None = None,
-                    object_support: np.ndarray | None = None) -> Decoded:
+                    object_support: np.ndarray | None = None, wrist_height: np.ndarray | None = None) -> Decoded:
     """χ, ξ, α, motion support (T,) -> contacts C via V = refine(Decode_hyst(χ)) and Ψ_seg."""
     chi = np.nan_to_num(np.asarray(chi, dtype=np.float64))
     xi = np.nan_to_num(np.asarray(xi, dtype=np.float64))
@@ -290,6 +301,6 @@ def decode_contacts(chi: np.ndarray, xi: np.ndarray, alpha: np.ndarray, motion: 
     backbone = hysteresis(smooth, cfg.tau_on * cfg.backbone_level_rel, cfg.tau_off * cfg.backbone_level_rel, gap)
     contacts = segment_gate(verifier, backbone, chi, xi, fps, cfg, object_support)
     if cfg.hand_snap and kappa is not None and wrist_speed is not None:
-        contacts = refine_with_hand(contacts, kappa, wrist_speed, fps, cfg)
+        contacts = refine_with_hand(contacts, kappa, wrist_speed, fps, cfg, wrist_height)
     phases = phase_intervals(contacts, np.asarray(alpha, dtype=np.float64), np.asarray(motion, dtype=np.float64), cfg.phase_motion_level)
     return Decoded(contacts=contacts, verifier=verifier, backbone=backbone, phases=phases)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from howtransfer.contact import geometry as geo
@@ -140,11 +141,13 @@ def triangulate_tracks(tracks: dict[str, ViewTrack], cams: dict[str, CameraModel
         uvs, areas = [], []
         for v in views:
             m = tracks[v].masks[t]
-            if m is None or tracks[v].state[t] == LOST or not m.any():
+            if m is None or tracks[v].state[t] == LOST:
                 break
-            ys, xs = np.nonzero(m)
-            uvs.append(np.array([(xs.mean() + 0.5) / scale - 0.5, (ys.mean() + 0.5) / scale - 0.5]))
-            areas.append(len(xs) / scale**2)
+            mo = cv2.moments(m.view(np.uint8), binaryImage=True)  # area and centroid without np.nonzero
+            if mo["m00"] <= 0:
+                break
+            uvs.append(np.array([(mo["m10"] / mo["m00"] + 0.5) / scale - 0.5, (mo["m01"] / mo["m00"] + 0.5) / scale - 0.5]))
+            areas.append(mo["m00"] / scale**2)
         else:
             x, g = triangulate_midpoint([cams[v] for v in views], uvs)
             X[t], gap[t] = x, g
@@ -324,9 +327,11 @@ def final_evidence(
     )
 
 
-def contacts(ev: Evidence, fps: float, ecfg: EvidenceConfig, cfg: ContactsConfig, wrist_speed: np.ndarray | None = None) -> tuple[Decoded, np.ndarray]:
+def contacts(ev: Evidence, fps: float, ecfg: EvidenceConfig, cfg: ContactsConfig, wrist_speed: np.ndarray | None = None,
+             wrist_height: np.ndarray | None = None) -> tuple[Decoded, np.ndarray]:
     """Decode contacts from evidence with the ablation switches; returns (decoded, χ used).
-    wrist_speed (T,) [m/s] (hand_cues) enables the release snapping to the hand's rest."""
+    wrist_speed (T,) [m/s] (hand_cues) enables the release snapping to the hand's rest;
+    wrist_height (T,) [m] above the table restricts it to rests with the object on the table."""
     f_hand = ev.f_hand
     if not cfg.use_geometry:  # the geometric coupling may not raise α either
         f_hand = np.minimum(np.minimum(logistic(ev.kappa, ecfg.closure_mid, ecfg.closure_width), ev.nu), ev.alpha_track)
@@ -338,7 +343,7 @@ def contacts(ev: Evidence, fps: float, ecfg: EvidenceConfig, cfg: ContactsConfig
     # object-side support of the segment gate: geometric displacement δ when geometry is used
     # (the mask-track flow μ follows a hovering hand too), else the flow coupling μ
     obj_support = ev.delta if cfg.use_geometry else (ev.mu if cfg.use_motion else None)
-    return decode_contacts(chi, ev.xi, ev.alpha, support, fps, cfg, ev.kappa, wrist_speed, obj_support), chi
+    return decode_contacts(chi, ev.xi, ev.alpha, support, fps, cfg, ev.kappa, wrist_speed, obj_support, wrist_height), chi
 
 
 def threshold_baseline(joints_world: np.ndarray, fps: float, cfg: ContactsConfig) -> tuple[Decoded, np.ndarray]:

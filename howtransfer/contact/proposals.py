@@ -240,8 +240,9 @@ def object_coloured(vm: ViewModel, lab: np.ndarray) -> np.ndarray:
 
 
 def changed(vm: ViewModel, lab: np.ndarray, cfg: ObjectProposalsConfig) -> np.ndarray:
-    """(h, w) bool scene change against the background model."""
-    return _lab_dist(lab, vm.background_lab) > cfg.change_threshold
+    """(h, w) bool scene change against the background model (squared distances: no sqrt)."""
+    d = lab - vm.background_lab
+    return np.einsum("...k,...k->...", d, d) > cfg.change_threshold**2
 
 
 def clean(mask: np.ndarray) -> np.ndarray:

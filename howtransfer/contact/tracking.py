@@ -67,10 +67,10 @@ def _dis():
 
 
 def _box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
-    ys, xs = np.nonzero(mask)
-    if len(xs) == 0:
+    x, y, w, h = cv2.boundingRect(mask.view(np.uint8))  # ~10x faster than np.nonzero on a bool mask
+    if w == 0 or h == 0:
         return None
-    return int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1
+    return x, y, x + w, y + h
 
 
 def _roi(boxes, shape, pad_rel: float) -> tuple[int, int, int, int]:

@@ -1,0 +1,133 @@
+"""Per-grasp-candidate binding and the vacated-rest-place displacement V_t, on hand-made
+images and cues (interactions.py), and release snapping to the place rest (decode.py)."""
+
+import numpy as np
+import pytest
+
+from howtransfer.contact.config import ContactsConfig, ObjectCapsuleConfig, ObjectProposalsConfig
+from howtransfer.contact.decode import refine_with_hand
+from howtransfer.contact.interactions import (
+    Interaction,
+    candidate_spans,
+    displaced_score,
+    displacement,
+    grasp_frame,
+    reference_frame,
+)
+from howtransfer.contact.pipeline import interaction_support
+from howtransfer.contact.proposals import build_view_model, to_lab
+
+TABLE = (200, 170, 150)
+OBJECT = (30, 90, 200)
+
+
+def _scene(rng, obj_at=None, hand_at=None):
+    """(60, 80, 3) uint8 table with noise, an object square at obj_at (x, y) and an
+    occluder (a sleeve-coloured square) at hand_at."""
+    img = np.clip(np.array(TABLE, float) + rng.normal(0, 2, (60, 80, 3)), 0, 255).astype(np.uint8)
+    if obj_at is not None:
+        x, y = obj_at
+        img[y : y + 12, x : x + 12] = OBJECT
+    if hand_at is not None:
+        x, y = hand_at
+        img[y : y + 16, x : x + 16] = (70, 50, 120)
+    return img
+
+
+@pytest.fixture
+def vm():
+    rng = np.random.default_rng(0)
+    return build_view_model(_scene(rng), None, None, ObjectProposalsConfig(), 0.5)
+
+
+def _place():
+    m = np.zeros((60, 80), bool)
+    m[20:32, 30:42] = True
+    return m
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_moved_object_vacates_its_place_and_a_still_one_does_not(vm, seed):
+    rng = np.random.default_rng(seed)
+    pcfg = ObjectProposalsConfig()
+    ref = to_lab(_scene(rng, obj_at=(30, 20)))
+    no_actor = np.zeros((60, 80), bool)
+    moved = displacement(vm, ref, _scene(rng, obj_at=(55, 40)), no_actor, _place(), pcfg, 0.25)
+    still = displacement(vm, ref, _scene(rng, obj_at=(30, 20)), no_actor, _place(), pcfg, 0.25)
+    assert moved > 0.9
+    assert still < 0.05
+
+
+def test_an_occluder_over_the_place_is_not_a_vacated_place(vm):
+    """Something over the rest place changes its colour, but not to the table's: V stays
+    low (a skin-toned table cannot tell skin from table: that is why V is only read where
+    the hand is known, so its actor region excludes it); where the actor region covers the
+    place it is not observed at all."""
+    rng = np.random.default_rng(4)
+    pcfg = ObjectProposalsConfig()
+    ref = to_lab(_scene(rng, obj_at=(30, 20)))
+    covered = _scene(rng, obj_at=(30, 20), hand_at=(28, 18))
+    actor = np.zeros((60, 80), bool)
+    assert displacement(vm, ref, covered, actor, _place(), pcfg, 0.25) < 0.2
+    actor[10:40, 20:50] = True
+    assert np.isnan(displacement(vm, ref, covered, actor, _place(), pcfg, 0.25))
+
+
+def test_candidates_grasp_frame_and_reference_frame():
+    fps, cfg = 30.0, ObjectCapsuleConfig()
+    k = np.zeros(120)
+    k[40:50] = np.linspace(0, 1, 10)  # closing over 1/3 s
+    k[50:90] = 1.0
+    k[90:95] = np.linspace(1, 0, 5)
+    spans = candidate_spans(k, fps, cfg)
+    assert len(spans) == 1 and spans[0][0] <= 45 <= spans[0][1]
+    tg = grasp_frame(k, spans[0], fps, cfg)
+    assert 46 <= tg <= 49  # 80 % of the rise
+    # the hand covers the place from frame 30 on; before that only while unknown (frame 10)
+    region = np.zeros((10, 10), bool)
+    region[4:6, 4:6] = True
+    actors = [np.zeros((10, 10), bool) for _ in range(120)]
+    for t in list(range(30, 120)) + [25]:
+        actors[t] = region.copy()
+    known = np.ones(120, bool)
+    known[25] = False  # unknown hand: its (empty) actor mask says nothing
+    assert reference_frame(actors, known, region, before=spans[0][0]) == 29
+    known[:] = True
+    assert reference_frame(actors, known, region, before=spans[0][0]) == 29
+    assert reference_frame(actors, known, region, before=spans[0][0], after=31) is None
+
+
+def _interaction(span, tg, disp):
+    return Interaction(span, tg, {}, {}, np.zeros(3), 0.03, 0.0, 0.0, disp, "")
+
+
+def test_only_displaced_candidates_couple_the_object():
+    cfg = ObjectCapsuleConfig()
+    T = 100
+    moved = np.full(T, np.nan)
+    moved[20:40] = 0.9
+    still = np.full(T, np.nan)
+    still[60:80] = 0.0
+    few = np.full(T, np.nan)
+    few[85:87] = 1.0  # seen on fewer than displaced_min_frames frames
+    its = [_interaction((15, 45), 18, moved), _interaction((55, 82), 58, still), _interaction((83, 95), 84, few)]
+    assert displaced_score(its[0], cfg) == pytest.approx(0.9)
+    assert displaced_score(its[2], cfg) == 0.0
+    delta, coupled = interaction_support(its, T, cfg)
+    assert coupled[18:46].all() and not coupled[:18].any() and not coupled[46:].any()
+    assert delta[30] == pytest.approx(0.9) and delta[70] == 0.0
+
+
+def test_release_snaps_to_the_place_rest_not_to_the_finger_opening():
+    fps, cfg = 30.0, ContactsConfig()
+    T = 150
+    k = np.zeros(T)
+    k[30:40] = np.linspace(0, 1, 10)
+    k[40:110] = 1.0
+    k[110:120] = np.linspace(1, 0, 10)  # fingers open from frame 110
+    speed = np.full(T, 0.3)
+    speed[95:112] = 0.0  # the hand rests at the place pose from 95, then retreats
+    speed[36:44] = 0.0  # ... and at the grasp pose
+    (s, e), = refine_with_hand([(35, 118)], k, speed, fps, cfg)
+    assert abs(e - (95 + round(cfg.release_dwell_s * fps))) <= 1
+    assert 36 <= s <= 44
