@@ -100,6 +100,8 @@ class ObjectCapsuleConfig(_Section):
     search_radius_rel: float = 0.8  # design: the reference mask is searched within this × hand size of the grasp point
     displacement_pad_s: float = 1.0  # design: V_t is evaluated until this long after a candidate ends (a wiped object's place is seen once the hand has left)
     min_visible_rel: float = 0.25  # design: V_t needs this fraction of the rest place outside the actor region
+    max_grasp_height_m: float = 0.2  # design: one-hand objects are < 20 cm tall: fingertips closing higher above the table at t_g grasp nothing resting there
+    airborne_margin_m: float = 0.1  # design: a bound object whose surface floats this far above the table is not a resting object (rest_margin_m is the stricter binding check)
     displaced_quantile: float = 75.0  # design: D_k = this percentile of V_t (robust to a few frames of wrong hand hull)
     displaced_min_frames: int = 3  # design: D_k needs the rest place observed on this many frames
     displaced_min: float = 0.25  # design: a candidate moved its object when D_k ≥ this (dev seed 777: negatives 0.0, grasps ≥ 0.29)

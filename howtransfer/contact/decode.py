@@ -158,25 +158,31 @@ def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.n
                     rs, re = min(near, key=lambda r: 0 if r[0] <= a <= r[1] else min(abs(r[0] - a), abs(r[1] - a)))
                     a = int(round(0.5 * (a + 0.5 * (rs + re))))
                 ns = a
-        base_off = float(k[e : hi + 1].min())
+        base_off = min(float(k[e : hi + 1].min()), float(np.percentile(k, 10)))  # the span may run to the video's end
         if plateau - base_off >= cfg.min_rise:
             half = base_off + 0.5 * (plateau - base_off)
             w0 = max(ns, e - Wb)
-            # t_open: end of the last *sustained* closed run (≥ open_min_s): short κ blips after the opening are noise
-            held = [(rs, re) for rs, re in _runs(k[w0 : hi + 1] >= half) if re - rs + 1 >= frames(cfg.open_min_s, fps)]
+            # t_open: end of the last *sustained* closed run (≥ open_min_s) that reaches the search window
+            # [w0, hi]; short κ blips after the opening are noise
+            held = [(rs + ns, re + ns) for rs, re in _runs(k[ns : hi + 1] >= half)
+                    if re - rs + 1 >= frames(cfg.open_min_s, fps) and re + ns >= w0]
             if held:
-                t_open = w0 + held[-1][1] + 1
+                t_open = held[-1][1] + 1
                 r0 = max(ns + 1, t_open - Wb)
-                left = np.flatnonzero(~rest[ns:t_open])  # the hand leaves the grasp pose (lift, slide)
-                if len(left):
-                    r0 = max(r0, ns + int(left[0]))
-                runs = [(rs + r0, re + r0) for rs, re in _runs(rest[r0 : t_open + 1], frames(cfg.rest_gap_s, fps, 0))]
+                at_rest = np.flatnonzero(rest[ns : min(t_open, ns + W + 1)])  # the grasp rest ...
+                if len(at_rest):
+                    g0 = ns + int(at_rest[0])
+                    left = np.flatnonzero(~rest[g0:t_open])  # ... ends when the hand leaves the grasp pose (lift, slide)
+                    if len(left):
+                        r0 = max(r0, g0 + int(left[0]))
+                # rests starting up to hand_snap_s after t_open count too (a noisy κ can seem to open early)
+                runs = [(rs + r0, re + r0) for rs, re in _runs(rest[r0 : min(n, t_open + W + 1)], frames(cfg.rest_gap_s, fps, 0))]
                 if wrist_height is not None and len(runs):
                     h = np.asarray(wrist_height, dtype=np.float64)
                     h_grasp = float(np.nanmedian(h[max(0, ns - 2) : ns + 3]))
                     runs = [r for r in runs if abs(float(np.nanmedian(h[r[0] : r[1] + 1])) - h_grasp) <= cfg.place_height_tol_m]
                 if runs:
-                    ne = min(t_open, runs[-1][0] + frames(cfg.release_dwell_s, fps, 0))
+                    ne = runs[-1][0] + frames(cfg.release_dwell_s, fps, 0)
                 else:
                     ne = t_open - frames(cfg.release_lead_s, fps, 0)
         ns = max(0, min(max(ns, s - W), s + W))

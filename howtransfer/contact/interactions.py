@@ -7,7 +7,8 @@ own object, and the object's state is read where it stays observable (design):
 
 - grasp frame t_g: the first frame of the candidate where κ has covered
   ``grasp_rise`` of its rise from the base level to the plateau (the fingers close on the
-  object late in the closure);
+  object late in the closure); with a noisy κ, the last such rise before the object leaves
+  its place;
 - grasp point: the centroid of the five fingertips at t_g (world [m]);
 - reference frame (per view): the last frame before the candidate whose actor region
   (dilated hand + forearm hull) leaves the grasp point's neighbourhood free, i.e. the
@@ -53,7 +54,11 @@ class Interaction:
     centroid_world (3,) [m] and radius [m] of the object at rest (NaN when unbound);
     ray_gap [m]; proximity_m: nearest fingertip to the object surface around t_g;
     displaced: (T,) V_t in [0, 1], NaN outside the candidate or where unobservable;
-    reason: "" when bound, else why not (no_reference, no_mask, ray_inconsistent, ...).
+    reason: "" when bound, else why not: no_hand, no_reference (the place is never free of
+    the hand), no_mask (no object component at the place in some view), ray_inconsistent,
+    not_on_table, size_inconsistent, size_implausible, grasp_in_air. These leave V_t, read
+    at the place, valid; ``airborne`` (fingertips at t_g above ``max_grasp_height_m``, or
+    the bound object's clearance above ``airborne_margin_m``) vetoes the coupling.
     """
 
     span: Interval
@@ -66,6 +71,7 @@ class Interaction:
     proximity_m: float
     displaced: np.ndarray
     reason: str
+    airborne: bool = False
 
     @property
     def bound(self) -> bool:
@@ -201,7 +207,7 @@ def bind_interactions(
         ok_t = [t for t in range(max(0, tg - 3), min(T, tg + 4)) if np.isfinite(tips[t]).all()]
         disp = np.full(T, np.nan)
         if not ok_t:
-            out.append(Interaction(span, tg, {}, {}, np.full(3, np.nan), np.nan, np.nan, np.inf, disp, "no_hand"))
+            out.append(Interaction(span, tg, {}, {}, np.full(3, np.nan), np.nan, np.nan, np.inf, disp, "no_hand", False))
             prev_end = span[1] + 1
             continue
         tg = min(ok_t, key=lambda t: abs(t - tg))
@@ -218,11 +224,12 @@ def bind_interactions(
             tr = reference_frame(actors[v], known, region, span[0], prev_end)
             if tr is None:
                 continue
+            refs[v] = tr
             roi = _disc(shape, c, cfg.search_radius_rel * size)
             m = reference_mask(vms[v], frames_small[v][tr], actors[v][tr], actors[v][tg], roi, c, pcfg)
             if m is None:
                 continue
-            refs[v], masks[v], labs[v] = tr, m, to_lab(frames_small[v][tr])
+            masks[v], labs[v] = m, to_lab(frames_small[v][tr])
         reason = ""
         X, r, gap = np.full(3, np.nan), np.nan, np.nan
         if len(masks) < len(views):
@@ -236,14 +243,14 @@ def bind_interactions(
             X, gap = triangulate_midpoint([cams[v] for v in views], uvs)
             rs = [radius_m(cams[v], a, X) for v, a in zip(views, areas)]
             r = float(np.mean(rs))
-            if max(rs) > cfg.max_radius_ratio * min(rs):
+            if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
+                reason = "ray_inconsistent"
+            elif float(X @ n) - table_height - r > cfg.rest_margin_m:
+                reason = "not_on_table"  # a graspable object rests on the table before it is grasped
+            elif max(rs) > cfg.max_radius_ratio * min(rs):
                 reason = "size_inconsistent"
             elif r > cfg.max_object_radius_m:
                 reason = "size_implausible"
-            elif gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
-                reason = "ray_inconsistent"
-            elif float(X @ n) - table_height - r > cfg.rest_margin_m:
-                reason = f"not_on_table {float(X @ n) - table_height - r:.3f}"  # a graspable object rests on the table before it is grasped
         prox = np.inf
         if np.isfinite(X).all():
             d = np.linalg.norm(tips[ok_t] - X, axis=-1).min(axis=1) - r
@@ -258,7 +265,13 @@ def bind_interactions(
                 if vals:
                     disp[t] = float(np.max(vals))
         tg = _last_rise_before_move(kappa, span, tg, disp, fps, cfg)
-        out.append(Interaction(span, tg, refs, masks, X, r, gap, prox, disp, reason))
+        # airborne: the fingers close far above the table, or the bound "object" floats: nothing
+        # resting on the table was grasped (a waving hand, a sleeve blob)
+        g_h = float(np.nanmean(tips[tg], axis=0) @ n) - table_height if np.isfinite(tips[tg]).all() else float(gp @ n) - table_height
+        airborne = g_h > cfg.max_grasp_height_m or (np.isfinite(X).all() and float(X @ n) - table_height - r > cfg.airborne_margin_m)
+        if airborne and not reason:
+            reason = "grasp_in_air"
+        out.append(Interaction(span, tg, refs, masks, X, r, gap, prox, disp, reason, bool(airborne)))
         prev_end = span[1] + 1
     return out
 

@@ -25,6 +25,7 @@ from howtransfer.contact.config import (
 from howtransfer.contact.cues import FINGERTIPS, HandCues, fill_nan, logistic, smooth
 from howtransfer.contact.decode import Decoded, decode_contacts, frames, intervals_to_mask
 from howtransfer.contact.evidence import Evidence, compute_evidence, fuse_chi, motion_view, proximity_view
+from howtransfer.contact.interactions import Interaction, bind_interactions, displaced_score
 from howtransfer.contact.proposals import (
     Proposal,
     ViewModel,
@@ -37,7 +38,6 @@ from howtransfer.contact.proposals import (
     seed_frames,
     work_area,
 )
-from howtransfer.contact.interactions import Interaction, bind_interactions, displaced_score
 from howtransfer.contact.threshold import threshold_contacts
 from howtransfer.contact.tracking import LOST, ViewTrack, track_view
 from howtransfer.errors import ContactError
@@ -217,14 +217,15 @@ def _static_seed(joints_world: np.ndarray, centroid: np.ndarray) -> int:
 
 def interaction_support(interactions: Sequence[Interaction], T: int, cfg: ObjectCapsuleConfig) -> tuple[np.ndarray, np.ndarray]:
     """(δ_int (T,) in [0, 1], coupled (T,) bool) from the grasp candidates: in a candidate
-    whose rest place was vacated (displaced_score ≥ displaced_min), the object moves with
+    whose rest place was vacated (displaced_score ≥ displaced_min) and whose grasp was at
+    the table (not airborne), the object moves with
     the hand from the grasp frame to the candidate's end: coupled, with δ_int = the score
     (rigid wrist coupling, B.6); elsewhere 0 / False."""
     delta = np.zeros(T)
     coupled = np.zeros(T, bool)
     for it in interactions:
         sc = displaced_score(it, cfg)
-        if sc >= cfg.displaced_min:
+        if sc >= cfg.displaced_min and not it.airborne:
             a, e = it.grasp_frame, it.span[1]
             delta[a : e + 1] = np.maximum(delta[a : e + 1], sc)
             coupled[a : e + 1] = True
