@@ -31,7 +31,7 @@ from howtransfer.contact.config import (  # noqa: E402
     ObjectProposalsConfig,
     SceneGeometryConfig,
 )
-from howtransfer.contact.cues import articulation_for_closure, compute_hand_cues, fill_nan, smooth  # noqa: E402
+from howtransfer.contact.cues import JOINT_GAP_S, articulation_for_closure, complete_joints, compute_hand_cues, fill_nan, smooth  # noqa: E402
 from howtransfer.errors import HowTransferError  # noqa: E402
 from howtransfer.evaluation.contacts import evaluate, format_table  # noqa: E402
 
@@ -117,6 +117,8 @@ def run_demo(args):
     inp = prepare(seed, index, noise, dropout, family, cache)
     cams, fps, frames_small = inp["cams"], inp["fps"], inp["frames_small"]
     valid, joints, artic = inp["valid"], inp["joints"], inp["artic"]
+    joints = complete_joints(joints, fps, JOINT_GAP_S)  # as tasks/contact.py reads the hand
+    valid = valid | np.isfinite(joints).all(axis=(1, 2))
     pc = ObjectProposalsConfig()
     t0 = time.perf_counter()
     wrist = joints[:, 0]
@@ -131,7 +133,7 @@ def run_demo(args):
     preds = {}
     try:
         occ = ObjectCapsuleConfig()
-        cap = P.object_capsule(frames_small, actors, vms, props, cams, joints, cues.active_ranges, [0, 0, 1], 0.0, pc, occ, cues.closure, fps)
+        cap = P.object_capsule(frames_small, actors, vms, props, cams, joints, cues.active_ranges, [0, 0, 1], 0.0, pc, occ, cues.closure, fps, cues.wrist_speed)
         P.require_object(cap)
         d_int, coupled = P.interaction_support(cap.interactions, len(joints), occ)
         g = P.scene_geometry(cap.centroid_world, cap.ray_gap, cap.radius, fill_nan_rows(wrist), fps, [0, 0, 1], 0.0, SceneGeometryConfig(), interaction_delta=d_int)

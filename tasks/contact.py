@@ -15,7 +15,13 @@ from howtransfer.contact import pipeline as P
 from howtransfer.contact import rle
 from howtransfer.contact.binding import Binding, PairScore
 from howtransfer.contact.config import ObjectProposalsConfig
-from howtransfer.contact.cues import HandCues, articulation_for_closure, compute_hand_cues
+from howtransfer.contact.cues import (
+    JOINT_GAP_S,
+    HandCues,
+    articulation_for_closure,
+    complete_joints,
+    compute_hand_cues,
+)
 from howtransfer.contact.decode import intervals_to_mask, mask_to_intervals
 from howtransfer.contact.evidence import Evidence
 from howtransfer.contact.proposals import Proposal
@@ -35,7 +41,8 @@ from tasks.base import Stage, StageContext
 
 # ---- loading helpers -------------------------------------------------------------------
 def _hand_stream(ctx: StageContext) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(valid (T,), joints (T, 21, 3), articulation (T, D), wrist (T, 3)) from wrist_track."""
+    """(valid (T,), joints (T, 21, 3), articulation (T, D), wrist (T, 3)) from wrist_track;
+    keypoints missing for ≤ JOINT_GAP_S are interpolated (cues.complete_joints)."""
     t = ctx.table("wrist_track").sort_by("frame").to_pydict()
     T = len(t["frame"])
     valid = np.array(t["valid"], bool)
@@ -43,6 +50,7 @@ def _hand_stream(ctx: StageContext) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     D = max((len(a) for a in t["articulation"] if a is not None), default=15)
     art = np.array([np.full(D, np.nan) if a is None else a for a in t["articulation"]], float)
     wrist = np.array([np.full(3, np.nan) if w is None else w for w in t["wrist_pos"]], float)
+    joints = complete_joints(joints, ctx.demo_info()["fps"], JOINT_GAP_S)
     valid &= np.isfinite(joints).all(axis=(1, 2))
     return valid, joints, art, wrist
 
@@ -143,7 +151,7 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
     cues = _cues(ctx)
     fps = ctx.demo_info()["fps"]
     cap = P.object_capsule(frames, actors, vms, _load_proposals(ctx), cams, joints, cues.active_ranges,
-                           normal, height, pcfg, ctx.config, cues.closure, fps)
+                           normal, height, pcfg, ctx.config, cues.closure, fps, cues.wrist_speed)
     d_int, coupled = P.interaction_support(cap.interactions, len(joints), ctx.config)
     if not any(it.bound for it in cap.interactions):  # without an object bound at a grasp candidate, the
         P.require_object(cap, normal, height, ctx.config)  # track must show a real object resting on the table
@@ -288,7 +296,7 @@ def _geo_backend(section) -> tuple[str, str]:
     return section.backend, str(section.da3_checkpoint or "")
 
 
-HAND_CUES = Stage("hand_cues", "2", ("calibration", "wrist_track"), HAND_CUES_SCHEMA, compute_hand_cues_stage,
+HAND_CUES = Stage("hand_cues", "3", ("calibration", "wrist_track"), HAND_CUES_SCHEMA, compute_hand_cues_stage,
                   config_section="hand_cues")
 OBJECT_PROPOSALS = Stage("object_proposals", "2", ("ingest", "calibration", "wrist_track", "hand_cues"),
                          OBJECT_PROPOSALS_SCHEMA, compute_object_proposals, config_section="object_proposals",

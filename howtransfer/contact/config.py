@@ -100,6 +100,9 @@ class ObjectCapsuleConfig(_Section):
     search_radius_rel: float = 0.8  # design: the reference mask is searched within this × hand size of the grasp point
     displacement_pad_s: float = 1.0  # design: V_t is evaluated until this long after a candidate ends (a wiped object's place is seen once the hand has left)
     min_visible_rel: float = 0.25  # design: V_t needs this fraction of the rest place outside the actor region
+    grasp_rest_speed_mps: float = 0.05  # design: the wrist dwells at the grasp pose below this speed (as contacts.rest_speed_mps) ...
+    grasp_rest_min_s: float = 0.15  # design: ... for at least this long: such rests are grasp hypotheses besides the κ rise
+    max_hypotheses: int = 4  # design: grasp hypotheses tried per closure episode (first displaced one wins)
     max_grasp_height_m: float = 0.2  # design: one-hand objects are < 20 cm tall: fingertips closing higher above the table at t_g grasp nothing resting there
     airborne_margin_m: float = 0.1  # design: a bound object whose surface floats this far above the table is not a resting object (rest_margin_m is the stricter binding check)
     displaced_quantile: float = 75.0  # design: D_k = this percentile of V_t (robust to a few frames of wrong hand hull)

@@ -15,6 +15,10 @@ from scipy.signal import savgol_filter
 from howtransfer.contact.config import HandCuesConfig
 from howtransfer.contact.decode import Interval, frames, hysteresis
 
+#: design: a keypoint missing for at most this long [s] is interpolated by every contact stage
+#: (complete_joints); one constant, since all six stages must read the same hand
+JOINT_GAP_S = 0.3
+
 #: thumb tip, index tip, wrist, middle MCP in the 21-joint order (CORPUS_FORMAT.md)
 THUMB_TIP, INDEX_TIP, WRIST, MIDDLE_MCP = 4, 8, 0, 9
 FINGERTIPS = (4, 8, 12, 16, 20)
@@ -29,6 +33,37 @@ def fill_nan(x: np.ndarray) -> np.ndarray:
     idx = np.arange(len(x))
     x[~ok] = np.interp(idx[~ok], idx[ok], x[ok])
     return x
+
+
+def fill_short_gaps(x: np.ndarray, max_gap: int) -> np.ndarray:
+    """Linear interpolation over interior NaN runs of at most ``max_gap`` samples; longer
+    runs and the ends stay NaN."""
+    x = np.asarray(x, dtype=np.float64).copy()
+    ok = np.isfinite(x)
+    if ok.all() or ok.sum() < 2:
+        return x
+    idx = np.arange(len(x))
+    filled = np.interp(idx, idx[ok], x[ok])
+    bad = ~ok
+    d = np.diff(np.concatenate(([0], bad.astype(np.int8), [0])))
+    for s, e in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
+        if s > 0 and e < len(x) and e - s <= max_gap:
+            x[s:e] = filled[s:e]
+    return x
+
+
+def complete_joints(joints_world: np.ndarray, fps: float, max_gap_s: float) -> np.ndarray:
+    """(T, 21, 3) world joints [m], NaN where a keypoint was not triangulated -> the same
+    with every keypoint's short gaps (≤ ``max_gap_s``) interpolated in time. The hand
+    stage drops single keypoints (reprojection gate, occlusion); the contact cues need whole
+    hands, and a frame with one missing fingertip is not a frame without a hand."""
+    j = np.asarray(joints_world, dtype=np.float64)
+    g = max(1, int(round(max_gap_s * fps)))
+    out = j.copy()
+    for a in range(j.shape[1]):
+        for k in range(3):
+            out[:, a, k] = fill_short_gaps(j[:, a, k], g)
+    return out
 
 
 def smooth(x: np.ndarray, window: int, order: int = 2) -> np.ndarray:

@@ -40,7 +40,7 @@ import numpy as np
 from howtransfer.contact.binding import radius_m, triangulate_midpoint
 from howtransfer.contact.config import ObjectCapsuleConfig, ObjectProposalsConfig
 from howtransfer.contact.cues import FINGERTIPS
-from howtransfer.contact.decode import Interval, frames, hysteresis
+from howtransfer.contact.decode import Interval, frames, hysteresis, mask_to_intervals
 from howtransfer.contact.proposals import ViewModel, object_coloured, object_foreground, to_lab
 from howtransfer.geometry.camera import CameraModel
 
@@ -173,6 +173,25 @@ def displacement(vm: ViewModel, lab_ref: np.ndarray, rgb_t: np.ndarray, actor_t:
     return float(np.mean((d > pcfg.change_threshold) & table))
 
 
+def grasp_hypotheses(kappa: np.ndarray, wrist_speed: np.ndarray | None, span: Interval, fps: float, cfg: ObjectCapsuleConfig) -> list[int]:
+    """Candidate grasp frames of one closure episode, in time order: the κ-based t_g, then
+    the midpoints of the wrist's rests inside the span (the hand dwells at the grasp pose;
+    with a noisy κ an episode can start long before the grasp, e.g. at a half-closed home
+    pose). At most ``max_hypotheses``; rests within 0.2 s of an earlier one are merged."""
+    hyps = [grasp_frame(kappa, span, fps, cfg)]
+    if wrist_speed is not None:
+        s, e = span
+        rest = np.nan_to_num(np.asarray(wrist_speed, dtype=np.float64)[s : e + 1], nan=np.inf) < cfg.grasp_rest_speed_mps
+        for rs, re in mask_to_intervals(rest):
+            if re - rs + 1 >= frames(cfg.grasp_rest_min_s, fps):
+                hyps.append(s + (rs + re) // 2)
+    out: list[int] = []
+    for h in sorted(set(hyps)):
+        if not out or h - out[-1] > frames(0.2, fps):
+            out.append(h)
+    return out[: cfg.max_hypotheses]
+
+
 def bind_interactions(
     frames_small: dict[str, Sequence[np.ndarray]],
     actors: dict[str, Sequence[np.ndarray]],
@@ -186,94 +205,127 @@ def bind_interactions(
     table_height: float,
     pcfg: ObjectProposalsConfig,
     cfg: ObjectCapsuleConfig,
+    wrist_speed: np.ndarray | None = None,
 ) -> list[Interaction]:
     """Every grasp candidate of the demo with its bound object and V_t.
 
     joints_world (T, 21, 3) [m]; keypoints_px: per view (T, 21, 2) full-res pixels;
-    kappa (T,) closure cue in [0, 1]; table plane n·x = height [m]."""
-    views = sorted(frames_small)[:2]
+    kappa (T,) closure cue in [0, 1]; table plane n·x = height [m]; wrist_speed (T,) [m/s]
+    adds grasp hypotheses at the wrist's rests (:func:`grasp_hypotheses`). Each candidate
+    keeps the first hypothesis whose object was displaced (and not airborne), else the first."""
     T = len(joints_world)
-    tips = joints_world[:, list(FINGERTIPS)]
-    known = np.isfinite(joints_world).all(axis=(1, 2))
     n = np.asarray(table_normal, dtype=np.float64)
     n = n / np.linalg.norm(n)
+    ctx = _Ctx(frames_small, actors, vms, cams, joints_world, keypoints_px, kappa, fps, n, float(table_height), pcfg, cfg)
     out: list[Interaction] = []
     prev_end = 0
     spans = candidate_spans(kappa, fps, cfg)
     for ci, span in enumerate(spans):
         # V_t until displacement_pad_s after the candidate (the place shows once the hand has left), not into the next one
         stop = min(span[1] + frames(cfg.displacement_pad_s, fps) + 1, spans[ci + 1][0] if ci + 1 < len(spans) else T)
-        tg = grasp_frame(kappa, span, fps, cfg)
-        ok_t = [t for t in range(max(0, tg - 3), min(T, tg + 4)) if np.isfinite(tips[t]).all()]
-        disp = np.full(T, np.nan)
-        if not ok_t:
-            out.append(Interaction(span, tg, {}, {}, np.full(3, np.nan), np.nan, np.nan, np.inf, disp, "no_hand", False))
-            prev_end = span[1] + 1
-            continue
-        tg = min(ok_t, key=lambda t: abs(t - tg))
-        gp = tips[tg].mean(axis=0)
-        refs, masks, labs = {}, {}, {}
-        for v in views:
-            kp = keypoints_px[v][tg] * pcfg.scale
-            size = _hand_size_px(kp)
-            c = cams[v].project(gp.reshape(1, 3))[0] * pcfg.scale
-            if not np.isfinite(size) or not np.isfinite(c).all():
-                continue
-            shape = actors[v][0].shape
-            region = _disc(shape, c, cfg.place_radius_rel * size)
-            tr = reference_frame(actors[v], known, region, span[0], prev_end)
-            if tr is None:
-                continue
-            refs[v] = tr
-            roi = _disc(shape, c, cfg.search_radius_rel * size)
-            m = reference_mask(vms[v], frames_small[v][tr], actors[v][tr], actors[v][tg], roi, c, pcfg)
-            if m is None:
-                continue
-            masks[v], labs[v] = m, to_lab(frames_small[v][tr])
-        reason = ""
-        X, r, gap = np.full(3, np.nan), np.nan, np.nan
-        if len(masks) < len(views):
-            reason = "no_mask" if refs else "no_reference"
-        else:
-            uvs, areas = [], []
-            for v in views:
-                ys, xs = np.nonzero(masks[v])
-                uvs.append(np.array([(xs.mean() + 0.5) / pcfg.scale - 0.5, (ys.mean() + 0.5) / pcfg.scale - 0.5]))
-                areas.append(len(xs) / pcfg.scale**2)
-            X, gap = triangulate_midpoint([cams[v] for v in views], uvs)
-            rs = [radius_m(cams[v], a, X) for v, a in zip(views, areas)]
-            r = float(np.mean(rs))
-            if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
-                reason = "ray_inconsistent"
-            elif float(X @ n) - table_height - r > cfg.rest_margin_m:
-                reason = "not_on_table"  # a graspable object rests on the table before it is grasped
-            elif max(rs) > cfg.max_radius_ratio * min(rs):
-                reason = "size_inconsistent"
-            elif r > cfg.max_object_radius_m:
-                reason = "size_implausible"
-        prox = np.inf
-        if np.isfinite(X).all():
-            d = np.linalg.norm(tips[ok_t] - X, axis=-1).min(axis=1) - r
-            prox = float(np.min(d))
-        if masks:
-            s, e = span
-            for t in range(tg, min(T, stop)):
-                if not known[t]:  # where the hand is unknown, so is the actor region
-                    continue
-                vals = [displacement(vms[v], labs[v], frames_small[v][t], actors[v][t], masks[v], pcfg, cfg.min_visible_rel) for v in masks]
-                vals = [x for x in vals if np.isfinite(x)]
-                if vals:
-                    disp[t] = float(np.max(vals))
-        tg = _last_rise_before_move(kappa, span, tg, disp, fps, cfg)
-        # airborne: the fingers close far above the table, or the bound "object" floats: nothing
-        # resting on the table was grasped (a waving hand, a sleeve blob)
-        g_h = float(np.nanmean(tips[tg], axis=0) @ n) - table_height if np.isfinite(tips[tg]).all() else float(gp @ n) - table_height
-        airborne = g_h > cfg.max_grasp_height_m or (np.isfinite(X).all() and float(X @ n) - table_height - r > cfg.airborne_margin_m)
-        if airborne and not reason:
-            reason = "grasp_in_air"
-        out.append(Interaction(span, tg, refs, masks, X, r, gap, prox, disp, reason, bool(airborne)))
+        chosen = None
+        for h in grasp_hypotheses(kappa, wrist_speed, span, fps, cfg):
+            it = _bind_one(ctx, span, h, prev_end, stop)
+            if chosen is None:
+                chosen = it
+            if displaced_score(it, cfg) >= cfg.displaced_min and not it.airborne:
+                chosen = it
+                break
+        out.append(chosen)
         prev_end = span[1] + 1
     return out
+
+
+@dataclass(frozen=True)
+class _Ctx:
+    frames_small: dict
+    actors: dict
+    vms: dict
+    cams: dict
+    joints_world: np.ndarray
+    keypoints_px: dict
+    kappa: np.ndarray
+    fps: float
+    n: np.ndarray
+    table_height: float
+    pcfg: ObjectProposalsConfig
+    cfg: ObjectCapsuleConfig
+
+
+def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Interaction:
+    """Bind the object at grasp hypothesis ``tg`` of ``span`` and measure V_t on [tg, stop)."""
+    cfg, pcfg, n = c.cfg, c.pcfg, c.n
+    views = sorted(c.frames_small)[:2]
+    T = len(c.joints_world)
+    tips = c.joints_world[:, list(FINGERTIPS)]
+    known = np.isfinite(c.joints_world).all(axis=(1, 2))
+    ok_t = [t for t in range(max(0, tg - 3), min(T, tg + 4)) if np.isfinite(tips[t]).all()]
+    disp = np.full(T, np.nan)
+    if not ok_t:
+        return Interaction(span, tg, {}, {}, np.full(3, np.nan), np.nan, np.nan, np.inf, disp, "no_hand", False)
+    tg = min(ok_t, key=lambda t: abs(t - tg))
+    gp = tips[tg].mean(axis=0)
+    refs, masks, labs = {}, {}, {}
+    for v in views:
+        kp = c.keypoints_px[v][tg] * pcfg.scale
+        size = _hand_size_px(kp)
+        ctr = c.cams[v].project(gp.reshape(1, 3))[0] * pcfg.scale
+        if not np.isfinite(size) or not np.isfinite(ctr).all():
+            continue
+        shape = c.actors[v][0].shape
+        region = _disc(shape, ctr, cfg.place_radius_rel * size)
+        tr = reference_frame(c.actors[v], known, region, span[0], prev_end)
+        if tr is None:
+            tr = reference_frame(c.actors[v], known, region, tg, prev_end)  # the episode began long before this grasp
+        if tr is None:
+            continue
+        refs[v] = tr
+        roi = _disc(shape, ctr, cfg.search_radius_rel * size)
+        m = reference_mask(c.vms[v], c.frames_small[v][tr], c.actors[v][tr], c.actors[v][tg], roi, ctr, pcfg)
+        if m is None:
+            continue
+        masks[v], labs[v] = m, to_lab(c.frames_small[v][tr])
+    reason = ""
+    X, r, gap = np.full(3, np.nan), np.nan, np.nan
+    if len(masks) < len(views):
+        reason = "no_mask" if refs else "no_reference"
+    else:
+        uvs, areas = [], []
+        for v in views:
+            ys, xs = np.nonzero(masks[v])
+            uvs.append(np.array([(xs.mean() + 0.5) / pcfg.scale - 0.5, (ys.mean() + 0.5) / pcfg.scale - 0.5]))
+            areas.append(len(xs) / pcfg.scale**2)
+        X, gap = triangulate_midpoint([c.cams[v] for v in views], uvs)
+        rs = [radius_m(c.cams[v], a, X) for v, a in zip(views, areas)]
+        r = float(np.mean(rs))
+        if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
+            reason = "ray_inconsistent"
+        elif float(X @ n) - c.table_height - r > cfg.rest_margin_m:
+            reason = "not_on_table"  # a graspable object rests on the table before it is grasped
+        elif max(rs) > cfg.max_radius_ratio * min(rs):
+            reason = "size_inconsistent"
+        elif r > cfg.max_object_radius_m:
+            reason = "size_implausible"
+    prox = np.inf
+    if np.isfinite(X).all():
+        d = np.linalg.norm(tips[ok_t] - X, axis=-1).min(axis=1) - r
+        prox = float(np.min(d))
+    if masks:
+        for t in range(tg, min(T, stop)):
+            if not known[t]:  # where the hand is unknown, so is the actor region
+                continue
+            vals = [displacement(c.vms[v], labs[v], c.frames_small[v][t], c.actors[v][t], masks[v], pcfg, cfg.min_visible_rel) for v in masks]
+            vals = [x for x in vals if np.isfinite(x)]
+            if vals:
+                disp[t] = float(np.max(vals))
+    tg = _last_rise_before_move(c.kappa, span, tg, disp, c.fps, cfg)
+    # airborne: the fingers close far above the table, or the bound "object" floats: nothing
+    # resting on the table was grasped (a waving hand, a sleeve blob)
+    g_h = float(np.mean(tips[tg], axis=0) @ n) - c.table_height if np.isfinite(tips[tg]).all() else float(gp @ n) - c.table_height
+    airborne = g_h > cfg.max_grasp_height_m or (np.isfinite(X).all() and float(X @ n) - c.table_height - r > cfg.airborne_margin_m)
+    if airborne and not reason:
+        reason = "grasp_in_air"
+    return Interaction(span, tg, refs, masks, X, r, gap, prox, disp, reason, bool(airborne))
 
 
 def displaced_score(it: Interaction, cfg: ObjectCapsuleConfig) -> float:

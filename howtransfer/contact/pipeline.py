@@ -169,8 +169,10 @@ def object_capsule(
     cfg: ObjectCapsuleConfig,
     kappa: np.ndarray | None = None,
     fps: float = 30.0,
+    wrist_speed: np.ndarray | None = None,
 ) -> Capsule:
-    """Bind every grasp candidate's object (interactions.py, with κ (T,)), bind the best
+    """Bind every grasp candidate's object (interactions.py, with κ (T,) and the wrist
+    speed (T,) [m/s]), bind the best
     cross-view proposal pair and track it over the whole demo in both views.
 
     The tracked pair is Φ_bind's argmax; when no proposal pair is feasible, an interaction
@@ -180,7 +182,7 @@ def object_capsule(
     inter: tuple[Interaction, ...] = ()
     if kappa is not None:
         kp = {v: project_joints(cams[v], joints_world) for v in cams}
-        inter = tuple(bind_interactions(frames_small, actors, vms, cams, joints_world, kp, kappa, fps, table_normal, table_height, pcfg, cfg))
+        inter = tuple(bind_interactions(frames_small, actors, vms, cams, joints_world, kp, kappa, fps, table_normal, table_height, pcfg, cfg, wrist_speed))
     flow_frames = intervals_to_mask(active_ranges, T)
     try:
         b = bind(proposals, cams, joints_world, active_ranges, table_normal, table_height, cfg)
