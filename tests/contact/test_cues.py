@@ -84,3 +84,19 @@ def test_diagnostic_png():
 
     png = diagnostic_png({"chi": np.linspace(0, 1, 50), "kappa": np.zeros(50)}, [[10, 20]], [[12, 22]], title="x")
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_short_keypoint_gaps_are_filled_long_ones_are_not():
+    from howtransfer.contact.cues import complete_joints
+
+    T = 40
+    j = np.zeros((T, 21, 3))
+    j[:, :, 0] = np.arange(T)[:, None] * 0.01  # moving along x
+    j[10:13, 8] = np.nan  # the index tip drops out for 3 frames (0.1 s)
+    j[20:35, 4] = np.nan  # the thumb tip for 15 frames (0.5 s)
+    j[0, 12] = np.nan  # a gap at the start is not interior
+    out = complete_joints(j, fps=30.0, max_gap_s=0.3)
+    np.testing.assert_allclose(out[10:13, 8, 0], np.arange(10, 13) * 0.01)
+    assert np.isnan(out[20:35, 4]).all()
+    assert np.isnan(out[0, 12]).all()
+    assert np.isfinite(out[:, 0]).all()
