@@ -51,6 +51,8 @@ class ObjectProposalsConfig(_Section):
     depth_min_height_m: float = 0.01  # design: depth points above the table by this much are object support
     hand_dilate_rel: float = 0.25  # design: hand hull dilated by this × hand size (actor-negative region)
     forearm_length_rel: float = 1.6  # design: forearm drawn from the wrist, × palm length (wrist→middle MCP)
+    shadow_ratio: tuple[float, float] = (0.35, 0.92)  # design: a cast shadow darkens the background by this lightness ratio (interactions.cast_shadow) ...
+    shadow_chroma: float = 6.0  # design: ... keeping its chromaticity (Lab a, b distance, OpenCV 8-bit units)
     min_area_px: float = 150.0  # design: smallest proposal (full-res px²)
     max_area_rel: float = 0.15  # design: largest proposal, × image area (rejects table edges, walls)
     seed_frames: int = 6  # design: seed frames per hand-active range (approach, closure peak, lift)

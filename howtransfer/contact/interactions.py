@@ -133,11 +133,25 @@ def reference_frame(actors: Sequence[np.ndarray], known: np.ndarray, region: np.
     return best if best is not None and best_cov < 0.8 else None
 
 
+def cast_shadow(vm: ViewModel, lab: np.ndarray, pcfg: ObjectProposalsConfig) -> np.ndarray:
+    """(h, w) bool: pixels that look like a shadow on the background (the arm's shadow moves
+    with the hand and "vacates" its place like a lifted object): darker than the background
+    model by a lightness ratio in ``shadow_ratio`` with the same chromaticity (a, b within
+    ``shadow_chroma``). Saturated objects, and black ones on a light table (ratio below the
+    band), are not shadows."""
+    L, Lb = lab[..., 0], vm.background_lab[..., 0]
+    ratio = L / np.maximum(Lb, 1.0)
+    lo, hi = pcfg.shadow_ratio
+    chroma = np.hypot(lab[..., 1] - vm.background_lab[..., 1], lab[..., 2] - vm.background_lab[..., 2])
+    return (ratio >= lo) & (ratio <= hi) & (chroma < pcfg.shadow_chroma)
+
+
 def reference_mask(vm: ViewModel, rgb_ref: np.ndarray, actor_ref: np.ndarray, actor_grasp: np.ndarray, roi: np.ndarray,
                    center: np.ndarray, pcfg: ObjectProposalsConfig) -> np.ndarray | None:
     """The object component at the reference frame: object foreground inside ``roi`` that
     the hand hull at t_g covers most (ties: nearest to the projected grasp point)."""
-    fg = object_foreground(vm, to_lab(rgb_ref), actor_ref, pcfg) & roi
+    lab = to_lab(rgb_ref)
+    fg = object_foreground(vm, lab, actor_ref, pcfg) & roi & ~cast_shadow(vm, lab, pcfg)
     n, lab, stats, cents = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
     s2 = vm.scale**2
     best, key = None, None
