@@ -153,8 +153,8 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
     cap = P.object_capsule(frames, actors, vms, _load_proposals(ctx), cams, joints, cues.active_ranges,
                            normal, height, pcfg, ctx.config, cues.closure, fps, cues.wrist_speed)
     d_int, coupled = P.interaction_support(cap.interactions, len(joints), ctx.config)
-    if not any(it.bound for it in cap.interactions):  # without an object bound at a grasp candidate, the
-        P.require_object(cap, normal, height, ctx.config)  # track must show a real object resting on the table
+    if not (coupled.any() or any(it.bound for it in cap.interactions)):  # without an object that a grasp
+        P.require_object(cap, normal, height, ctx.config)  # candidate bound or moved, the track must show one resting on the table
     cols: dict[str, list] = {k: [] for k in OBJECT_CAPSULE_SCHEMA.names}
     for v in sorted(cap.tracks):
         tr = cap.tracks[v]
