@@ -196,6 +196,7 @@ def _interaction_meta(it, cfg) -> dict:
     """JSON of one grasp candidate: span, grasp / reference frames, bound object at rest
     (world [m]), D_k, V_t (null where unobservable) and the reference masks (RLE)."""
     return {"span": list(it.span), "grasp_frame": it.grasp_frame, "ref_frame": it.ref_frame, "reason": it.reason,
+            "airborne": it.airborne,
             "centroid_world": [_num(x) for x in it.centroid_world], "radius_m": _num(it.radius),
             "ray_gap_m": _num(it.ray_gap), "proximity_m": _num(it.proximity_m),
             "displaced_score": P.displaced_score(it, cfg), "displaced": [_num(x) for x in it.displaced],
@@ -301,7 +302,7 @@ HAND_CUES = Stage("hand_cues", "3", ("calibration", "wrist_track"), HAND_CUES_SC
 OBJECT_PROPOSALS = Stage("object_proposals", "2", ("ingest", "calibration", "wrist_track", "hand_cues"),
                          OBJECT_PROPOSALS_SCHEMA, compute_object_proposals, config_section="object_proposals",
                          backend=_sam_backend)
-OBJECT_CAPSULE = Stage("object_capsule", "2", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
+OBJECT_CAPSULE = Stage("object_capsule", "3", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
                        OBJECT_CAPSULE_SCHEMA, compute_object_capsule, config_section="object_capsule")
 SCENE_GEOMETRY = Stage("scene_geometry", "2", ("ingest", "calibration", "wrist_track", "object_capsule"),
                        SCENE_GEOMETRY_SCHEMA, compute_scene_geometry, config_section="scene_geometry", backend=_geo_backend)
