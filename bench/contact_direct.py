@@ -31,7 +31,14 @@ from howtransfer.contact.config import (  # noqa: E402
     ObjectProposalsConfig,
     SceneGeometryConfig,
 )
-from howtransfer.contact.cues import JOINT_GAP_S, articulation_for_closure, complete_joints, compute_hand_cues, fill_nan, smooth  # noqa: E402
+from howtransfer.contact.cues import (  # noqa: E402
+    JOINT_GAP_S,
+    articulation_for_closure,
+    complete_joints,
+    compute_hand_cues,
+    fill_nan,
+    smooth,
+)
 from howtransfer.errors import HowTransferError  # noqa: E402
 from howtransfer.evaluation.contacts import evaluate, format_table  # noqa: E402
 
