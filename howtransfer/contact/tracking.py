@@ -22,7 +22,6 @@ that the evidence stage does not recompute flow.
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -56,14 +55,12 @@ class ViewTrack:
     actor_overlap: np.ndarray
 
 
-_DIS = threading.local()  # one DIS instance per thread: a shared one crashes under the thread runner
-
-
 def _dis():
-    d = getattr(_DIS, "instance", None)
-    if d is None:
-        d = _DIS.instance = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
-    return d
+    """A fresh DIS instance per flow computation: an instance's result depends on what it
+    computed before (measured: 0.015 px after other image sizes), so a reused one — e.g. one
+    per thread under the thread runner — made the track depend on scheduling; a shared one
+    crashes. Creating one costs ~14 µs."""
+    return cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
 
 
 def _box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
