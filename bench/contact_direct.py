@@ -85,14 +85,34 @@ def hand_stream(demo, cams, noise_px=2.5, dropout=0.05):
     return valid, js, flexion_angles(js)
 
 
-def prepare(seed, index, noise, dropout, family, cache=None):
-    """Render one demo and build its hand stream; cached as a pickle under ``cache``
-    (a dev-loop scratch folder, never an artifact)."""
-    import pickle
+def _save_inputs(path: Path, inp: dict) -> None:
+    """Dev-loop scratch cache as .npz (arrays) + JSON (no pickle), written atomically."""
+    cams = {v: {"K": c.K.tolist(), "dist": c.dist.tolist(), "T": c.T_world_camera.tolist(), "size": list(c.image_size)} for v, c in inp["cams"].items()}
+    meta = {k: inp[k] for k in ("id", "family", "gt", "n", "fps", "render_s")} | {"cams": cams}
+    arrays = {f"frames_{v}": np.stack(f) for v, f in inp["frames_small"].items()}
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, meta=np.array(json.dumps(meta)), valid=inp["valid"], joints=inp["joints"], artic=inp["artic"], **arrays)
+    tmp.replace(path)
 
-    path = None if cache is None else Path(cache) / f"{seed}_{index}_{noise}_{dropout}_{family}.pkl"
+
+def _load_inputs(path: Path) -> dict:
+    from howtransfer.geometry.camera import CameraModel
+
+    with np.load(path, allow_pickle=False) as z:
+        meta = json.loads(str(z["meta"]))
+        inp = {k: meta[k] for k in ("id", "family", "gt", "n", "fps", "render_s")}
+        inp["cams"] = {v: CameraModel(v, np.array(c["K"]), np.array(c["dist"]), np.array(c["T"]), tuple(c["size"])) for v, c in meta["cams"].items()}
+        inp["frames_small"] = {v: list(z[f"frames_{v}"]) for v in meta["cams"]}
+        inp["valid"], inp["joints"], inp["artic"] = z["valid"], z["joints"], z["artic"]
+    return inp
+
+
+def prepare(seed, index, noise, dropout, family, cache=None):
+    """Render one demo and build its hand stream; cached under ``cache`` (a dev-loop
+    scratch folder, never an artifact) as .npz + JSON."""
+    path = None if cache is None else Path(cache) / f"{seed}_{index}_{noise}_{dropout}_{family}.npz"
     if path is not None and path.exists():
-        return pickle.loads(path.read_bytes())
+        return _load_inputs(path)
     import cv2
 
     from howtransfer.synth.config import SynthConfig
@@ -109,13 +129,12 @@ def prepare(seed, index, noise, dropout, family, cache=None):
             frames_small[v].append(cv2.resize(rgb[v], None, fx=pc.scale, fy=pc.scale, interpolation=cv2.INTER_AREA))
     t_render = time.perf_counter() - t0
     valid, joints, artic = hand_stream(demo, cams, noise, dropout)
-    inp = {"id": demo.demo_id, "family": demo.task_family, "gt": demo.contacts, "n": demo.n_frames, "fps": demo.fps,
-           "cams": cams, "frames_small": frames_small, "valid": valid, "joints": joints, "artic": artic, "render_s": t_render}
+    inp = {"id": demo.demo_id, "family": demo.task_family, "gt": [list(map(int, g)) for g in demo.contacts], "n": int(demo.n_frames),
+           "fps": float(demo.fps), "cams": cams, "frames_small": frames_small, "valid": valid, "joints": joints, "artic": artic,
+           "render_s": t_render}
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_bytes(pickle.dumps(inp))
-        tmp.replace(path)
+        _save_inputs(path, inp)
     return inp
 
 

@@ -146,12 +146,12 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
     pcfg = _proposal_config(ctx)
     cams = ctx.cameras()
     _, joints, _, _ = _hand_stream(ctx)
-    frames, _, actors, vms = _models(ctx, cams, joints, pcfg)
+    frames, kp, actors, vms = _models(ctx, cams, joints, pcfg)
     normal, height = _table_plane(ctx)
     cues = _cues(ctx)
     fps = ctx.demo_info()["fps"]
     cap = P.object_capsule(frames, actors, vms, _load_proposals(ctx), cams, joints, cues.active_ranges,
-                           normal, height, pcfg, ctx.config, cues.closure, fps, cues.wrist_speed)
+                           normal, height, pcfg, ctx.config, cues.closure, fps, cues.wrist_speed, kp)
     d_int, coupled = P.interaction_support(cap.interactions, len(joints), ctx.config)
     if not (coupled.any() or any(it.bound for it in cap.interactions)):  # without an object that a grasp
         P.require_object(cap, normal, height, ctx.config)  # candidate bound or moved, the track must show one resting on the table

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from howtransfer.contact.config import ObjectCapsuleConfig
@@ -54,6 +55,26 @@ def radius_m(cam: CameraModel, area_px: float, point_world: np.ndarray) -> float
     z = float(cam.to_camera(point_world.reshape(1, 3))[0, 2])
     f = float(np.sqrt(cam.K[0, 0] * cam.K[1, 1]))
     return float(np.sqrt(max(area_px, 1.0) / np.pi) * max(z, 1e-3) / f)
+
+
+def mask_centroid_area(mask: np.ndarray, scale: float) -> tuple[np.ndarray, float] | None:
+    """(centroid (u, v) [full-res px], area [full-res px²]) of a bool mask at ``scale``, or None
+    when empty (image moments: no np.nonzero)."""
+    mo = cv2.moments(mask.view(np.uint8), binaryImage=True)
+    if mo["m00"] <= 0:
+        return None
+    uv = np.array([(mo["m10"] / mo["m00"] + 0.5) / scale - 0.5, (mo["m01"] / mo["m00"] + 0.5) / scale - 0.5])
+    return uv, mo["m00"] / scale**2
+
+
+def triangulate_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: float) -> tuple[np.ndarray, float, list[float]] | None:
+    """One object seen as a mask (at ``scale``) in each view -> (centroid world [m], ray gap
+    [m], per-view radius [m] from mask area and depth), or None when a mask is empty."""
+    obs = [mask_centroid_area(m, scale) for m in masks]
+    if any(o is None for o in obs):
+        return None
+    x, gap = triangulate_midpoint(cams, [o[0] for o in obs])
+    return x, gap, [radius_m(c, o[1], x) for c, o in zip(cams, obs)]
 
 
 @dataclass(frozen=True)

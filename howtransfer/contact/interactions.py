@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from howtransfer.contact.binding import radius_m, triangulate_midpoint
+from howtransfer.contact.binding import triangulate_masks
 from howtransfer.contact.config import ObjectCapsuleConfig, ObjectProposalsConfig
 from howtransfer.contact.cues import FINGERTIPS
 from howtransfer.contact.decode import Interval, frames, hysteresis, mask_to_intervals
@@ -304,13 +304,7 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
     if len(masks) < len(views):
         reason = "no_mask" if refs else "no_reference"
     else:
-        uvs, areas = [], []
-        for v in views:
-            ys, xs = np.nonzero(masks[v])
-            uvs.append(np.array([(xs.mean() + 0.5) / pcfg.scale - 0.5, (ys.mean() + 0.5) / pcfg.scale - 0.5]))
-            areas.append(len(xs) / pcfg.scale**2)
-        X, gap = triangulate_midpoint([c.cams[v] for v in views], uvs)
-        rs = [radius_m(c.cams[v], a, X) for v, a in zip(views, areas)]
+        X, gap, rs = triangulate_masks([c.cams[v] for v in views], [masks[v] for v in views], pcfg.scale)  # masks are non-empty components
         r = float(np.mean(rs))
         if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
             reason = "ray_inconsistent"

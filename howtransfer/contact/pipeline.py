@@ -10,11 +10,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from howtransfer.contact import geometry as geo
-from howtransfer.contact.binding import Binding, PairScore, bind, radius_m, triangulate_midpoint
+from howtransfer.contact.binding import Binding, PairScore, bind, triangulate_masks
 from howtransfer.contact.config import (
     ContactsConfig,
     EvidenceConfig,
@@ -33,6 +32,7 @@ from howtransfer.contact.proposals import (
     build_view_model,
     hand_box,
     hand_hull_mask,
+    pixel_rays,
     plane_warp_maps,
     propose_view,
     seed_frames,
@@ -83,13 +83,14 @@ def view_models(
     for v in views:
         others = [o for o in views if o != v]
         shape = bgs[v].shape[:2]
+        rays = pixel_rays(cams[v], shape, cfg.scale)
         if others:
             o = others[0]
-            warp = plane_warp_maps(cams[v], cams[o], shape, cfg.scale, table_normal, table_height)
+            warp = plane_warp_maps(cams[v], cams[o], shape, cfg.scale, table_normal, table_height, rays)
             other_bg = bgs[o]
         else:
             warp, other_bg = None, None
-        work = None if wrist_world is None else work_area(cams[v], shape, cfg.scale, table_normal, table_height, wrist_world, cfg.table_reach_m)
+        work = None if wrist_world is None else work_area(cams[v], shape, cfg.scale, table_normal, table_height, wrist_world, cfg.table_reach_m, rays)
         out[v] = build_view_model(bgs[v], other_bg, warp, cfg, cfg.scale, None if depth_support is None else depth_support.get(v), work)
     return out
 
@@ -137,21 +138,14 @@ def triangulate_tracks(tracks: dict[str, ViewTrack], cams: dict[str, CameraModel
     X = np.full((T, 3), np.nan)
     gap = np.full(T, np.nan)
     rad = np.full(T, np.nan)
+    cv = [cams[v] for v in views]
     for t in range(T):
-        uvs, areas = [], []
-        for v in views:
-            m = tracks[v].masks[t]
-            if m is None or tracks[v].state[t] == LOST:
-                break
-            mo = cv2.moments(m.view(np.uint8), binaryImage=True)  # area and centroid without np.nonzero
-            if mo["m00"] <= 0:
-                break
-            uvs.append(np.array([(mo["m10"] / mo["m00"] + 0.5) / scale - 0.5, (mo["m01"] / mo["m00"] + 0.5) / scale - 0.5]))
-            areas.append(mo["m00"] / scale**2)
-        else:
-            x, g = triangulate_midpoint([cams[v] for v in views], uvs)
-            X[t], gap[t] = x, g
-            rad[t] = float(np.mean([radius_m(cams[v], a, x) for v, a in zip(views, areas)]))
+        ms = [tracks[v].masks[t] for v in views]
+        if any(m is None for m in ms) or any(tracks[v].state[t] == LOST for v in views):
+            continue
+        tri = triangulate_masks(cv, ms, scale)
+        if tri is not None:
+            X[t], gap[t], rad[t] = tri[0], tri[1], float(np.mean(tri[2]))
     return X, gap, rad
 
 
@@ -170,9 +164,11 @@ def object_capsule(
     kappa: np.ndarray | None = None,
     fps: float = 30.0,
     wrist_speed: np.ndarray | None = None,
+    keypoints_px: dict[str, np.ndarray] | None = None,
 ) -> Capsule:
     """Bind every grasp candidate's object (interactions.py, with κ (T,) and the wrist
-    speed (T,) [m/s]), bind the best
+    speed (T,) [m/s]; keypoints_px: the projected joints per view when already computed),
+    bind the best
     cross-view proposal pair and track it over the whole demo in both views.
 
     The tracked pair is Φ_bind's argmax; when no proposal pair is feasible, an interaction
@@ -181,7 +177,7 @@ def object_capsule(
     T = len(joints_world)
     inter: tuple[Interaction, ...] = ()
     if kappa is not None:
-        kp = {v: project_joints(cams[v], joints_world) for v in cams}
+        kp = keypoints_px if keypoints_px is not None else {v: project_joints(cams[v], joints_world) for v in cams}
         inter = tuple(bind_interactions(frames_small, actors, vms, cams, joints_world, kp, kappa, fps, table_normal, table_height, pcfg, cfg, wrist_speed))
     flow_frames = intervals_to_mask(active_ranges, T)
     try:

@@ -142,19 +142,32 @@ def background_model(frames: Sequence[np.ndarray], actor_masks: Sequence[np.ndar
     return np.clip(bg, 0, 255).astype(np.uint8)
 
 
-def plane_warp_maps(cam_dst: CameraModel, cam_src: CameraModel, shape: tuple[int, int], scale: float, normal, height) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For each pixel of ``cam_dst`` (at ``scale``), the ``cam_src`` pixel (at ``scale``) that
-    sees the same point of the table plane n·x = height. Returns (map_x, map_y, valid)."""
+def pixel_rays(cam: CameraModel, shape: tuple[int, int], scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """World rays (origins (N, 3), unit directions (N, 3)) of every pixel of an (h, w) image
+    at ``scale``, row-major: computed once per view and shared by :func:`plane_warp_maps`
+    and :func:`work_area` (undistorting every pixel is the expensive part)."""
     h, w = shape
     uu, vv = np.meshgrid(np.arange(w), np.arange(h))
     uv = np.c_[uu.ravel(), vv.ravel()].astype(np.float64) / scale
-    o, d = cam_dst.ray_world(uv)
-    n = np.asarray(normal, dtype=np.float64)
-    denom = d @ n
+    return cam.ray_world(uv)
+
+
+def _plane_hits(rays: tuple[np.ndarray, np.ndarray], normal: np.ndarray, height) -> tuple[np.ndarray, np.ndarray]:
+    """Points where the rays meet the plane n·x = height, and which rays meet it ahead."""
+    o, d = rays
     with np.errstate(divide="ignore", invalid="ignore"):
-        lam = (float(height) - o @ n) / denom
-    valid = np.isfinite(lam) & (lam > 0)
-    pts = o + d * np.where(valid, lam, 0.0)[:, None]
+        lam = (float(height) - o @ normal) / (d @ normal)
+    ok = np.isfinite(lam) & (lam > 0)
+    return o + d * np.where(ok, lam, 0.0)[:, None], ok
+
+
+def plane_warp_maps(cam_dst: CameraModel, cam_src: CameraModel, shape: tuple[int, int], scale: float, normal, height,
+                    rays: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each pixel of ``cam_dst`` (at ``scale``), the ``cam_src`` pixel (at ``scale``) that
+    sees the same point of the table plane n·x = height. Returns (map_x, map_y, valid).
+    rays: :func:`pixel_rays` of ``cam_dst`` when already computed."""
+    h, w = shape
+    pts, valid = _plane_hits(rays if rays is not None else pixel_rays(cam_dst, shape, scale), np.asarray(normal, dtype=np.float64), height)
     uv_src = cam_src.project(pts) * scale
     valid &= np.isfinite(uv_src).all(axis=1)
     mx = np.where(valid, uv_src[:, 0], -1).reshape(h, w).astype(np.float32)
@@ -163,22 +176,17 @@ def plane_warp_maps(cam_dst: CameraModel, cam_src: CameraModel, shape: tuple[int
     return mx, my, valid.reshape(h, w)
 
 
-def work_area(cam: CameraModel, shape: tuple[int, int], scale: float, normal, height, wrist_world: np.ndarray, reach_m: float) -> np.ndarray:
+def work_area(cam: CameraModel, shape: tuple[int, int], scale: float, normal, height, wrist_world: np.ndarray, reach_m: float,
+              rays: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(h, w) bool at ``scale``: pixels whose ray meets the table plane n·x = height within
     ``reach_m`` of the wrist path's foot points (wrist_world (T, 3) [m], NaN allowed).
     The table colour model is learnt here only: far-away uniform surfaces (a wall, the sky)
     also agree under the plane warp by coincidence and would make objects of their colour
-    look like table."""
+    look like table. rays: :func:`pixel_rays` of ``cam`` when already computed."""
     h, w = shape
-    uu, vv = np.meshgrid(np.arange(w), np.arange(h))
-    uv = np.c_[uu.ravel(), vv.ravel()].astype(np.float64) / scale
-    o, d = cam.ray_world(uv)
     n = np.asarray(normal, dtype=np.float64)
     n = n / np.linalg.norm(n)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lam = (float(height) - o @ n) / (d @ n)
-    ok = np.isfinite(lam) & (lam > 0)
-    pts = o + d * np.where(ok, lam, 0.0)[:, None]
+    pts, ok = _plane_hits(rays if rays is not None else pixel_rays(cam, shape, scale), n, height)
     wp = np.asarray(wrist_world, dtype=np.float64)
     wp = wp[np.isfinite(wp).all(axis=1)]
     if len(wp) == 0:
