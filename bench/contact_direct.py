@@ -7,6 +7,11 @@ method functions and prints a Table-1-like table. Used for fast iteration; the p
 benchmark is ``bench/contact_bench.py``.
 
     .venv/bin/python bench/contact_direct.py --demos 44 --seed 9100 [--noise 2.5 --dropout 0.05] [--jobs 2]
+
+With ``--corpus CORPUS --artifacts OUT`` the demos are a corpus's instead, and the hand stream
+is the pipeline's own (the latest run's ``wrist_track`` under OUT, read exactly as the contact
+stages read it): e.g. a 2x-noise corpus converted ``--until wrist_track`` once, then the
+contact method iterated on it in minutes.
 """
 
 from __future__ import annotations
@@ -138,13 +143,46 @@ def prepare(seed, index, noise, dropout, family, cache=None):
     return inp
 
 
+def prepare_pipeline(corpus, artifacts, demo_id, cache=None):
+    """Inputs of one corpus demo with the pipeline's hand stream (latest run's wrist_track,
+    loaded by ``tasks.contact._hand_stream``); cached like :func:`prepare`."""
+    path = None if cache is None else Path(cache) / f"pipe_{Path(artifacts).name}_{demo_id}.npz"
+    if path is not None and path.exists():
+        return _load_inputs(path)
+    from storage.runs import latest_run
+    from storage.store import ArtifactStore
+    from tasks.base import StageContext
+    from tasks.contact import _hand_stream
+    from tasks.registry import STAGES
+
+    store = ArtifactStore(str(artifacts))
+    rec = latest_run(store)["demos"][demo_id]
+    schemas = {s.name: s.schema for s in STAGES}
+    ctx = StageContext(demo_id, Path(corpus), store, None, {s: (rec[s]["key"], schemas[s]) for s in ("ingest", "calibration", "wrist_track")})
+    info = ctx.demo_info()
+    valid, joints, artic, _ = _hand_stream(ctx)
+    pc = ObjectProposalsConfig()
+    t0 = time.perf_counter()
+    frames_small = {v: [rgb for _, rgb in ctx.frames(v, scale=pc.scale)] for v in info["views"]}
+    ann = json.loads((Path(corpus) / demo_id / "annotations.json").read_text())
+    inp = {"id": demo_id, "family": ann.get("task_family", "unknown"), "gt": ann.get("contacts", []), "n": int(info["n_frames"]),
+           "fps": float(info["fps"]), "cams": ctx.cameras(), "frames_small": frames_small, "valid": valid, "joints": joints,
+           "artic": artic, "render_s": time.perf_counter() - t0}
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _save_inputs(path, inp)
+    return inp
+
+
 def run_demo(args):
-    seed, index, noise, dropout, family, cache = args
-    inp = prepare(seed, index, noise, dropout, family, cache)
+    if args[0] == "pipeline":
+        inp = prepare_pipeline(*args[1:])
+    else:
+        inp = prepare(*args)
     cams, fps, frames_small = inp["cams"], inp["fps"], inp["frames_small"]
     valid, joints, artic = inp["valid"], inp["joints"], inp["artic"]
-    joints = complete_joints(joints, fps, JOINT_GAP_S)  # as tasks/contact.py reads the hand
-    valid = valid | np.isfinite(joints).all(axis=(1, 2))
+    joints = complete_joints(joints, fps, JOINT_GAP_S)  # as tasks/contact.py reads the hand (idempotent)
+    valid = valid & np.isfinite(joints).all(axis=(1, 2))
     pc = ObjectProposalsConfig()
     t0 = time.perf_counter()
     wrist = joints[:, 0]
@@ -205,8 +243,14 @@ def main() -> None:
     ap.add_argument("--family", default=None)
     ap.add_argument("--dump", default=None)
     ap.add_argument("--cache", default=None, help="scratch folder for rendered inputs (dev loop)")
+    ap.add_argument("--corpus", default=None, help="run a corpus's demos with the pipeline's hands (needs --artifacts)")
+    ap.add_argument("--artifacts", default=None, help="artifact store holding a run with wrist_track for --corpus")
     a = ap.parse_args()
-    jobs = [(a.seed, i, a.noise, a.dropout, a.family, a.cache) for i in range(a.demos)]
+    if a.corpus:
+        ids = sorted(d.name for d in Path(a.corpus).iterdir() if (d / "demo.json").is_file())
+        jobs = [("pipeline", a.corpus, a.artifacts, d, a.cache) for d in ids]
+    else:
+        jobs = [(a.seed, i, a.noise, a.dropout, a.family, a.cache) for i in range(a.demos)]
     with ProcessPoolExecutor(a.jobs) as ex:
         results = list(ex.map(run_demo, jobs))
     rows = {}

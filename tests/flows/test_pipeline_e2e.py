@@ -78,3 +78,33 @@ def test_evaluate_reports_follow_their_json_contracts(synth, capsys):
     assert contacts["demos"]["s0000_pick_place"]["ground_truth"] == gt
     assert contacts["demos"]["s0001_neg_wave"]["ground_truth"] == []
     assert all(isinstance(iv, list) and len(iv) == 2 for d in contacts["demos"].values() for iv in d["predicted"])
+
+
+def _tables(out, demo):
+    """stage -> (key, rows as JSON text (NaN-safe), schema metadata) of a demo's latest run."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    from storage.store import ArtifactStore
+
+    store = ArtifactStore(str(out))
+    res = {}
+    for name, e in latest_run(out)["demos"][demo].items():
+        if e["status"] in ("computed", "cached"):
+            t = pq.read_table(store.path(demo, name, e["key"]))
+            res[name] = (e["key"], json.dumps(t.to_pylist()), t.schema.metadata)
+    return res
+
+
+def test_a_demo_alone_gives_the_bytes_it_gave_beside_another(synth, tmp_path):
+    """No native object (optical flow, detectors) carries state from one demo to the next:
+    converting one demo alone, in one worker, reproduces every value and metadata entry
+    the corpus run (two demos, two threads) published for it."""
+    corpus, out = synth
+    alone = tmp_path / "alone"
+    main(["convert", str(corpus), "--out", str(alone), *FAST, "--workers", "1", "--demos", "s0000_pick_place"])
+    a, b = _tables(out, "s0000_pick_place"), _tables(alone, "s0000_pick_place")
+    assert set(a) == set(b) and "object_capsule" in a
+    for name in a:
+        assert a[name] == b[name], name
