@@ -96,7 +96,8 @@ def _save_inputs(path: Path, inp: dict) -> None:
     meta = {k: inp[k] for k in ("id", "family", "gt", "n", "fps", "render_s")} | {"cams": cams}
     arrays = {f"frames_{v}": np.stack(f) for v, f in inp["frames_small"].items()}
     tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, meta=np.array(json.dumps(meta)), valid=inp["valid"], joints=inp["joints"], artic=inp["artic"], **arrays)
+    np.savez(tmp, meta=np.array(json.dumps(meta)), valid=inp["valid"], joints=inp["joints"], artic=inp["artic"],
+             wrist=inp.get("wrist", inp["joints"][:, 0]), **arrays)
     tmp.replace(path)
 
 
@@ -109,6 +110,7 @@ def _load_inputs(path: Path) -> dict:
         inp["cams"] = {v: CameraModel(v, np.array(c["K"]), np.array(c["dist"]), np.array(c["T"]), tuple(c["size"])) for v, c in meta["cams"].items()}
         inp["frames_small"] = {v: list(z[f"frames_{v}"]) for v in meta["cams"]}
         inp["valid"], inp["joints"], inp["artic"] = z["valid"], z["joints"], z["artic"]
+        inp["wrist"] = z["wrist"] if "wrist" in z else z["joints"][:, 0]
     return inp
 
 
@@ -160,14 +162,14 @@ def prepare_pipeline(corpus, artifacts, demo_id, cache=None):
     schemas = {s.name: s.schema for s in STAGES}
     ctx = StageContext(demo_id, Path(corpus), store, None, {s: (rec[s]["key"], schemas[s]) for s in ("ingest", "calibration", "wrist_track")})
     info = ctx.demo_info()
-    valid, joints, artic, _ = _hand_stream(ctx)
+    valid, joints, artic, wrist = _hand_stream(ctx)
     pc = ObjectProposalsConfig()
     t0 = time.perf_counter()
     frames_small = {v: [rgb for _, rgb in ctx.frames(v, scale=pc.scale)] for v in info["views"]}
     ann = json.loads((Path(corpus) / demo_id / "annotations.json").read_text())
     inp = {"id": demo_id, "family": ann.get("task_family", "unknown"), "gt": ann.get("contacts", []), "n": int(info["n_frames"]),
            "fps": float(info["fps"]), "cams": ctx.cameras(), "frames_small": frames_small, "valid": valid, "joints": joints,
-           "artic": artic, "render_s": time.perf_counter() - t0}
+           "artic": artic, "wrist": wrist, "render_s": time.perf_counter() - t0}
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         _save_inputs(path, inp)
@@ -183,9 +185,16 @@ def run_demo(args):
     valid, joints, artic = inp["valid"], inp["joints"], inp["artic"]
     joints = complete_joints(joints, fps, JOINT_GAP_S)  # as tasks/contact.py reads the hand (idempotent)
     valid = valid & np.isfinite(joints).all(axis=(1, 2))
+    import os
+    if os.environ.get("JSM"):
+        w = int(os.environ["JSM"])
+        j2 = joints.copy()
+        j2[~valid] = np.nan
+        joints = np.stack([np.stack([smooth(j2[:, a, k], w) for k in range(3)], axis=1) for a in range(21)], axis=1)
+        joints[~valid] = np.nan
     pc = ObjectProposalsConfig()
     t0 = time.perf_counter()
-    wrist = joints[:, 0]
+    wrist = inp.get("wrist", joints[:, 0])  # the pipeline's smoothed wrist_pos (synthetic mode: the SG-smoothed joint)
     out = {"family": inp["family"], "gt": inp["gt"], "n": inp["n"], "render_s": inp["render_s"]}
     hc = HandCuesConfig()
     cues = compute_hand_cues(valid, articulation_for_closure(artic, joints, valid, fps, hc), wrist, fps, hc)  # as the hand_cues stage
@@ -198,8 +207,9 @@ def run_demo(args):
     try:
         occ = ObjectCapsuleConfig()
         cap = P.object_capsule(frames_small, actors, vms, props, cams, joints, cues.active_ranges, [0, 0, 1], 0.0, pc, occ, cues.closure, fps, cues.wrist_speed)
-        P.require_object(cap)
         d_int, coupled = P.interaction_support(cap.interactions, len(joints), occ)
+        if not (coupled.any() or any(it.bound for it in cap.interactions)):  # as tasks/contact.py
+            P.require_object(cap, [0, 0, 1], 0.0, occ)
         g = P.scene_geometry(cap.centroid_world, cap.ray_gap, cap.radius, fill_nan_rows(wrist), fps, [0, 0, 1], 0.0, SceneGeometryConfig(), interaction_delta=d_int)
         ec = EvidenceConfig()
         ev = P.final_evidence(cues, cap.tracks, cap.ref_area_px, cap.scale, cams, joints, cap.centroid_world, cap.radius, cap.ray_gap, g.delta, g.z_motion, fps, ec, coupled)

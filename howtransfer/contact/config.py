@@ -23,7 +23,7 @@ class HandCuesConfig(_Section):
     closure_window_s: float = 0.2  # paper App. B.3: short SG window for closure (high-frequency cue)
     visibility_window_s: float = 0.2  # paper App. B.3: ν = S(ν̄)
     speed_window_s: float = 0.4  # paper App. B.2: longer window for slow motion cues (wrist speed)
-    joint_smooth_s: float = 0.3  # design: 3D joints SG-smoothed over this before flexion angles (triangulation noise ≈ bone length / 3)
+    joint_smooth_s: float = 0.5  # design: 3D joints SG-smoothed over this before flexion angles (triangulation noise ≈ bone length / 3; 0.3 s → 0.5 s: κ-vs-true-closure correlation 0.68 → 0.73 at 2x noise, dev seed 777)
     savgol_order: int = 2  # design: quadratic SG keeps peaks of closure ramps
     p_lo: float = 10.0  # paper App. B.2: robust normalisation lower percentile
     p_hi: float = 90.0  # paper App. B.2: robust normalisation upper percentile
@@ -104,7 +104,8 @@ class ObjectCapsuleConfig(_Section):
     min_visible_rel: float = 0.25  # design: V_t needs this fraction of the rest place outside the actor region
     grasp_rest_speed_mps: float = 0.05  # design: the wrist dwells at the grasp pose below this speed (as contacts.rest_speed_mps) ...
     grasp_rest_min_s: float = 0.15  # design: ... for at least this long: such rests are grasp hypotheses besides the κ rise
-    max_hypotheses: int = 4  # design: grasp hypotheses tried per closure episode (first displaced one wins)
+    reclose_min_s: float = 0.15  # design: a re-closure inside an episode (κ back above candidate_on after this long below) is a grasp hypothesis
+    max_hypotheses: int = 6  # design: grasp hypotheses tried per closure episode (first displaced one wins)
     max_grasp_height_m: float = 0.2  # design: one-hand objects are < 20 cm tall: fingertips closing higher above the table at t_g grasp nothing resting there
     airborne_margin_m: float = 0.1  # design: a bound object whose surface floats this far above the table is not a resting object (rest_margin_m is the stricter binding check)
     displaced_quantile: float = 75.0  # design: D_k = this percentile of V_t (robust to a few frames of wrong hand hull)

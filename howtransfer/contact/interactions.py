@@ -188,13 +188,18 @@ def displacement(vm: ViewModel, lab_ref: np.ndarray, rgb_t: np.ndarray, actor_t:
 
 
 def grasp_hypotheses(kappa: np.ndarray, wrist_speed: np.ndarray | None, span: Interval, fps: float, cfg: ObjectCapsuleConfig) -> list[int]:
-    """Candidate grasp frames of one closure episode, in time order: the κ-based t_g, then
-    the midpoints of the wrist's rests inside the span (the hand dwells at the grasp pose;
-    with a noisy κ an episode can start long before the grasp, e.g. at a half-closed home
-    pose). At most ``max_hypotheses``; rests within 0.2 s of an earlier one are merged."""
+    """Candidate grasp frames of one closure episode, in time order: the κ-based t_g, every
+    later re-closure inside the span (κ crossing ``candidate_on`` upwards after at least
+    ``reclose_min_s`` below it) and the midpoints of the wrist's rests inside the span (the
+    hand dwells at the grasp pose). With a noisy κ an episode can start long before the
+    grasp (a half-closed home pose, the first frame) and merge a re-grasp into it. At most
+    ``max_hypotheses``; hypotheses within 0.2 s of an earlier one are merged."""
+    s, e = span
     hyps = [grasp_frame(kappa, span, fps, cfg)]
+    k = np.nan_to_num(np.asarray(kappa, dtype=np.float64)[s : e + 1])
+    low = mask_to_intervals(k < cfg.candidate_on)
+    hyps += [s + le + 1 for ls, le in low if ls > 0 and le + 1 < len(k) and le - ls + 1 >= frames(cfg.reclose_min_s, fps)]
     if wrist_speed is not None:
-        s, e = span
         rest = np.nan_to_num(np.asarray(wrist_speed, dtype=np.float64)[s : e + 1], nan=np.inf) < cfg.grasp_rest_speed_mps
         for rs, re in mask_to_intervals(rest):
             if re - rs + 1 >= frames(cfg.grasp_rest_min_s, fps):

@@ -12,6 +12,7 @@ from howtransfer.contact.interactions import (
     displaced_score,
     displacement,
     grasp_frame,
+    grasp_hypotheses,
     reference_frame,
 )
 from howtransfer.contact.pipeline import interaction_support
@@ -95,6 +96,24 @@ def test_candidates_grasp_frame_and_reference_frame():
     known[:] = True
     assert reference_frame(actors, known, region, before=spans[0][0]) == 29
     assert reference_frame(actors, known, region, before=spans[0][0], after=31) is None
+
+
+def test_a_reclosure_inside_a_merged_episode_is_a_grasp_hypothesis():
+    """A noisy κ opens the episode at the first frame (half-closed home pose) and dips below
+    the entry level for less than the release gap before the real closure: the re-closure
+    must be tried as a grasp, since nothing before frame 0 can be a reference."""
+    fps, cfg = 30.0, ObjectCapsuleConfig()
+    k = np.zeros(150)
+    k[:6] = 0.7  # home pose looks closed
+    k[6:14] = 0.35  # dip above the exit level: the hysteresis stays on
+    k[14:20] = np.linspace(0.35, 1.0, 6)
+    k[20:100] = 1.0
+    spans = candidate_spans(k, fps, cfg)
+    assert spans[0][0] == 0
+    hyps = grasp_hypotheses(k, None, spans[0], fps, cfg)
+    assert any(14 <= h <= 18 for h in hyps), hyps
+    k[6:14] = 0.7  # no dip: only the κ rise
+    assert not any(10 <= h <= 18 for h in grasp_hypotheses(k, None, candidate_spans(k, fps, cfg)[0], fps, cfg))
 
 
 def _interaction(span, tg, disp):
