@@ -185,13 +185,6 @@ def run_demo(args):
     valid, joints, artic = inp["valid"], inp["joints"], inp["artic"]
     joints = complete_joints(joints, fps, JOINT_GAP_S)  # as tasks/contact.py reads the hand (idempotent)
     valid = valid & np.isfinite(joints).all(axis=(1, 2))
-    import os
-    if os.environ.get("JSM"):
-        w = int(os.environ["JSM"])
-        j2 = joints.copy()
-        j2[~valid] = np.nan
-        joints = np.stack([np.stack([smooth(j2[:, a, k], w) for k in range(3)], axis=1) for a in range(21)], axis=1)
-        joints[~valid] = np.nan
     pc = ObjectProposalsConfig()
     t0 = time.perf_counter()
     wrist = inp.get("wrist", joints[:, 0])  # the pipeline's smoothed wrist_pos (synthetic mode: the SG-smoothed joint)
