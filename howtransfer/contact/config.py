@@ -95,6 +95,7 @@ class ObjectCapsuleConfig(_Section):
     candidate_on: float = 0.5  # design: grasp candidates = hysteresis of κ entering here (B.3 closure cue) ...
     candidate_off: float = 0.3  # design: ... and leaving here
     candidate_gap_s: float = 0.4  # design: release gap of the candidate hysteresis: closure dips inside one grasp do not split it (as contacts.merge_gap_s)
+    candidate_split_s: float = 0.6  # design: a re-grasp inside one episode (interactions._split_regrasps) comes at least this long after the previous grasp
     candidate_min_s: float = 0.25  # design: shorter closure episodes are not grasp candidates (as contacts.min_segment_s)
     candidate_lookback_s: float = 1.0  # design: the closure base level is searched this far before a candidate
     grasp_rise: float = 0.8  # design: t_g = κ has covered this fraction of its rise (fingers meet the object late in the closure)

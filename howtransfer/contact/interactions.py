@@ -32,7 +32,7 @@ Everything is at the proposal scale of ``ObjectProposalsConfig.scale``.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -187,6 +187,15 @@ def displacement(vm: ViewModel, lab_ref: np.ndarray, rgb_t: np.ndarray, actor_t:
     return float(np.mean((d > pcfg.change_threshold) & table))
 
 
+def reclosures(kappa: np.ndarray, span: Interval, fps: float, cfg: ObjectCapsuleConfig) -> list[tuple[int, int]]:
+    """(first low frame, re-closure frame) of each time κ comes back above ``candidate_on``
+    inside the span after at least ``reclose_min_s`` below it."""
+    s, e = span
+    k = np.nan_to_num(np.asarray(kappa, dtype=np.float64)[s : e + 1])
+    low = mask_to_intervals(k < cfg.candidate_on)
+    return [(s + ls, s + le + 1) for ls, le in low if ls > 0 and le + 1 < len(k) and le - ls + 1 >= frames(cfg.reclose_min_s, fps)]
+
+
 def grasp_hypotheses(kappa: np.ndarray, wrist_speed: np.ndarray | None, span: Interval, fps: float, cfg: ObjectCapsuleConfig) -> list[int]:
     """Candidate grasp frames of one closure episode, in time order: the κ-based t_g, every
     later re-closure inside the span (κ crossing ``candidate_on`` upwards after at least
@@ -195,10 +204,7 @@ def grasp_hypotheses(kappa: np.ndarray, wrist_speed: np.ndarray | None, span: In
     grasp (a half-closed home pose, the first frame) and merge a re-grasp into it. At most
     ``max_hypotheses``; hypotheses within 0.2 s of an earlier one are merged."""
     s, e = span
-    hyps = [grasp_frame(kappa, span, fps, cfg)]
-    k = np.nan_to_num(np.asarray(kappa, dtype=np.float64)[s : e + 1])
-    low = mask_to_intervals(k < cfg.candidate_on)
-    hyps += [s + le + 1 for ls, le in low if ls > 0 and le + 1 < len(k) and le - ls + 1 >= frames(cfg.reclose_min_s, fps)]
+    hyps = [grasp_frame(kappa, span, fps, cfg)] + [h for _, h in reclosures(kappa, span, fps, cfg)]
     if wrist_speed is not None:
         rest = np.nan_to_num(np.asarray(wrist_speed, dtype=np.float64)[s : e + 1], nan=np.inf) < cfg.grasp_rest_speed_mps
         for rs, re in mask_to_intervals(rest):
@@ -235,7 +241,7 @@ def bind_interactions(
     T = len(joints_world)
     n = np.asarray(table_normal, dtype=np.float64)
     n = n / np.linalg.norm(n)
-    ctx = _Ctx(frames_small, actors, vms, cams, joints_world, keypoints_px, kappa, fps, n, float(table_height), pcfg, cfg)
+    ctx = _Ctx(frames_small, actors, vms, cams, joints_world, keypoints_px, kappa, fps, n, float(table_height), pcfg, cfg, wrist_speed)
     out: list[Interaction] = []
     prev_end = 0
     spans = candidate_spans(kappa, fps, cfg)
@@ -247,11 +253,39 @@ def bind_interactions(
             it = _bind_one(ctx, span, h, prev_end, stop)
             if chosen is None:
                 chosen = it
-            if displaced_score(it, cfg) >= cfg.displaced_min and not it.airborne:
+            if _moved(it, cfg):
                 chosen = it
                 break
         out.append(chosen)
+        if _moved(chosen, cfg):
+            out[-1:] = _split_regrasps(ctx, chosen, stop)
         prev_end = span[1] + 1
+    return out
+
+
+def _moved(it: Interaction, cfg: ObjectCapsuleConfig) -> bool:
+    return displaced_score(it, cfg) >= cfg.displaced_min and not it.airborne
+
+
+def _split_regrasps(c: _Ctx, first: Interaction, stop: int) -> list[Interaction]:
+    """A noisy κ can hold one episode over two grasps (a re-grasp, the next stage of a
+    multi-stage task). A re-closure after the moved grasp that binds, in both views, an
+    object resting elsewhere (centroid farther than the larger radius from the first one)
+    and moves it too, starts a new interaction; the earlier one ends before its low run."""
+    out = [first]
+    s, e = first.span
+    for low_start, h in reclosures(c.kappa, first.span, c.fps, c.cfg):
+        cur = out[-1]
+        if h <= cur.grasp_frame + frames(c.cfg.candidate_split_s, c.fps):
+            continue
+        for g in grasp_hypotheses(c.kappa, c.wrist_speed, (h, e), c.fps, c.cfg):
+            it = _bind_one(c, (h, e), g, cur.grasp_frame, stop)
+            far = not np.isfinite(cur.centroid_world).all() or (
+                np.linalg.norm(it.centroid_world - cur.centroid_world) > max(it.radius, cur.radius))
+            if it.bound and _moved(it, c.cfg) and far:
+                out[-1] = replace(cur, span=(cur.span[0], low_start - 1))
+                out.append(it)
+                break
     return out
 
 
@@ -269,6 +303,7 @@ class _Ctx:
     table_height: float
     pcfg: ObjectProposalsConfig
     cfg: ObjectCapsuleConfig
+    wrist_speed: np.ndarray | None = None
 
 
 def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Interaction:
