@@ -237,7 +237,8 @@ def bind_interactions(
     joints_world (T, 21, 3) [m]; keypoints_px: per view (T, 21, 2) full-res pixels;
     kappa (T,) closure cue in [0, 1]; table plane n·x = height [m]; wrist_speed (T,) [m/s]
     adds grasp hypotheses at the wrist's rests (:func:`grasp_hypotheses`). Each candidate
-    keeps the first hypothesis whose object was displaced (and not airborne), else the first."""
+    keeps the first hypothesis whose object was bound in both views and displaced (and not
+    airborne), else the first displaced one, else the first."""
     T = len(joints_world)
     n = np.asarray(table_normal, dtype=np.float64)
     n = n / np.linalg.norm(n)
@@ -251,9 +252,9 @@ def bind_interactions(
         chosen = None
         for h in grasp_hypotheses(kappa, wrist_speed, span, fps, cfg):
             it = _bind_one(ctx, span, h, prev_end, stop)
-            if chosen is None:
+            if chosen is None or (_moved(it, cfg) and not _moved(chosen, cfg)):
                 chosen = it
-            if _moved(it, cfg):
+            if _moved(it, cfg) and it.bound:
                 chosen = it
                 break
         out.append(chosen)
