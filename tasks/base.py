@@ -45,6 +45,7 @@ class Stage:
     config_section: str | None = None
     backend: Callable[[Any], tuple[str, str]] | None = None  # (config section) -> (name, model checksum)
     source: Callable[[StageContext], str] | None = None  # digest of raw inputs (ingest only)
+    reads: Callable[[Any], tuple[str, ...]] | None = None  # (config section) -> the inputs read under it (default: all)
 
 
 @dataclass(frozen=True)
@@ -141,6 +142,9 @@ def run_stage(stage: Stage, demo_id: str, *, corpus: Path, store: ArtifactStore,
               upstream: dict[str, StageResult], schemas: dict[str, pa.Schema], force: bool = False) -> StageResult:
     """Compute (or find cached) one stage of one demo; returns its result, never raises for bad input."""
     t0 = time.perf_counter()
+    if stage.reads is not None:  # a config that reads fewer inputs is neither blocked by nor keyed on the others
+        used = set(stage.reads(getattr(config, stage.config_section) if stage.config_section else None))
+        upstream = {s: r for s, r in upstream.items() if s in used}
     bad = [r for r in upstream.values() if not r.ok()]
     if bad:
         return StageResult(demo_id, stage.name, BLOCKED,

@@ -308,8 +308,16 @@ SCENE_GEOMETRY = Stage("scene_geometry", "2", ("ingest", "calibration", "wrist_t
                        SCENE_GEOMETRY_SCHEMA, compute_scene_geometry, config_section="scene_geometry", backend=_geo_backend)
 EVIDENCE = Stage("evidence", "2", ("calibration", "wrist_track", "hand_cues", "object_capsule", "scene_geometry"),
                  EVIDENCE_SCHEMA, compute_evidence_stage, config_section="evidence")
+def _contacts_reads(section) -> tuple[str, ...]:
+    """The threshold baseline reads only the hand: a demo whose object stages failed
+    (contact.no_object) still gets its baseline segments."""
+    if section is not None and section.method == "threshold":
+        return ("calibration", "wrist_track")
+    return CONTACTS.inputs
+
+
 CONTACTS = Stage("contacts", "4", ("calibration", "wrist_track", "hand_cues", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
-                 config_section="contacts")
+                 config_section="contacts", reads=_contacts_reads)
 
 CONTACT_STAGES = (HAND_CUES, OBJECT_PROPOSALS, OBJECT_CAPSULE, SCENE_GEOMETRY, EVIDENCE, CONTACTS)
 

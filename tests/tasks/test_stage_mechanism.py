@@ -96,3 +96,26 @@ def test_unexpected_exception_is_recorded_not_raised(setup):
     r = run_stage(bad, "d", corpus=corpus, store=store, config=build_config(),
                   upstream={"calibration": res["calibration"]}, schemas=SCHEMAS)
     assert r.status == "failed" and r.error == {"code": "internal.error", "message": "RuntimeError: kaput"}
+
+
+def test_a_config_that_reads_fewer_inputs_is_not_blocked_by_the_others(setup):
+    """contacts.method=threshold reads only the hand: a failed object stage must neither
+    block it nor enter its key (the key must not change when that stage's result does)."""
+    from tasks.base import StageResult
+    from tasks.contact import CONTACTS
+
+    corpus, store = setup
+    res = _run_all(corpus, store, build_config())
+    reads = lambda section: ("calibration",) if section.min_views == 1 else ("calibration", "evidence")  # noqa: E731
+    st = Stage("toy", "3", ("calibration", "evidence"), TOY_SCHEMA, _toy, config_section="ingest", reads=reads)
+    failed = StageResult("d", "evidence", "failed", error={"code": "contact.no_object", "message": "x"})
+    up = {"calibration": res["calibration"], "evidence": failed}
+    assert run_stage(st, "d", corpus=corpus, store=store, config=build_config(), upstream=up, schemas=SCHEMAS).status == "blocked"
+    one = build_config(overrides=["ingest.min_views=1"])
+    r = run_stage(st, "d", corpus=corpus, store=store, config=one, upstream=up, schemas=SCHEMAS)
+    assert r.status == "computed"
+    other = StageResult("d", "evidence", "computed", key="abc")
+    r2 = run_stage(st, "d", corpus=corpus, store=store, config=one, upstream={**up, "evidence": other}, schemas=SCHEMAS)
+    assert r2.status == "cached" and r2.key == r.key
+    assert CONTACTS.reads(build_config(overrides=["contacts.method=threshold"]).contacts) == ("calibration", "wrist_track")
+    assert CONTACTS.reads(build_config().contacts) == CONTACTS.inputs
