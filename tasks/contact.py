@@ -49,10 +49,16 @@ def _hand_stream(ctx: StageContext) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     joints = np.array([np.full(63, np.nan) if j is None else j for j in t["joints_3d"]], float).reshape(T, 21, 3)
     D = max((len(a) for a in t["articulation"] if a is not None), default=15)
     art = np.array([np.full(D, np.nan) if a is None else a for a in t["articulation"]], float)
-    wrist = np.array([np.full(3, np.nan) if w is None else w for w in t["wrist_pos"]], float)
+    wrist = _wrist(ctx)
     joints = complete_joints(joints, ctx.demo_info()["fps"], JOINT_GAP_S)
     valid &= np.isfinite(joints).all(axis=(1, 2))
     return valid, joints, art, wrist
+
+
+def _wrist(ctx: StageContext) -> np.ndarray:
+    """(T, 3) smoothed wrist position [m] from wrist_track (NaN where unknown)."""
+    t = ctx.table("wrist_track").sort_by("frame")
+    return np.array([np.full(3, np.nan) if w is None else w for w in t.column("wrist_pos").to_pylist()], float)
 
 
 def _table_plane(ctx: StageContext) -> tuple[list[float], float]:
@@ -231,7 +237,7 @@ def compute_scene_geometry(ctx: StageContext) -> pa.Table:
         from howtransfer.contact.da3_backend import check_available
 
         check_available(cfg)
-    _, _, _, wrist = _hand_stream(ctx)
+    wrist = _wrist(ctx)
     _, meta, cent, gap, rad = _capsule(ctx)
     normal, height = _table_plane(ctx)
     g = P.scene_geometry(cent, gap, rad, wrist, ctx.demo_info()["fps"], normal, height, cfg,
@@ -276,7 +282,7 @@ def compute_contacts_stage(ctx: StageContext) -> pa.Table:
         e = ctx.table("evidence").sort_by("frame").to_pydict()
         ev = Evidence(**{k: np.array(e[k], float) for k in EVIDENCE_FIELDS})
         speed = np.array(ctx.table("hand_cues").sort_by("frame").column("wrist_speed").to_pylist(), float)
-        _, _, _, wrist = _hand_stream(ctx)
+        wrist = _wrist(ctx)
         normal, height = _table_plane(ctx)
         n = np.asarray(normal, float) / np.linalg.norm(normal)
         dec, _ = P.contacts(ev, fps, EvidenceConfig(), cfg, speed, wrist @ n - height)
