@@ -106,6 +106,8 @@ class ObjectCapsuleConfig(_Section):
     grasp_rest_speed_mps: float = 0.05  # design: the wrist dwells at the grasp pose below this speed (as contacts.rest_speed_mps) ...
     grasp_rest_min_s: float = 0.15  # design: ... for at least this long: such rests are grasp hypotheses besides the κ rise
     reclose_min_s: float = 0.15  # design: a re-closure inside an episode (κ back above candidate_on after this long below) is a grasp hypothesis
+    rest_candidates: bool = True  # design: wrist rests at the table outside closure episodes are grasp candidates too (interactions._add_rest_candidates)
+    rest_move_min_m: float = 0.05  # design: ... ending where the hand slows down again this far from the grasp pose (the place)
     max_hypotheses: int = 6  # design: grasp hypotheses tried per closure episode (first displaced one wins)
     max_grasp_height_m: float = 0.2  # design: one-hand objects are < 20 cm tall: fingertips closing higher above the table at t_g grasp nothing resting there
     airborne_margin_m: float = 0.1  # design: a bound object whose surface floats this far above the table is not a resting object (rest_margin_m is the stricter binding check)

@@ -261,7 +261,60 @@ def bind_interactions(
         if _moved(chosen, cfg):
             out[-1:] = _split_regrasps(ctx, chosen, stop)
         prev_end = span[1] + 1
+    if cfg.rest_candidates and wrist_speed is not None:
+        out = _add_rest_candidates(ctx, out, spans)
     return out
+
+
+def rest_spans(wrist_speed: np.ndarray, tip_height: np.ndarray, fps: float, cfg: ObjectCapsuleConfig) -> list[Interval]:
+    """Wrist rests (speed < ``grasp_rest_speed_mps`` for ≥ ``grasp_rest_min_s``) with the
+    fingertips within ``max_grasp_height_m`` of the table (median over the rest)."""
+    v = np.nan_to_num(np.asarray(wrist_speed, dtype=np.float64), nan=np.inf)
+    out = []
+    for rs, re in mask_to_intervals(v < cfg.grasp_rest_speed_mps):
+        h = tip_height[rs : re + 1]
+        if re - rs + 1 >= frames(cfg.grasp_rest_min_s, fps) and np.isfinite(h).any() and float(np.nanmedian(h)) <= cfg.max_grasp_height_m:
+            out.append((rs, re))
+    return out
+
+
+def _add_rest_candidates(c: _Ctx, out: list[Interaction], spans: list[Interval]) -> list[Interaction]:
+    """Grasps the closure cue misses (a large object held with a nearly open hand, κ lost in
+    noise): a wrist rest at the table outside every closure episode that moved an object is
+    a candidate with its grasp at the rest's middle, up to the middle of the next slow run
+    (speed < 2 × ``grasp_rest_speed_mps``) after the wrist has left the grasp pose by
+    ``rest_move_min_m`` (the place). Kept only when its object is bound in both views and moved."""
+    T = len(c.joints_world)
+    tip_h = np.nanmean(c.joints_world[:, list(FINGERTIPS)] @ c.n, axis=1) - c.table_height
+    wrist = c.joints_world[:, 0]
+    rests = rest_spans(c.wrist_speed, tip_h, c.fps, c.cfg)
+    busy = np.zeros(T, bool)
+    for it in out:
+        if _moved(it, c.cfg):  # a closure episode that moved nothing does not own its frames
+            busy[it.span[0] : it.span[1] + 1] = True
+    added = []
+    v = np.nan_to_num(np.asarray(c.wrist_speed, dtype=np.float64), nan=np.inf)
+    slow = mask_to_intervals(v < 2.0 * c.cfg.grasp_rest_speed_mps)  # the place: the hand slows down again ...
+    for rs, re in rests:
+        g = (rs + re) // 2
+        away = np.linalg.norm(wrist - np.nanmean(wrist[rs : re + 1], axis=0), axis=1) > c.cfg.rest_move_min_m
+        moved = np.flatnonzero(away[re + 1 :])
+        if not len(moved):
+            continue
+        t_away = re + 1 + int(moved[0])
+        nxt = [r for r in slow if r[0] > t_away and away[r[0]]]  # ... away from the grasp pose
+        if not nxt:
+            continue
+        end = (nxt[0][0] + nxt[0][1]) // 2
+        if busy[rs : end + 1].any():
+            continue
+        stop = min(T, end + frames(c.cfg.displacement_pad_s, c.fps) + 1)
+        prev = max([it.span[1] + 1 for it in out + added if it.span[1] < rs], default=0)
+        it = _bind_one(c, (rs, end), g, prev, stop)
+        if it.bound and _moved(it, c.cfg):
+            added.append(it)
+            busy[rs : end + 1] = True
+    return sorted(out + added, key=lambda it: it.span[0])
 
 
 def _moved(it: Interaction, cfg: ObjectCapsuleConfig) -> bool:

@@ -14,6 +14,7 @@ from howtransfer.contact.interactions import (
     grasp_frame,
     grasp_hypotheses,
     reference_frame,
+    rest_spans,
 )
 from howtransfer.contact.pipeline import interaction_support
 from howtransfer.contact.proposals import build_view_model, to_lab
@@ -114,6 +115,20 @@ def test_a_reclosure_inside_a_merged_episode_is_a_grasp_hypothesis():
     assert any(14 <= h <= 18 for h in hyps), hyps
     k[6:14] = 0.7  # no dip: only the κ rise
     assert not any(10 <= h <= 18 for h in grasp_hypotheses(k, None, candidate_spans(k, fps, cfg)[0], fps, cfg))
+
+
+def test_rest_candidates_are_wrist_rests_at_the_table():
+    """A grasp the closure cue misses still shows as the wrist dwelling with the fingertips
+    at the table; a rest in the air (home pose above the table) is not a grasp candidate."""
+    fps, cfg = 30.0, ObjectCapsuleConfig()
+    speed = np.full(200, 0.4)
+    speed[40:52] = 0.01  # at the table
+    speed[120:140] = 0.01  # in the air
+    tips = np.full(200, 0.05)
+    tips[110:150] = 0.35
+    assert rest_spans(speed, tips, fps, cfg) == [(40, 51)]
+    speed[40:52:3] = 0.2  # a jittery wrist never rests
+    assert rest_spans(speed, tips, fps, cfg) == []
 
 
 def _interaction(span, tg, disp):
