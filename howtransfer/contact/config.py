@@ -100,6 +100,7 @@ class ObjectCapsuleConfig(_Section):
     candidate_lookback_s: float = 1.0  # design: the closure base level is searched this far before a candidate
     grasp_rise: float = 0.8  # design: t_g = κ has covered this fraction of its rise (fingers meet the object late in the closure)
     place_radius_rel: float = 0.35  # design: the object's rest place = disc of this × hand size around the projected grasp point
+    reference_stable_s: float = 0.3  # design: the reference mask keeps only foreground also present at a free-place frame this much earlier (hand parts move)
     search_radius_rel: float = 0.8  # design: the reference mask is searched within this × hand size of the grasp point
     displacement_pad_s: float = 1.0  # design: V_t is evaluated until this long after a candidate ends (a wiped object's place is seen once the hand has left)
     min_visible_rel: float = 0.25  # design: V_t needs this fraction of the rest place outside the actor region

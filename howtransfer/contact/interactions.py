@@ -146,12 +146,21 @@ def cast_shadow(vm: ViewModel, lab: np.ndarray, pcfg: ObjectProposalsConfig) -> 
     return (ratio >= lo) & (ratio <= hi) & (chroma < pcfg.shadow_chroma)
 
 
+def _resting_foreground(vm: ViewModel, rgb: np.ndarray, actor: np.ndarray, pcfg: ObjectProposalsConfig) -> np.ndarray:
+    lab = to_lab(rgb)
+    return object_foreground(vm, lab, actor, pcfg) & ~cast_shadow(vm, lab, pcfg)
+
+
 def reference_mask(vm: ViewModel, rgb_ref: np.ndarray, actor_ref: np.ndarray, actor_grasp: np.ndarray, roi: np.ndarray,
-                   center: np.ndarray, pcfg: ObjectProposalsConfig) -> np.ndarray | None:
+                   center: np.ndarray, pcfg: ObjectProposalsConfig, earlier: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray | None:
     """The object component at the reference frame: object foreground inside ``roi`` that
-    the hand hull at t_g covers most (ties: nearest to the projected grasp point)."""
-    lab = to_lab(rgb_ref)
-    fg = object_foreground(vm, lab, actor_ref, pcfg) & roi & ~cast_shadow(vm, lab, pcfg)
+    the hand hull at t_g covers most (ties: nearest to the projected grasp point).
+    ``earlier`` (rgb, actor) of an earlier frame with the place free: only foreground that
+    is there too (±1 px) counts: an object at rest stays, while hand parts the noisy hand
+    hull misses move (they would "vacate" the place as the hand leaves)."""
+    fg = _resting_foreground(vm, rgb_ref, actor_ref, pcfg) & roi
+    if earlier is not None:
+        fg &= cv2.dilate(_resting_foreground(vm, earlier[0], earlier[1], pcfg).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     n, lab, stats, cents = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
     s2 = vm.scale**2
     best, key = None, None
@@ -389,7 +398,9 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
             continue
         refs[v] = tr
         roi = _disc(shape, ctr, cfg.search_radius_rel * size)
-        m = reference_mask(c.vms[v], c.frames_small[v][tr], c.actors[v][tr], c.actors[v][tg], roi, ctr, pcfg)
+        t2 = reference_frame(c.actors[v], known, region, tr - frames(cfg.reference_stable_s, c.fps) + 1, prev_end)
+        earlier = None if t2 is None else (c.frames_small[v][t2], c.actors[v][t2])
+        m = reference_mask(c.vms[v], c.frames_small[v][tr], c.actors[v][tr], c.actors[v][tg], roi, ctr, pcfg, earlier)
         if m is None:
             continue
         masks[v], labs[v] = m, to_lab(c.frames_small[v][tr])

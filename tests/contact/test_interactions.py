@@ -14,6 +14,7 @@ from howtransfer.contact.interactions import (
     grasp_frame,
     grasp_hypotheses,
     reference_frame,
+    reference_mask,
     rest_spans,
 )
 from howtransfer.contact.pipeline import interaction_support
@@ -129,6 +130,27 @@ def test_rest_candidates_are_wrist_rests_at_the_table():
     assert rest_spans(speed, tips, fps, cfg) == [(40, 51)]
     speed[40:52:3] = 0.2  # a jittery wrist never rests
     assert rest_spans(speed, tips, fps, cfg) == []
+
+
+def test_the_reference_mask_keeps_what_rests_and_drops_a_moving_hand_part(vm):
+    """A finger the noisy hand hull misses looks like object foreground touching the object
+    at the reference frame; it is elsewhere an earlier free-place frame, so it drops out of
+    the mask (else the hand leaving would "vacate" it like a lifted object)."""
+    rng = np.random.default_rng(5)
+    pcfg = ObjectProposalsConfig()
+    no_actor = np.zeros((60, 80), bool)
+    ref = _scene(rng, obj_at=(30, 20))
+    ref[20:32, 42:50] = (60, 60, 140)  # the missed finger, right of the object
+    earlier = _scene(rng, obj_at=(30, 20), hand_at=(0, 40))  # the hand was elsewhere
+    roi = np.ones((60, 80), bool)
+    grasp_hull = np.zeros((60, 80), bool)
+    grasp_hull[15:35, 25:55] = True
+    center = np.array([40.0, 26.0])
+    plain = reference_mask(vm, ref, no_actor, grasp_hull, roi, center, pcfg)
+    stable = reference_mask(vm, ref, no_actor, grasp_hull, roi, center, pcfg, (earlier, no_actor))
+    assert plain is not None and plain[20:32, 43:49].mean() > 0.5  # without the check the finger is "object"
+    assert stable is not None and stable[20:32, 43:49].mean() < 0.1
+    assert stable[22:30, 32:40].all()  # the object itself stays
 
 
 def _interaction(span, tg, disp):
