@@ -119,7 +119,7 @@ def reference_frame(actors: Sequence[np.ndarray], known: np.ndarray, region: np.
     valid, so the actor mask is where the hand is) and its actor mask leaves ``region``
     free; else the least covered known frame when it covers < 80 % (the visible part of the
     place is then the reference). ``after``: the end of the previous interaction, which may
-    have changed the scene."""
+    have changed the scene (one that moved an object)."""
     best, best_cov = None, np.inf
     area = max(float(region.sum()), 1.0)
     for t in range(before - 1, max(after, 0) - 1, -1):
@@ -269,7 +269,8 @@ def bind_interactions(
         out.append(chosen)
         if _moved(chosen, cfg):
             out[-1:] = _split_regrasps(ctx, chosen, stop)
-        prev_end = span[1] + 1
+        if _moved(out[-1], cfg):  # only a moved object changed the scene the next reference must show
+            prev_end = out[-1].span[1] + 1
     if cfg.rest_candidates and wrist_speed is not None:
         out = _add_rest_candidates(ctx, out, spans)
     return out
