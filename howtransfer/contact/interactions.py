@@ -432,7 +432,8 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
             vals = [x for x in vals if np.isfinite(x)]
             if vals:
                 disp[t] = float(np.max(vals))
-    tg = _last_rise_before_move(c.kappa, span, tg, disp, c.fps, cfg)
+    tip_h = tips.mean(axis=1) @ n - c.table_height
+    tg = _last_rise_before_move(c.kappa, span, tg, disp, c.fps, cfg, tip_h)
     # airborne: the fingers close far above the table, or the bound "object" floats: nothing
     # resting on the table was grasped (a waving hand, a sleeve blob)
     g_h = float(np.mean(tips[tg], axis=0) @ n) - c.table_height if np.isfinite(tips[tg]).all() else float(gp @ n) - c.table_height
@@ -451,11 +452,14 @@ def displaced_score(it: Interaction, cfg: ObjectCapsuleConfig) -> float:
     return float(np.percentile(d, cfg.displaced_quantile))
 
 
-def _last_rise_before_move(kappa: np.ndarray, span: Interval, tg: int, disp: np.ndarray, fps: float, cfg: ObjectCapsuleConfig) -> int:
+def _last_rise_before_move(kappa: np.ndarray, span: Interval, tg: int, disp: np.ndarray, fps: float, cfg: ObjectCapsuleConfig,
+                           tip_height: np.ndarray | None = None) -> int:
     """The grasp is the *last* closure rise before the object leaves its place: with a
     noisy κ, an earlier rise inside the same candidate (pre-shaping) is not the grasp.
     t_move = first frame with V_t ≥ 0.5; returns the last upward crossing of the grasp
-    level in [t_g, t_move], else t_g."""
+    level in [t_g, t_move] with the fingertips (``tip_height`` (T,) [m] over the table)
+    within ``max_grasp_height_m`` (a resting object is grasped at the table; a κ blip
+    while carrying is not), else t_g."""
     moved = np.flatnonzero(np.nan_to_num(disp, nan=0.0) >= 0.5)
     if not len(moved) or moved[0] <= tg:
         return tg
@@ -465,5 +469,7 @@ def _last_rise_before_move(kappa: np.ndarray, span: Interval, tg: int, disp: np.
     base, plateau = float(k[lo : s + 1].min()), float(np.median(k[s : e + 1]))
     level = base + cfg.grasp_rise * (plateau - base)
     seg = k[tg : moved[0] + 1] >= level
-    ups = np.flatnonzero(seg[1:] & ~seg[:-1]) + 1
-    return int(tg + ups[-1]) if len(ups) else tg
+    ups = tg + np.flatnonzero(seg[1:] & ~seg[:-1]) + 1
+    if tip_height is not None:
+        ups = ups[~(np.asarray(tip_height)[ups] > cfg.max_grasp_height_m)]  # NaN height (hand unknown) stays
+    return int(ups[-1]) if len(ups) else tg

@@ -8,6 +8,7 @@ from howtransfer.contact.config import ContactsConfig, ObjectCapsuleConfig, Obje
 from howtransfer.contact.decode import refine_with_hand
 from howtransfer.contact.interactions import (
     Interaction,
+    _last_rise_before_move,
     candidate_spans,
     displaced_score,
     displacement,
@@ -151,6 +152,21 @@ def test_the_reference_mask_keeps_what_rests_and_drops_a_moving_hand_part(vm):
     assert plain is not None and plain[20:32, 43:49].mean() > 0.5  # without the check the finger is "object"
     assert stable is not None and stable[20:32, 43:49].mean() < 0.1
     assert stable[22:30, 32:40].all()  # the object itself stays
+
+
+def test_the_grasp_moves_to_the_last_rise_at_the_table_before_the_object_leaves():
+    fps, cfg = 30.0, ObjectCapsuleConfig()
+    k = np.zeros(150)
+    k[30:40], k[40:50], k[50:56], k[56:120] = 1.0, 0.2, np.linspace(0.2, 1.0, 6), 1.0  # pre-shape, open, grasp
+    k[90:95] = 0.2  # a blip while carrying
+    disp = np.full(150, np.nan)
+    disp[30:100] = 0.0
+    disp[100:] = 1.0  # the place shows empty from frame 100
+    tips = np.full(150, 0.03)
+    tips[70:130] = 0.3  # lifted
+    assert 53 <= _last_rise_before_move(k, (30, 120), 31, disp, fps, cfg, tips) <= 56
+    tips[:] = 0.03  # were the blip at the table, it would be the last rise
+    assert _last_rise_before_move(k, (30, 120), 31, disp, fps, cfg, tips) >= 94
 
 
 def _interaction(span, tg, disp):
