@@ -39,7 +39,8 @@ def evaluate_contacts(out_dir: str | Path, corpus_dir: str | Path, plots_dir: st
             t = store.load(demo_id, "contacts", rec["key"], CONTACTS_SCHEMA).to_pylist()
             pred = [[r["start"], r["end"]] for r in t if r["kind"] == "contact"]
         else:
-            err = rec.get("error") or next((s.get("error") for s in stages.values() if s.get("status") == "failed"), None)
+            # the root cause (e.g. object_capsule's contact.no_object), not the contacts stage's "upstream.failed"
+            err = next((s.get("error") for s in stages.values() if s.get("status") == "failed"), None) or rec.get("error")
             failed[demo_id] = (err or {}).get("code", rec.get("status", "missing"))
         demos[demo_id] = {"predicted": pred, "ground_truth": ann.get("contacts", []), "n_frames": _n_frames(ann),
                           "task_family": ann.get("task_family", "unknown")}

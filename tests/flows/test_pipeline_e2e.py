@@ -78,6 +78,7 @@ def test_evaluate_reports_follow_their_json_contracts(synth, capsys):
     assert contacts["demos"]["s0000_pick_place"]["ground_truth"] == gt
     assert contacts["demos"]["s0001_neg_wave"]["ground_truth"] == []
     assert all(isinstance(iv, list) and len(iv) == 2 for d in contacts["demos"].values() for iv in d["predicted"])
+    assert "upstream.failed" not in contacts["failed"].values()  # a failed demo is listed with its root cause
 
 
 def _tables(out, demo):
