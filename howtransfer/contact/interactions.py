@@ -26,6 +26,13 @@ own object, and the object's state is read where it stays observable (design):
   hand only hovers over or closes near stays. NaN where too little of the place is
   visible.
 
+With a noisy κ (twice the detector noise) an episode can open at the first frame, hold two
+grasps, or miss a grasp with a nearly open hand: each episode is tried at its κ rise, every
+re-closure and every wrist rest (:func:`grasp_hypotheses`); a second object moved at a later
+re-closure splits it (:func:`_split_regrasps`); wrist rests at the table outside moving
+episodes are candidates of their own (:func:`_add_rest_candidates`); and the reference mask
+keeps only foreground that was there at an earlier free-place frame too (hand parts move).
+
 Everything is at the proposal scale of ``ObjectProposalsConfig.scale``.
 """
 
@@ -272,7 +279,7 @@ def bind_interactions(
         if _moved(out[-1], cfg):  # only a moved object changed the scene the next reference must show
             prev_end = out[-1].span[1] + 1
     if cfg.rest_candidates and wrist_speed is not None:
-        out = _add_rest_candidates(ctx, out, spans)
+        out = _add_rest_candidates(ctx, out)
     return out
 
 
@@ -288,7 +295,7 @@ def rest_spans(wrist_speed: np.ndarray, tip_height: np.ndarray, fps: float, cfg:
     return out
 
 
-def _add_rest_candidates(c: _Ctx, out: list[Interaction], spans: list[Interval]) -> list[Interaction]:
+def _add_rest_candidates(c: _Ctx, out: list[Interaction]) -> list[Interaction]:
     """Grasps the closure cue misses (a large object held with a nearly open hand, κ lost in
     noise): a wrist rest at the table outside every closure episode that moved an object is
     a candidate with its grasp at the rest's middle, up to the middle of the next slow run
@@ -337,7 +344,7 @@ def _split_regrasps(c: _Ctx, first: Interaction, stop: int) -> list[Interaction]
     object resting elsewhere (centroid farther than the larger radius from the first one)
     and moves it too, starts a new interaction; the earlier one ends before its low run."""
     out = [first]
-    s, e = first.span
+    e = first.span[1]
     for low_start, h in reclosures(c.kappa, first.span, c.fps, c.cfg):
         cur = out[-1]
         if h <= cur.grasp_frame + frames(c.cfg.candidate_split_s, c.fps):
