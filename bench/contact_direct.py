@@ -201,8 +201,7 @@ def run_demo(args):
         occ = ObjectCapsuleConfig()
         cap = P.object_capsule(frames_small, actors, vms, props, cams, joints, cues.active_ranges, [0, 0, 1], 0.0, pc, occ, cues.closure, fps, cues.wrist_speed)
         d_int, coupled = P.interaction_support(cap.interactions, len(joints), occ)
-        if not (coupled.any() or any(it.bound for it in cap.interactions)):  # as tasks/contact.py
-            P.require_object(cap, [0, 0, 1], 0.0, occ)
+        P.require_object_evidence(cap, coupled, [0, 0, 1], 0.0, occ)  # as the object_capsule stage
         g = P.scene_geometry(cap.centroid_world, cap.ray_gap, cap.radius, fill_nan_rows(wrist), fps, [0, 0, 1], 0.0, SceneGeometryConfig(), interaction_delta=d_int)
         ec = EvidenceConfig()
         ev = P.final_evidence(cues, cap.tracks, cap.ref_area_px, cap.scale, cams, joints, cap.centroid_world, cap.radius, cap.ray_gap, g.delta, g.z_motion, fps, ec, coupled)

@@ -159,8 +159,7 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
     cap = P.object_capsule(frames, actors, vms, _load_proposals(ctx), cams, joints, cues.active_ranges,
                            normal, height, pcfg, ctx.config, cues.closure, fps, cues.wrist_speed, kp)
     d_int, coupled = P.interaction_support(cap.interactions, len(joints), ctx.config)
-    if not (coupled.any() or any(it.bound for it in cap.interactions)):  # without an object that a grasp
-        P.require_object(cap, normal, height, ctx.config)  # candidate bound or moved, the track must show one resting on the table
+    P.require_object_evidence(cap, coupled, normal, height, ctx.config)
     cols: dict[str, list] = {k: [] for k in OBJECT_CAPSULE_SCHEMA.names}
     for v in sorted(cap.tracks):
         tr = cap.tracks[v]

@@ -222,10 +222,7 @@ def grasp_hypotheses(kappa: np.ndarray, wrist_speed: np.ndarray | None, span: In
     s, e = span
     hyps = [grasp_frame(kappa, span, fps, cfg)] + [h for _, h in reclosures(kappa, span, fps, cfg)]
     if wrist_speed is not None:
-        rest = np.nan_to_num(np.asarray(wrist_speed, dtype=np.float64)[s : e + 1], nan=np.inf) < cfg.grasp_rest_speed_mps
-        for rs, re in mask_to_intervals(rest):
-            if re - rs + 1 >= frames(cfg.grasp_rest_min_s, fps):
-                hyps.append(s + (rs + re) // 2)
+        hyps += [s + (rs + re) // 2 for rs, re in _rests(np.asarray(wrist_speed)[s : e + 1], fps, cfg)]
     out: list[int] = []
     for h in sorted(set(hyps)):
         if not out or h - out[-1] > frames(0.2, fps):
@@ -258,7 +255,9 @@ def bind_interactions(
     T = len(joints_world)
     n = np.asarray(table_normal, dtype=np.float64)
     n = n / np.linalg.norm(n)
-    ctx = _Ctx(frames_small, actors, vms, cams, joints_world, keypoints_px, kappa, fps, n, float(table_height), pcfg, cfg, wrist_speed)
+    tips = joints_world[:, list(FINGERTIPS)]
+    ctx = _Ctx(frames_small, actors, vms, cams, joints_world, keypoints_px, kappa, fps, n, float(table_height), pcfg, cfg, wrist_speed,
+               tips, np.isfinite(joints_world).all(axis=(1, 2)), tips.mean(axis=1) @ n - float(table_height))
     out: list[Interaction] = []
     prev_end = 0
     spans = candidate_spans(kappa, fps, cfg)
@@ -283,14 +282,19 @@ def bind_interactions(
     return out
 
 
-def rest_spans(wrist_speed: np.ndarray, tip_height: np.ndarray, fps: float, cfg: ObjectCapsuleConfig) -> list[Interval]:
-    """Wrist rests (speed < ``grasp_rest_speed_mps`` for ≥ ``grasp_rest_min_s``) with the
-    fingertips within ``max_grasp_height_m`` of the table (median over the rest)."""
+def _rests(wrist_speed: np.ndarray, fps: float, cfg: ObjectCapsuleConfig) -> list[Interval]:
+    """Wrist rests: speed (T,) [m/s] below ``grasp_rest_speed_mps`` for ≥ ``grasp_rest_min_s``."""
     v = np.nan_to_num(np.asarray(wrist_speed, dtype=np.float64), nan=np.inf)
+    return [(rs, re) for rs, re in mask_to_intervals(v < cfg.grasp_rest_speed_mps) if re - rs + 1 >= frames(cfg.grasp_rest_min_s, fps)]
+
+
+def rest_spans(wrist_speed: np.ndarray, tip_height: np.ndarray, fps: float, cfg: ObjectCapsuleConfig) -> list[Interval]:
+    """Wrist rests (:func:`_rests`) with the fingertips within ``max_grasp_height_m`` of the
+    table (median over the rest)."""
     out = []
-    for rs, re in mask_to_intervals(v < cfg.grasp_rest_speed_mps):
+    for rs, re in _rests(wrist_speed, fps, cfg):
         h = tip_height[rs : re + 1]
-        if re - rs + 1 >= frames(cfg.grasp_rest_min_s, fps) and np.isfinite(h).any() and float(np.nanmedian(h)) <= cfg.max_grasp_height_m:
+        if np.isfinite(h).any() and float(np.nanmedian(h)) <= cfg.max_grasp_height_m:
             out.append((rs, re))
     return out
 
@@ -374,7 +378,10 @@ class _Ctx:
     table_height: float
     pcfg: ObjectProposalsConfig
     cfg: ObjectCapsuleConfig
-    wrist_speed: np.ndarray | None = None
+    wrist_speed: np.ndarray | None
+    tips: np.ndarray  # (T, 5, 3) fingertips, world [m]
+    known: np.ndarray  # (T,) bool: every joint triangulated
+    tip_height: np.ndarray  # (T,) mean fingertip height over the table [m] (NaN where a tip is missing)
 
 
 def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Interaction:
@@ -382,8 +389,7 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
     cfg, pcfg, n = c.cfg, c.pcfg, c.n
     views = sorted(c.frames_small)[:2]
     T = len(c.joints_world)
-    tips = c.joints_world[:, list(FINGERTIPS)]
-    known = np.isfinite(c.joints_world).all(axis=(1, 2))
+    tips, known = c.tips, c.known
     ok_t = [t for t in range(max(0, tg - 3), min(T, tg + 4)) if np.isfinite(tips[t]).all()]
     disp = np.full(T, np.nan)
     if not ok_t:
@@ -439,8 +445,7 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
             vals = [x for x in vals if np.isfinite(x)]
             if vals:
                 disp[t] = float(np.max(vals))
-    tip_h = tips.mean(axis=1) @ n - c.table_height
-    tg = _last_rise_before_move(c.kappa, span, tg, disp, c.fps, cfg, tip_h)
+    tg = _last_rise_before_move(c.kappa, span, tg, disp, c.fps, cfg, c.tip_height)
     # airborne: the fingers close far above the table, or the bound "object" floats: nothing
     # resting on the table was grasped (a waving hand, a sleeve blob)
     g_h = float(np.mean(tips[tg], axis=0) @ n) - c.table_height if np.isfinite(tips[tg]).all() else float(gp @ n) - c.table_height

@@ -360,6 +360,14 @@ def threshold_baseline(joints_world: np.ndarray, fps: float, cfg: ContactsConfig
     return Decoded(contacts=spans, verifier=spans, backbone=spans, phases=phases), score
 
 
+def require_object_evidence(capsule: Capsule, coupled: np.ndarray, table_normal, table_height: float, cfg: ObjectCapsuleConfig) -> None:
+    """contact.no_object unless some grasp candidate bound an object or moved one (``coupled``
+    (T,) from :func:`interaction_support`), or the whole-demo track shows one resting on the
+    table (:func:`require_object`)."""
+    if not (np.asarray(coupled).any() or any(it.bound for it in capsule.interactions)):
+        require_object(capsule, table_normal, table_height, cfg)
+
+
 def require_object(capsule: Capsule, table_normal=None, table_height: float = 0.0, cfg: ObjectCapsuleConfig | None = None) -> None:
     """contact.no_object when the track never observed the object in some view, or (with a
     table plane and cfg) when the bound support never rests on the table: a manipulated
