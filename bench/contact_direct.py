@@ -97,7 +97,7 @@ def _save_inputs(path: Path, inp: dict) -> None:
     arrays = {f"frames_{v}": np.stack(f) for v, f in inp["frames_small"].items()}
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, meta=np.array(json.dumps(meta)), valid=inp["valid"], joints=inp["joints"], artic=inp["artic"],
-             wrist=inp.get("wrist", inp["joints"][:, 0]), **arrays)
+             wrist=inp.get("wrist", inp["joints"][:, 0]), **({"wrist_quat": inp["wrist_quat"]} if inp.get("wrist_quat") is not None else {}), **arrays)
     tmp.replace(path)
 
 
@@ -111,6 +111,7 @@ def _load_inputs(path: Path) -> dict:
         inp["frames_small"] = {v: list(z[f"frames_{v}"]) for v in meta["cams"]}
         inp["valid"], inp["joints"], inp["artic"] = z["valid"], z["joints"], z["artic"]
         inp["wrist"] = z["wrist"] if "wrist" in z else z["joints"][:, 0]
+        inp["wrist_quat"] = z["wrist_quat"] if "wrist_quat" in z else None
     return inp
 
 
@@ -150,7 +151,12 @@ def prepare_pipeline(corpus, artifacts, demo_id, cache=None):
     loaded by ``tasks.contact._hand_stream``); cached like :func:`prepare`."""
     path = None if cache is None else Path(cache) / f"pipe_{Path(artifacts).name}_{demo_id}.npz"
     if path is not None and path.exists():
-        return _load_inputs(path)
+        inp = _load_inputs(path)
+        if inp["wrist_quat"] is not None:
+            return inp
+        inp["wrist_quat"] = _wrist_quat(corpus, artifacts, demo_id)  # caches written before the quaternion was kept
+        _save_inputs(path, inp)
+        return inp
     from storage.runs import latest_run
     from storage.store import ArtifactStore
     from tasks.base import StageContext
@@ -163,17 +169,42 @@ def prepare_pipeline(corpus, artifacts, demo_id, cache=None):
     ctx = StageContext(demo_id, Path(corpus), store, None, {s: (rec[s]["key"], schemas[s]) for s in ("ingest", "calibration", "wrist_track")})
     info = ctx.demo_info()
     valid, joints, artic, wrist = _hand_stream(ctx)
+    quat = _wrist_quat(corpus, artifacts, demo_id)
     pc = ObjectProposalsConfig()
     t0 = time.perf_counter()
     frames_small = {v: [rgb for _, rgb in ctx.frames(v, scale=pc.scale)] for v in info["views"]}
     ann = json.loads((Path(corpus) / demo_id / "annotations.json").read_text())
     inp = {"id": demo_id, "family": ann.get("task_family", "unknown"), "gt": ann.get("contacts", []), "n": int(info["n_frames"]),
            "fps": float(info["fps"]), "cams": ctx.cameras(), "frames_small": frames_small, "valid": valid, "joints": joints,
-           "artic": artic, "wrist": wrist, "render_s": time.perf_counter() - t0}
+           "artic": artic, "wrist": wrist, "wrist_quat": quat, "render_s": time.perf_counter() - t0}
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         _save_inputs(path, inp)
     return inp
+
+
+def _wrist_quat(corpus, artifacts, demo_id) -> np.ndarray:
+    """(T, 4) smoothed wrist orientation xyzw of the latest run's wrist_track (as tasks.contact._wrist_pose)."""
+    from storage.runs import latest_run
+    from storage.store import ArtifactStore
+    from tasks.base import StageContext
+    from tasks.contact import _wrist_pose
+    from tasks.registry import STAGES
+
+    store = ArtifactStore(str(artifacts))
+    rec = latest_run(store)["demos"][demo_id]
+    schemas = {s.name: s.schema for s in STAGES}
+    ctx = StageContext(demo_id, Path(corpus), store, None, {s: (rec[s]["key"], schemas[s]) for s in ("ingest", "calibration", "wrist_track")})
+    return _wrist_pose(ctx)[1]
+
+
+OVERRIDES: dict[str, dict] = {}  # --set section.key=value (class name without "Config", lower case), inherited by the workers
+
+
+def _cfg(cls, extra: dict | None = None):
+    section = {"HandCuesConfig": "hand_cues", "ObjectProposalsConfig": "object_proposals", "ObjectCapsuleConfig": "object_capsule",
+               "SceneGeometryConfig": "scene_geometry", "EvidenceConfig": "evidence", "ContactsConfig": "contacts"}[cls.__name__]
+    return cls(**(OVERRIDES.get(section, {}) | (extra or {})))
 
 
 def run_demo(args):
@@ -185,11 +216,11 @@ def run_demo(args):
     valid, joints, artic = inp["valid"], inp["joints"], inp["artic"]
     joints = complete_joints(joints, fps, JOINT_GAP_S)  # as tasks/contact.py reads the hand (idempotent)
     valid = valid & np.isfinite(joints).all(axis=(1, 2))
-    pc = ObjectProposalsConfig()
+    pc = _cfg(ObjectProposalsConfig)
     t0 = time.perf_counter()
     wrist = inp.get("wrist", joints[:, 0])  # the pipeline's smoothed wrist_pos (synthetic mode: the SG-smoothed joint)
     out = {"family": inp["family"], "gt": inp["gt"], "n": inp["n"], "render_s": inp["render_s"]}
-    hc = HandCuesConfig()
+    hc = _cfg(HandCuesConfig)
     cues = compute_hand_cues(valid, articulation_for_closure(artic, joints, valid, fps, hc), wrist, fps, hc)  # as the hand_cues stage
     kp = {v: P.project_joints(cams[v], joints) for v in cams}
     shape = frames_small[next(iter(cams))][0].shape[:2]
@@ -198,19 +229,20 @@ def run_demo(args):
     props = P.object_proposals(frames_small, actors, kp, vms, cues.active_ranges, pc)
     preds = {}
     try:
-        occ = ObjectCapsuleConfig()
+        occ = _cfg(ObjectCapsuleConfig)
         cap = P.object_capsule(frames_small, actors, vms, props, cams, joints, cues.active_ranges, [0, 0, 1], 0.0, pc, occ, cues.closure, fps, cues.wrist_speed)
         d_int, coupled = P.interaction_support(cap.interactions, len(joints), occ)
         P.require_object_evidence(cap, coupled, [0, 0, 1], 0.0, occ)  # as the object_capsule stage
-        g = P.scene_geometry(cap.centroid_world, cap.ray_gap, cap.radius, fill_nan_rows(wrist), fps, [0, 0, 1], 0.0, SceneGeometryConfig(), interaction_delta=d_int)
-        ec = EvidenceConfig()
+        g = P.scene_geometry(cap.centroid_world, cap.ray_gap, cap.radius, fill_nan_rows(wrist), fps, [0, 0, 1], 0.0, _cfg(SceneGeometryConfig), interaction_delta=d_int)
+        ec = _cfg(EvidenceConfig)
         ev = P.final_evidence(cues, cap.tracks, cap.ref_area_px, cap.scale, cams, joints, cap.centroid_world, cap.radius, cap.ray_gap, g.delta, g.z_motion, fps, ec, coupled)
         for name, over in ROWS.items():
-            cc = ContactsConfig(**over)
+            cc = _cfg(ContactsConfig, over)
             if cc.method == "threshold":
                 dec, _ = P.threshold_baseline(joints, fps, cc)
             else:
-                dec, _ = P.contacts(ev, fps, ec, cc, cues.wrist_speed, fill_nan_rows(wrist)[:, 2])
+                rise = None if inp.get("wrist_quat") is None else P.carried_object(cap.interactions, fill_nan_rows(wrist), inp["wrist_quat"], [0, 0, 1], occ)
+                dec, _ = P.contacts(ev, fps, ec, cc, cues.wrist_speed, fill_nan_rows(wrist)[:, 2], rise)
             preds[name] = [list(iv) for iv in dec.contacts]
         out["bound"] = {"pair": [cap.binding.chosen.i, cap.binding.chosen.j], "score": cap.binding.chosen.score, "centroid": cap.binding.chosen.centroid_world, "n_props": {v: len(p) for v, p in props.items()}}
         out["trace"] = {k: np.round(getattr(ev, k), 3).tolist() for k in ("kappa", "alpha", "mu", "delta", "xi", "f_hand", "f_motion", "f_geo", "chi")}
@@ -219,7 +251,7 @@ def run_demo(args):
     except HowTransferError as e:
         out["error"] = e.code + ": " + e.reason
         for name, over in ROWS.items():
-            cc = ContactsConfig(**over)
+            cc = _cfg(ContactsConfig, over)
             if cc.method == "threshold":
                 dec, _ = P.threshold_baseline(joints, fps, cc)
                 preds[name] = [list(iv) for iv in dec.contacts]
@@ -247,7 +279,12 @@ def main() -> None:
     ap.add_argument("--cache", default=None, help="scratch folder for rendered inputs (dev loop)")
     ap.add_argument("--corpus", default=None, help="run a corpus's demos with the pipeline's hands (needs --artifacts)")
     ap.add_argument("--artifacts", default=None, help="artifact store holding a run with wrist_track for --corpus")
+    ap.add_argument("--set", action="append", default=[], help="section.key=value (JSON value), e.g. contacts.place_release=false")
     a = ap.parse_args()
+    for item in a.set:
+        key, value = item.split("=", 1)
+        section, name = key.split(".", 1)
+        OVERRIDES.setdefault(section, {})[name] = json.loads(value)
     if a.corpus:
         ids = sorted(d.name for d in Path(a.corpus).iterdir() if (d / "demo.json").is_file())
         jobs = [("pipeline", a.corpus, a.artifacts, d, a.cache) for d in ids]

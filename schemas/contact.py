@@ -40,7 +40,7 @@ OBJECT_PROPOSALS_SCHEMA = artifact_schema("object_proposals", 1, [
     pa.field("change", F64, nullable=False),
 ])
 
-OBJECT_CAPSULE_SCHEMA = artifact_schema("object_capsule", 2, [
+OBJECT_CAPSULE_SCHEMA = artifact_schema("object_capsule", 3, [
     pa.field("view", pa.string(), nullable=False),
     pa.field("frame", pa.int32(), nullable=False),
     pa.field("state", pa.string(), nullable=False),  # observed | propagated | lost
@@ -59,6 +59,7 @@ OBJECT_CAPSULE_SCHEMA = artifact_schema("object_capsule", 2, [
     pa.field("radius_m", F64, nullable=False),  # [m], NaN unknown
     pa.field("interaction_delta", F64, nullable=False),  # δ_int in [0, 1]: a grasp candidate vacated the object's rest place
     pa.field("coupled", pa.bool_(), nullable=False),  # the object moves with the hand (grasp frame .. candidate end)
+    pa.field("carried_rise", F64, nullable=False),  # [m] carried object's centroid over its rest height (wrist-coupled), NaN when not carried
 ])
 
 # kind "frame": one row per frame with the Φ_geo terms; kind "object_cloud" / "clearance_cloud":

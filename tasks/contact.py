@@ -61,6 +61,14 @@ def _wrist(ctx: StageContext) -> np.ndarray:
     return np.array([np.full(3, np.nan) if w is None else w for w in t.column("wrist_pos").to_pylist()], float)
 
 
+def _wrist_pose(ctx: StageContext) -> tuple[np.ndarray, np.ndarray]:
+    """((T, 3) position [m], (T, 4) orientation xyzw R_world_wrist): the smoothed wrist pose
+    of wrist_track (NaN where unknown)."""
+    t = ctx.table("wrist_track").sort_by("frame")
+    q = np.array([np.full(4, np.nan) if w is None else w for w in t.column("wrist_quat_xyzw").to_pylist()], float)
+    return _wrist(ctx), q
+
+
 def _table_plane(ctx: StageContext) -> tuple[list[float], float]:
     info = ctx.demo_info()
     return (info["table_normal"] or [0.0, 0.0, 1.0]), float(info["table_height"] or 0.0)
@@ -160,6 +168,7 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
                            normal, height, pcfg, ctx.config, cues.closure, fps, cues.wrist_speed, kp)
     d_int, coupled = P.interaction_support(cap.interactions, len(joints), ctx.config)
     P.require_object_evidence(cap, coupled, normal, height, ctx.config)
+    rise = P.carried_object(cap.interactions, *_wrist_pose(ctx), normal, ctx.config)
     cols: dict[str, list] = {k: [] for k in OBJECT_CAPSULE_SCHEMA.names}
     for v in sorted(cap.tracks):
         tr = cap.tracks[v]
@@ -184,6 +193,7 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
             cols["radius_m"].append(float(cap.radius[t]))
             cols["interaction_delta"].append(float(d_int[t]))
             cols["coupled"].append(bool(coupled[t]))
+            cols["carried_rise"].append(float(rise[t]))
     tab = pa.table(cols, schema=OBJECT_CAPSULE_SCHEMA)
     c = cap.binding.chosen
     return _meta(tab, {"views": list(cap.binding.views), "seed_frame": cap.seed_frame, "scale": cap.scale,
@@ -269,6 +279,14 @@ def compute_evidence_stage(ctx: StageContext) -> pa.Table:
                     schema=EVIDENCE_SCHEMA)
 
 
+def _carried_rise(ctx: StageContext) -> np.ndarray:
+    """(T,) carried_rise [m] of the object capsule (one view's rows; the column is per frame)."""
+    tab = ctx.table("object_capsule").select(["view", "frame", "carried_rise"]).to_pydict()
+    first = min(tab["view"])
+    rows = sorted((f, r) for v, f, r in zip(tab["view"], tab["frame"], tab["carried_rise"]) if v == first)
+    return np.array([r for _, r in rows], float)
+
+
 def compute_contacts_stage(ctx: StageContext) -> pa.Table:
     cfg = ctx.config
     fps = ctx.demo_info()["fps"]
@@ -284,7 +302,7 @@ def compute_contacts_stage(ctx: StageContext) -> pa.Table:
         wrist = _wrist(ctx)
         normal, height = _table_plane(ctx)
         n = np.asarray(normal, float) / np.linalg.norm(normal)
-        dec, _ = P.contacts(ev, fps, EvidenceConfig(), cfg, speed, wrist @ n - height)
+        dec, _ = P.contacts(ev, fps, EvidenceConfig(), cfg, speed, wrist @ n - height, _carried_rise(ctx))
     rows = ([("contact", s, e, None) for s, e in dec.contacts] + [("verifier", s, e, None) for s, e in dec.verifier]
             + [("backbone", s, e, None) for s, e in dec.backbone] + [("phase", s, e, lab) for s, e, lab in dec.phases])
     return pa.table({"kind": [r[0] for r in rows], "start": pa.array([r[1] for r in rows], pa.int32()),
@@ -307,7 +325,7 @@ HAND_CUES = Stage("hand_cues", "3", ("calibration", "wrist_track"), HAND_CUES_SC
 OBJECT_PROPOSALS = Stage("object_proposals", "2", ("ingest", "calibration", "wrist_track", "hand_cues"),
                          OBJECT_PROPOSALS_SCHEMA, compute_object_proposals, config_section="object_proposals",
                          backend=_sam_backend)
-OBJECT_CAPSULE = Stage("object_capsule", "6", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
+OBJECT_CAPSULE = Stage("object_capsule", "7", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
                        OBJECT_CAPSULE_SCHEMA, compute_object_capsule, config_section="object_capsule")
 SCENE_GEOMETRY = Stage("scene_geometry", "2", ("ingest", "calibration", "wrist_track", "object_capsule"),
                        SCENE_GEOMETRY_SCHEMA, compute_scene_geometry, config_section="scene_geometry", backend=_geo_backend)
@@ -321,7 +339,7 @@ def _contacts_reads(section) -> tuple[str, ...]:
     return CONTACTS.inputs
 
 
-CONTACTS = Stage("contacts", "4", ("calibration", "wrist_track", "hand_cues", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
+CONTACTS = Stage("contacts", "5", ("calibration", "wrist_track", "hand_cues", "object_capsule", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
                  config_section="contacts", reads=_contacts_reads)
 
 CONTACT_STAGES = (HAND_CUES, OBJECT_PROPOSALS, OBJECT_CAPSULE, SCENE_GEOMETRY, EVIDENCE, CONTACTS)

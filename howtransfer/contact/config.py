@@ -182,6 +182,13 @@ class ContactsConfig(_Section):
     release_dwell_s: float = 0.05  # design: the object is let go this long after the smoothed wrist speed says "at rest" at the place pose (the 0.4 s speed smoothing already delays the rest start; calibrated on dev seed 777)
     release_search_s: float = 2.0  # design: the place rest is searched this far before the fingers open (the closure episode outlasts the release)
     place_height_tol_m: float = 0.05  # design: a place rest has the wrist within this of its grasp height (object back on the table)
+    place_release: bool = True  # design: the release follows the carried object back onto the table (decode.place_arrival)
+    carry_lift_m: float = 0.03  # design: a carried object rose this far over its rest height (place_arrival) ...
+    place_rise_m: float = 0.02  # design: ... and is back on the table within this of its rest height (or lower: laid down) ...
+    place_settle_m: float = 0.01  # design: ... at the bottom of its descent: within this of its minimum ...
+    place_settle_s: float = 0.5  # design: ... over the next this long
+    place_hold_s: float = 0.25  # design: ... and stays there this long (the hand dwells before letting go; a tool's dip bounces back)
+    place_dwell_s: float = 0.2  # design: the hand lets go this long after the object arrives (synthetic scripts dwell 0.15-0.3 s)
     open_min_s: float = 0.3  # design: the fingers open after the last closed run (κ ≥ half level) at least this long
     rest_gap_s: float = 0.2  # design: rest runs closer than this are one rest (speed noise)
     rest_max_s: float = 0.8  # design: a grasp-pose rest longer than this is not used for the onset (its midpoint says little)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from howtransfer.contact.config import ContactsConfig, ObjectCapsuleConfig, ObjectProposalsConfig
-from howtransfer.contact.decode import refine_with_hand
+from howtransfer.contact.decode import place_arrival, refine_with_hand
 from howtransfer.contact.interactions import (
     Interaction,
     _last_rise_before_move,
@@ -18,8 +18,9 @@ from howtransfer.contact.interactions import (
     reference_mask,
     rest_spans,
 )
-from howtransfer.contact.pipeline import interaction_support
+from howtransfer.contact.pipeline import carried_object, interaction_support
 from howtransfer.contact.proposals import build_view_model, to_lab
+from howtransfer.geometry.so3 import quat_from_rotvec
 
 TABLE = (200, 170, 150)
 OBJECT = (30, 90, 200)
@@ -203,3 +204,61 @@ def test_release_snaps_to_the_place_rest_not_to_the_finger_opening():
     (s, e), = refine_with_hand([(35, 118)], k, speed, fps, cfg)
     assert abs(e - (95 + round(cfg.release_dwell_s * fps))) <= 1
     assert 36 <= s <= 44
+
+
+def _lay_down_motion(T=150, seed=0):
+    """A wrist that grasps a box (centroid 0.1 m in front of it, 0.06 m over the table) at
+    frame 20, lifts it 0.15 m from frame 30, rolls 90° about the world x axis through the box centre, comes
+    down so the box lies on its side (centroid 0.025 m over the table) at frame 100, then
+    retreats upwards. Returns (wrist_pos, wrist_quat, box centroid (T, 3))."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T)
+    X0 = np.array([0.2, 0.0, 0.06]) + rng.uniform(-0.05, 0.05, 3) * [1, 1, 0]
+    off = np.array([0.0, -0.1, 0.0])  # box centre in the wrist frame (wrist frame = world at the grasp)
+    lift = np.interp(t, [30, 50, 80, 100], [0.0, 0.15, 0.15, 0.025 - 0.06])
+    roll = np.interp(t, [50, 80], [0.0, np.pi / 2])
+    box = X0 + np.stack([np.zeros(T), np.zeros(T), lift], 1)
+    box[101:] = box[100]  # released at rest
+    q = quat_from_rotvec(np.stack([roll, np.zeros(T), np.zeros(T)], 1))
+    from howtransfer.geometry.so3 import quat_to_matrix
+
+    R = quat_to_matrix(q)
+    wrist = box - np.einsum("tij,j->ti", R, off)
+    wrist[101:] = wrist[100] + np.stack([np.zeros(T - 101), np.zeros(T - 101), np.linspace(0, 0.1, T - 101)], 1)
+    return wrist, q, box, X0
+
+
+def test_carried_object_follows_the_wrist_from_the_attachment():
+    cfg = ObjectCapsuleConfig()
+    for seed in range(3):
+        wrist, q, box, X0 = _lay_down_motion(seed=seed)
+        T = len(wrist)
+        disp = np.full(T, np.nan)
+        disp[20:] = np.where(np.arange(20, T) >= 45, 1.0, 0.0)  # the box rises from 30; its place is seen vacated from 45
+        it = Interaction((15, 100), 18, {}, {}, X0, 0.03, 0.0, 0.0, disp, "")  # t_g before the attachment
+        rise = carried_object([it], wrist, q, [0, 0, 1], cfg)
+        att = 18  # the wrist is lowest (at the grasp pose) from t_g until the lift
+        assert np.isnan(rise[:att]).all() and np.isnan(rise[101:]).all()
+        assert np.allclose(rise[att:101], box[att:101, 2] - X0[2], atol=1e-9)
+        unmoved = Interaction((15, 100), 18, {}, {}, X0, 0.03, 0.0, 0.0, np.where(np.isfinite(disp), 0.0, np.nan), "")
+        assert np.isnan(carried_object([unmoved], wrist, q, [0, 0, 1], cfg)).all()
+
+
+def test_release_follows_the_object_set_down_while_the_fingers_stay_closed():
+    """A laid-down box ends lower than it stood, and a noisy closure cue can stay high long
+    after the hand let go: the release is where the carried object arrives on the table."""
+    fps, cfg = 30.0, ContactsConfig()
+    wrist, q, box, X0 = _lay_down_motion()
+    T = len(wrist)
+    disp = np.full(T, np.nan)
+    disp[20:] = 1.0
+    rise = carried_object([Interaction((15, 140), 20, {}, {}, X0, 0.03, 0.0, 0.0, disp, "")], wrist, q, [0, 0, 1], ObjectCapsuleConfig())
+    assert place_arrival(rise, 20, 140, fps, cfg) in range(97, 101)
+    k = np.zeros(T)
+    k[14:20] = np.linspace(0, 1, 6)
+    k[20:140] = 1.0  # never opens in the search window
+    speed = np.linalg.norm(np.gradient(wrist, axis=0), axis=1) * fps
+    (s, e), = refine_with_hand([(16, 139)], k, speed, fps, cfg, wrist[:, 2], rise)
+    assert abs(e - (100 + round(cfg.place_dwell_s * fps))) <= 3
+    flat = np.where(np.isfinite(rise), np.minimum(rise, 0.0), np.nan)  # slid on the table, never lifted
+    assert place_arrival(flat, 20, 140, fps, cfg) is None
