@@ -28,6 +28,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from howtransfer.contact import pipeline as P  # noqa: E402
+from howtransfer.contact.carry import WristPose, carried_object  # noqa: E402
 from howtransfer.contact.config import (  # noqa: E402
     ContactsConfig,
     EvidenceConfig,
@@ -230,7 +231,9 @@ def run_demo(args):
     preds = {}
     try:
         occ = _cfg(ObjectCapsuleConfig)
-        cap = P.object_capsule(frames_small, actors, vms, props, cams, joints, cues.active_ranges, [0, 0, 1], 0.0, pc, occ, cues.closure, fps, cues.wrist_speed)
+        wp = None if inp.get("wrist_quat") is None else WristPose(wrist, inp["wrist_quat"], [0, 0, 1])
+        cap = P.object_capsule(frames_small, actors, vms, props, cams, joints, cues.active_ranges, [0, 0, 1], 0.0, pc, occ, cues.closure, fps, cues.wrist_speed,
+                               wrist_pose=wp)
         d_int, coupled = P.interaction_support(cap.interactions, len(joints), occ)
         P.require_object_evidence(cap, coupled, [0, 0, 1], 0.0, occ)  # as the object_capsule stage
         g = P.scene_geometry(cap.centroid_world, cap.ray_gap, cap.radius, fill_nan_rows(wrist), fps, [0, 0, 1], 0.0, _cfg(SceneGeometryConfig), interaction_delta=d_int)
@@ -241,8 +244,8 @@ def run_demo(args):
             if cc.method == "threshold":
                 dec, _ = P.threshold_baseline(joints, fps, cc)
             else:
-                rise = None if inp.get("wrist_quat") is None else P.carried_object(cap.interactions, fill_nan_rows(wrist), inp["wrist_quat"], [0, 0, 1], occ)
-                dec, _ = P.contacts(ev, fps, ec, cc, cues.wrist_speed, fill_nan_rows(wrist)[:, 2], rise)
+                placed = None if wp is None else carried_object(cap.interactions, wp, fps, occ)[1]
+                dec, _ = P.contacts(ev, fps, ec, cc, cues.wrist_speed, fill_nan_rows(wrist)[:, 2], placed)
             preds[name] = [list(iv) for iv in dec.contacts]
         out["bound"] = {"pair": [cap.binding.chosen.i, cap.binding.chosen.j], "score": cap.binding.chosen.score, "centroid": cap.binding.chosen.centroid_world, "n_props": {v: len(p) for v, p in props.items()}}
         out["trace"] = {k: np.round(getattr(ev, k), 3).tolist() for k in ("kappa", "alpha", "mu", "delta", "xi", "f_hand", "f_motion", "f_geo", "chi")}

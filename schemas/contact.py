@@ -60,6 +60,7 @@ OBJECT_CAPSULE_SCHEMA = artifact_schema("object_capsule", 3, [
     pa.field("interaction_delta", F64, nullable=False),  # δ_int in [0, 1]: a grasp candidate vacated the object's rest place
     pa.field("coupled", pa.bool_(), nullable=False),  # the object moves with the hand (grasp frame .. candidate end)
     pa.field("carried_rise", F64, nullable=False),  # [m] carried object's centroid over its rest height (wrist-coupled), NaN when not carried
+    pa.field("placed", pa.bool_(), nullable=False),  # the carried object arrives back on the table at this frame (carry.place_arrival)
 ])
 
 # kind "frame": one row per frame with the Φ_geo terms; kind "object_cloud" / "clearance_cloud":

@@ -14,6 +14,7 @@ import pyarrow.compute as pc
 from howtransfer.contact import pipeline as P
 from howtransfer.contact import rle
 from howtransfer.contact.binding import Binding, PairScore
+from howtransfer.contact.carry import WristPose, carried_object
 from howtransfer.contact.config import ObjectProposalsConfig
 from howtransfer.contact.cues import (
     JOINT_GAP_S,
@@ -164,11 +165,12 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
     normal, height = _table_plane(ctx)
     cues = _cues(ctx)
     fps = ctx.demo_info()["fps"]
+    wp = WristPose(*_wrist_pose(ctx), normal)
     cap = P.object_capsule(frames, actors, vms, _load_proposals(ctx), cams, joints, cues.active_ranges,
-                           normal, height, pcfg, ctx.config, cues.closure, fps, cues.wrist_speed, kp)
+                           normal, height, pcfg, ctx.config, cues.closure, fps, cues.wrist_speed, kp, wp)
     d_int, coupled = P.interaction_support(cap.interactions, len(joints), ctx.config)
     P.require_object_evidence(cap, coupled, normal, height, ctx.config)
-    rise = P.carried_object(cap.interactions, *_wrist_pose(ctx), normal, ctx.config)
+    rise, placed = carried_object(cap.interactions, wp, fps, ctx.config)
     cols: dict[str, list] = {k: [] for k in OBJECT_CAPSULE_SCHEMA.names}
     for v in sorted(cap.tracks):
         tr = cap.tracks[v]
@@ -194,6 +196,7 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
             cols["interaction_delta"].append(float(d_int[t]))
             cols["coupled"].append(bool(coupled[t]))
             cols["carried_rise"].append(float(rise[t]))
+            cols["placed"].append(bool(placed[t]))
     tab = pa.table(cols, schema=OBJECT_CAPSULE_SCHEMA)
     c = cap.binding.chosen
     return _meta(tab, {"views": list(cap.binding.views), "seed_frame": cap.seed_frame, "scale": cap.scale,
@@ -279,12 +282,13 @@ def compute_evidence_stage(ctx: StageContext) -> pa.Table:
                     schema=EVIDENCE_SCHEMA)
 
 
-def _carried_rise(ctx: StageContext) -> np.ndarray:
-    """(T,) carried_rise [m] of the object capsule (one view's rows; the column is per frame)."""
-    tab = ctx.table("object_capsule").select(["view", "frame", "carried_rise"]).to_pydict()
+def _placed(ctx: StageContext) -> np.ndarray:
+    """(T,) bool: the capsule's carried object arrives on the table (one view's rows; the
+    column is per frame)."""
+    tab = ctx.table("object_capsule").select(["view", "frame", "placed"]).to_pydict()
     first = min(tab["view"])
-    rows = sorted((f, r) for v, f, r in zip(tab["view"], tab["frame"], tab["carried_rise"]) if v == first)
-    return np.array([r for _, r in rows], float)
+    rows = sorted((f, r) for v, f, r in zip(tab["view"], tab["frame"], tab["placed"]) if v == first)
+    return np.array([r for _, r in rows], bool)
 
 
 def compute_contacts_stage(ctx: StageContext) -> pa.Table:
@@ -302,7 +306,7 @@ def compute_contacts_stage(ctx: StageContext) -> pa.Table:
         wrist = _wrist(ctx)
         normal, height = _table_plane(ctx)
         n = np.asarray(normal, float) / np.linalg.norm(normal)
-        dec, _ = P.contacts(ev, fps, EvidenceConfig(), cfg, speed, wrist @ n - height, _carried_rise(ctx))
+        dec, _ = P.contacts(ev, fps, EvidenceConfig(), cfg, speed, wrist @ n - height, _placed(ctx))
     rows = ([("contact", s, e, None) for s, e in dec.contacts] + [("verifier", s, e, None) for s, e in dec.verifier]
             + [("backbone", s, e, None) for s, e in dec.backbone] + [("phase", s, e, lab) for s, e, lab in dec.phases])
     return pa.table({"kind": [r[0] for r in rows], "start": pa.array([r[1] for r in rows], pa.int32()),

@@ -109,6 +109,12 @@ class ObjectCapsuleConfig(_Section):
     reclose_min_s: float = 0.15  # design: a re-closure inside an episode (κ back above candidate_on after this long below) is a grasp hypothesis
     rest_candidates: bool = True  # design: wrist rests at the table outside closure episodes are grasp candidates too (interactions._add_rest_candidates)
     rest_move_min_m: float = 0.05  # design: ... ending where the hand slows down again this far from the grasp pose (the place)
+    carry_through: bool = True  # design: a carry cut off mid-air by the closure episode continues into the next one (carry.continue_carries)
+    carry_lift_m: float = 0.03  # design: a carried object rose this far over its rest height (carry.place_arrival) ...
+    place_rise_m: float = 0.02  # design: ... and is back on the table within this of its rest height (or lower: laid down) ...
+    place_settle_m: float = 0.01  # design: ... at the bottom of its descent: within this of its minimum ...
+    place_settle_s: float = 0.5  # design: ... over the next this long ...
+    place_hold_s: float = 0.25  # design: ... and stays there this long (the hand dwells before letting go; a tool's dip bounces back)
     max_hypotheses: int = 6  # design: grasp hypotheses tried per closure episode (first displaced one wins)
     max_grasp_height_m: float = 0.2  # design: one-hand objects are < 20 cm tall: fingertips closing higher above the table at t_g grasp nothing resting there
     airborne_margin_m: float = 0.1  # design: a bound object whose surface floats this far above the table is not a resting object (rest_margin_m is the stricter binding check)
@@ -182,12 +188,7 @@ class ContactsConfig(_Section):
     release_dwell_s: float = 0.05  # design: the object is let go this long after the smoothed wrist speed says "at rest" at the place pose (the 0.4 s speed smoothing already delays the rest start; calibrated on dev seed 777)
     release_search_s: float = 2.0  # design: the place rest is searched this far before the fingers open (the closure episode outlasts the release)
     place_height_tol_m: float = 0.05  # design: a place rest has the wrist within this of its grasp height (object back on the table)
-    place_release: bool = True  # design: the release follows the carried object back onto the table (decode.place_arrival)
-    carry_lift_m: float = 0.03  # design: a carried object rose this far over its rest height (place_arrival) ...
-    place_rise_m: float = 0.02  # design: ... and is back on the table within this of its rest height (or lower: laid down) ...
-    place_settle_m: float = 0.01  # design: ... at the bottom of its descent: within this of its minimum ...
-    place_settle_s: float = 0.5  # design: ... over the next this long
-    place_hold_s: float = 0.25  # design: ... and stays there this long (the hand dwells before letting go; a tool's dip bounces back)
+    place_release: bool = True  # design: the release follows the carried object's arrival on the table (carry.py)
     place_dwell_s: float = 0.2  # design: the hand lets go this long after the object arrives (synthetic scripts dwell 0.15-0.3 s)
     open_min_s: float = 0.3  # design: the fingers open after the last closed run (κ ≥ half level) at least this long
     rest_gap_s: float = 0.2  # design: rest runs closer than this are one rest (speed noise)

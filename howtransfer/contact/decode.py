@@ -110,30 +110,8 @@ def _runs(mask: np.ndarray, gap: int = 0) -> list[Interval]:
     return out
 
 
-def place_arrival(rise: np.ndarray, start: int, stop: int, fps: float, cfg: ContactsConfig) -> int | None:
-    """The frame the carried object arrives back on the table (design): ``rise`` (T,) [m]
-    (:func:`howtransfer.contact.pipeline.carried_object`) first exceeds ``carry_lift_m``
-    in [start, stop], then comes down to ≤ ``place_rise_m`` (a laid-down object ends lower
-    than it stood) at the bottom of its descent: within ``place_settle_m`` of its minimum
-    over the next ``place_settle_s``, and not above it by more over the next ``place_hold_s``
-    (it stays: a tool dipped to the table while in use comes straight back up). None when the object was never lifted (slid, dropped
-    in the air, no carried pose)."""
-    c = np.asarray(rise, dtype=np.float64)[start : stop + 1]
-    lifted = np.flatnonzero(np.nan_to_num(c, nan=-np.inf) > cfg.carry_lift_m)
-    if not len(lifted):
-        return None
-    W, H = frames(cfg.place_settle_s, fps), frames(cfg.place_hold_s, fps)
-    for t in range(int(lifted[0]), len(c)):
-        if not (np.isfinite(c[t]) and c[t] <= cfg.place_rise_m):
-            continue
-        after = np.nan_to_num(c[t : t + H + 1], nan=-np.inf)  # NaN: no longer carried (the episode ended)
-        if c[t] <= np.nanmin(c[t : t + W + 1]) + cfg.place_settle_m and after.max() <= c[t] + cfg.place_settle_m:
-            return start + t
-    return None
-
-
 def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.ndarray, fps: float, cfg: ContactsConfig,
-                     wrist_height: np.ndarray | None = None, carried_rise: np.ndarray | None = None) -> list[Interval]:
+                     wrist_height: np.ndarray | None = None, placed: np.ndarray | None = None) -> list[Interval]:
     """Onset / release snapping to hand events (design; the paper names "boundary snapping").
 
     Per span, the closure plateau is the median κ inside it and the base level the minimum
@@ -151,9 +129,10 @@ def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.n
     air, e.g. while pouring, is not a release). A boundary moves only when κ rises / falls by ≥ ``min_rise`` around it;
     the onset moves at most ``hand_snap_s``, the release at most ``release_search_s``
     earlier (the closure episode ends when the fingers have opened, well after the release)
-    and ``hand_snap_s`` later. With ``carried_rise`` (T,) [m], a carried object seen back on
-    the table (:func:`place_arrival`) gives the release directly: arrival + ``place_dwell_s``
-    (the hand sets the object down, then lets go), whatever κ and the wrist speed say.
+    and ``hand_snap_s`` later. With ``placed`` (T,) bool, the first frame in the span's
+    reach where a carried object arrived back on the table (:mod:`howtransfer.contact.carry`)
+    gives the release directly: arrival + ``place_dwell_s`` (the hand sets the object down,
+    then lets go), whatever κ and the wrist speed say.
     """
     n = len(kappa)
     k = np.nan_to_num(np.asarray(kappa, dtype=np.float64))
@@ -183,9 +162,9 @@ def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.n
                     a = int(round(0.5 * (a + 0.5 * (rs + re))))
                 ns = a
         base_off = min(float(k[e : hi + 1].min()), float(np.percentile(k, 10)))  # the span may run to the video's end
-        arrival = None if carried_rise is None else place_arrival(carried_rise, ns, hi, fps, cfg)
+        arrival = None if placed is None else _first(np.asarray(placed, bool)[ns : hi + 1])
         if arrival is not None:
-            ne = arrival + frames(cfg.place_dwell_s, fps, 0)
+            ne = ns + arrival + frames(cfg.place_dwell_s, fps, 0)
         elif plateau - base_off >= cfg.min_rise:
             half = base_off + 0.5 * (plateau - base_off)
             w0 = max(ns, e - Wb)
@@ -324,7 +303,7 @@ def phase_intervals(contacts: list[Interval], alpha: np.ndarray, motion: np.ndar
 def decode_contacts(chi: np.ndarray, xi: np.ndarray, alpha: np.ndarray, motion: np.ndarray, fps: float, cfg: ContactsConfig,
                     kappa: np.ndarray | None = None, wrist_speed: np.ndarray | None = None,
                     object_support: np.ndarray | None = None, wrist_height: np.ndarray | None = None,
-                    carried_rise: np.ndarray | None = None) -> Decoded:
+                    placed: np.ndarray | None = None) -> Decoded:
     """χ, ξ, α, motion support (T,) -> contacts C via V = refine(Decode_hyst(χ)) and Ψ_seg."""
     chi = np.nan_to_num(np.asarray(chi, dtype=np.float64))
     xi = np.nan_to_num(np.asarray(xi, dtype=np.float64))
@@ -335,6 +314,6 @@ def decode_contacts(chi: np.ndarray, xi: np.ndarray, alpha: np.ndarray, motion: 
     backbone = hysteresis(smooth, cfg.tau_on * cfg.backbone_level_rel, cfg.tau_off * cfg.backbone_level_rel, gap)
     contacts = segment_gate(verifier, backbone, chi, xi, fps, cfg, object_support)
     if cfg.hand_snap and kappa is not None and wrist_speed is not None:
-        contacts = refine_with_hand(contacts, kappa, wrist_speed, fps, cfg, wrist_height, carried_rise)
+        contacts = refine_with_hand(contacts, kappa, wrist_speed, fps, cfg, wrist_height, placed)
     phases = phase_intervals(contacts, np.asarray(alpha, dtype=np.float64), np.asarray(motion, dtype=np.float64), cfg.phase_motion_level)
     return Decoded(contacts=contacts, verifier=verifier, backbone=backbone, phases=phases)

@@ -14,6 +14,7 @@ import numpy as np
 
 from howtransfer.contact import geometry as geo
 from howtransfer.contact.binding import Binding, PairScore, bind, triangulate_masks
+from howtransfer.contact.carry import WristPose, continue_carries
 from howtransfer.contact.config import (
     ContactsConfig,
     EvidenceConfig,
@@ -165,9 +166,11 @@ def object_capsule(
     fps: float = 30.0,
     wrist_speed: np.ndarray | None = None,
     keypoints_px: dict[str, np.ndarray] | None = None,
+    wrist_pose: WristPose | None = None,
 ) -> Capsule:
     """Bind every grasp candidate's object (interactions.py, with κ (T,) and the wrist
-    speed (T,) [m/s]; keypoints_px: the projected joints per view when already computed),
+    speed (T,) [m/s]; keypoints_px: the projected joints per view when already computed;
+    with ``wrist_pose`` and ``carry_through``, carries cut off mid-air continue: carry.py),
     bind the best
     cross-view proposal pair and track it over the whole demo in both views.
 
@@ -179,6 +182,8 @@ def object_capsule(
     if kappa is not None:
         kp = keypoints_px if keypoints_px is not None else {v: project_joints(cams[v], joints_world) for v in cams}
         inter = tuple(bind_interactions(frames_small, actors, vms, cams, joints_world, kp, kappa, fps, table_normal, table_height, pcfg, cfg, wrist_speed))
+        if wrist_pose is not None and cfg.carry_through:
+            inter = tuple(continue_carries(inter, wrist_pose, fps, cfg))
     flow_frames = intervals_to_mask(active_ranges, T)
     try:
         b = bind(proposals, cams, joints_world, active_ranges, table_normal, table_height, cfg)
@@ -228,40 +233,6 @@ def interaction_support(interactions: Sequence[Interaction], T: int, cfg: Object
             delta[a : e + 1] = np.maximum(delta[a : e + 1], sc)
             coupled[a : e + 1] = True
     return delta, coupled
-
-
-def carried_object(interactions: Sequence[Interaction], wrist_pos: np.ndarray, wrist_quat: np.ndarray, table_normal,
-                   cfg: ObjectCapsuleConfig) -> np.ndarray:
-    """rise (T,) [m]: height of the carried object's centroid over its rest height, while a
-    grasp candidate that moved its object holds it (NaN elsewhere); design, the rigid wrist
-    coupling of App. B.6 read forward: the object rests at its bound centroid X until it is
-    lifted, so its offset in the wrist frame at attachment (the wrist's lowest point between
-    t_g and the first frame with V_t ≥ 0.5: the place is seen vacated only once the hand has
-    left it) carries it with the wrist (IEKF-RTS pose) until the candidate ends. wrist_pos (T, 3) world [m]; wrist_quat (T, 4) xyzw, R_world_wrist."""
-    from howtransfer.geometry.so3 import quat_to_matrix
-
-    T = len(wrist_pos)
-    n = np.asarray(table_normal, dtype=np.float64)
-    n = n / np.linalg.norm(n)
-    ok = np.isfinite(wrist_pos).all(axis=1) & np.isfinite(wrist_quat).all(axis=1)
-    R = quat_to_matrix(np.where(ok[:, None], wrist_quat, [0.0, 0.0, 0.0, 1.0]))
-    rise = np.full(T, np.nan)
-    for it in interactions:
-        if not (displaced_score(it, cfg) >= cfg.displaced_min and not it.airborne and np.isfinite(it.centroid_world).all()):
-            continue
-        a, e = it.grasp_frame, min(T - 1, it.span[1])
-        moved = np.flatnonzero(np.nan_to_num(it.displaced[a : e + 1], nan=0.0) >= 0.5)
-        b = a + int(moved[0]) if len(moved) else e
-        h = np.where(ok[a : b + 1], wrist_pos[a : b + 1] @ n, np.inf)
-        if not np.isfinite(h).any():
-            continue
-        t_att = a + int(np.argmin(h))  # the hand is lowest at the grasp pose, before it lifts the object
-        offset = R[t_att].T @ (it.centroid_world - wrist_pos[t_att])
-        seg = np.arange(t_att, e + 1)
-        X = wrist_pos[seg] + R[seg] @ offset
-        r = (X - it.centroid_world) @ n
-        rise[seg] = np.where(ok[seg], r, np.nan)
-    return rise
 
 
 def scene_geometry(
@@ -361,11 +332,12 @@ def final_evidence(
 
 
 def contacts(ev: Evidence, fps: float, ecfg: EvidenceConfig, cfg: ContactsConfig, wrist_speed: np.ndarray | None = None,
-             wrist_height: np.ndarray | None = None, carried_rise: np.ndarray | None = None) -> tuple[Decoded, np.ndarray]:
+             wrist_height: np.ndarray | None = None, placed: np.ndarray | None = None) -> tuple[Decoded, np.ndarray]:
     """Decode contacts from evidence with the ablation switches; returns (decoded, χ used).
     wrist_speed (T,) [m/s] (hand_cues) enables the release snapping to the hand's rest;
     wrist_height (T,) [m] above the table restricts it to rests with the object on the table;
-    carried_rise (T,) [m] (:func:`carried_object`) places releases where the object is set down."""
+    placed (T,) bool (:func:`howtransfer.contact.carry.carried_object`): the carried object
+    arrives on the table there; the release follows it."""
     f_hand = ev.f_hand
     if not cfg.use_geometry:  # the geometric coupling may not raise α either
         f_hand = np.minimum(np.minimum(logistic(ev.kappa, ecfg.closure_mid, ecfg.closure_width), ev.nu), ev.alpha_track)
@@ -378,7 +350,7 @@ def contacts(ev: Evidence, fps: float, ecfg: EvidenceConfig, cfg: ContactsConfig
     # (the mask-track flow μ follows a hovering hand too), else the flow coupling μ
     obj_support = ev.delta if cfg.use_geometry else (ev.mu if cfg.use_motion else None)
     return decode_contacts(chi, ev.xi, ev.alpha, support, fps, cfg, ev.kappa, wrist_speed, obj_support, wrist_height,
-                           carried_rise if cfg.place_release else None), chi
+                           placed if cfg.place_release else None), chi
 
 
 def threshold_baseline(joints_world: np.ndarray, fps: float, cfg: ContactsConfig) -> tuple[Decoded, np.ndarray]:

@@ -4,8 +4,9 @@ images and cues (interactions.py), and release snapping to the place rest (decod
 import numpy as np
 import pytest
 
+from howtransfer.contact.carry import WristPose, carried_object, continue_carries, place_arrival
 from howtransfer.contact.config import ContactsConfig, ObjectCapsuleConfig, ObjectProposalsConfig
-from howtransfer.contact.decode import place_arrival, refine_with_hand
+from howtransfer.contact.decode import refine_with_hand
 from howtransfer.contact.interactions import (
     Interaction,
     _last_rise_before_move,
@@ -18,7 +19,7 @@ from howtransfer.contact.interactions import (
     reference_mask,
     rest_spans,
 )
-from howtransfer.contact.pipeline import carried_object, interaction_support
+from howtransfer.contact.pipeline import interaction_support
 from howtransfer.contact.proposals import build_view_model, to_lab
 from howtransfer.geometry.so3 import quat_from_rotvec
 
@@ -236,29 +237,58 @@ def test_carried_object_follows_the_wrist_from_the_attachment():
         disp = np.full(T, np.nan)
         disp[20:] = np.where(np.arange(20, T) >= 45, 1.0, 0.0)  # the box rises from 30; its place is seen vacated from 45
         it = Interaction((15, 100), 18, {}, {}, X0, 0.03, 0.0, 0.0, disp, "")  # t_g before the attachment
-        rise = carried_object([it], wrist, q, [0, 0, 1], cfg)
+        rise, placed = carried_object([it], WristPose(wrist, q, [0, 0, 1]), 30.0, cfg)
         att = 18  # the wrist is lowest (at the grasp pose) from t_g until the lift
         assert np.isnan(rise[:att]).all() and np.isnan(rise[101:]).all()
         assert np.allclose(rise[att:101], box[att:101, 2] - X0[2], atol=1e-9)
         unmoved = Interaction((15, 100), 18, {}, {}, X0, 0.03, 0.0, 0.0, np.where(np.isfinite(disp), 0.0, np.nan), "")
-        assert np.isnan(carried_object([unmoved], wrist, q, [0, 0, 1], cfg)).all()
+        assert np.isnan(carried_object([unmoved], WristPose(wrist, q, [0, 0, 1]), 30.0, cfg)[0]).all()
+        assert np.flatnonzero(placed).tolist() == [place_arrival(rise, att, 100, 30.0, cfg)]
 
 
 def test_release_follows_the_object_set_down_while_the_fingers_stay_closed():
     """A laid-down box ends lower than it stood, and a noisy closure cue can stay high long
     after the hand let go: the release is where the carried object arrives on the table."""
-    fps, cfg = 30.0, ContactsConfig()
+    fps, cfg, ocfg = 30.0, ContactsConfig(), ObjectCapsuleConfig()
     wrist, q, box, X0 = _lay_down_motion()
     T = len(wrist)
     disp = np.full(T, np.nan)
     disp[20:] = 1.0
-    rise = carried_object([Interaction((15, 140), 20, {}, {}, X0, 0.03, 0.0, 0.0, disp, "")], wrist, q, [0, 0, 1], ObjectCapsuleConfig())
-    assert place_arrival(rise, 20, 140, fps, cfg) in range(97, 101)
+    rise, placed = carried_object([Interaction((15, 140), 20, {}, {}, X0, 0.03, 0.0, 0.0, disp, "")], WristPose(wrist, q, [0, 0, 1]), fps, ocfg)
+    assert place_arrival(rise, 20, 140, fps, ocfg) in range(97, 101)
     k = np.zeros(T)
     k[14:20] = np.linspace(0, 1, 6)
     k[20:140] = 1.0  # never opens in the search window
     speed = np.linalg.norm(np.gradient(wrist, axis=0), axis=1) * fps
-    (s, e), = refine_with_hand([(16, 139)], k, speed, fps, cfg, wrist[:, 2], rise)
+    (s, e), = refine_with_hand([(16, 139)], k, speed, fps, cfg, wrist[:, 2], placed)
     assert abs(e - (100 + round(cfg.place_dwell_s * fps))) <= 3
     flat = np.where(np.isfinite(rise), np.minimum(rise, 0.0), np.nan)  # slid on the table, never lifted
-    assert place_arrival(flat, 20, 140, fps, cfg) is None
+    assert place_arrival(flat, 20, 140, fps, ocfg) is None
+    dip = rise.copy()
+    dip[70:100] = np.interp(np.arange(70, 100), [70, 78, 86, 99], [0.15, 0.0, 0.15, 0.15])  # a tool touches the table and comes back up
+    assert place_arrival(dip, 20, 99, fps, ocfg) is None
+
+
+def test_a_carry_cut_off_mid_air_continues_to_where_the_object_is_set_down():
+    """κ opens while the box is up (frames 60-75) and closes again for the set-down: one
+    carry; had the box been set down in the gap, or the next episode moved another object,
+    it stays two."""
+    fps, cfg = 30.0, ObjectCapsuleConfig()
+    wrist, q, box, X0 = _lay_down_motion()
+    T = len(wrist)
+    wp = WristPose(wrist, q, [0, 0, 1])
+    disp = np.full(T, np.nan)
+    disp[20:60] = 1.0
+    first = Interaction((15, 59), 20, {}, {}, X0, 0.03, 0.0, 0.0, disp, "")
+    second = Interaction((76, 130), 77, {}, {}, np.full(3, np.nan), np.nan, np.nan, np.inf, np.full(T, np.nan), "no_mask")
+    joined = continue_carries([first, second], wp, fps, cfg)
+    assert [it.span for it in joined] == [(15, 130)]
+    rise, placed = carried_object(joined, wp, fps, cfg)
+    assert np.flatnonzero(placed)[0] in range(97, 101)
+    other = Interaction((76, 130), 80, {}, {}, X0 + [0.2, 0, 0], 0.03, 0.0, 0.0, np.where(np.arange(T) >= 80, 1.0, np.nan), "")
+    assert len(continue_carries([first, other], wp, fps, cfg)) == 2
+    wrist2 = wrist.copy()
+    wrist2[40:] = wrist[20]  # the box is put back on its place at frame 40, before κ opens
+    q2 = q.copy()
+    q2[40:] = q[20]
+    assert len(continue_carries([first, second], WristPose(wrist2, q2, [0, 0, 1]), fps, cfg)) == 2
