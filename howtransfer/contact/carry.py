@@ -18,13 +18,14 @@ open for a while in the middle of a carry. A laid-down box ends lower than it st
   in use comes straight back up);
 - carry through (:func:`continue_carries`): a carry whose object is still in the air when
   its closure episode ends continues into the next episode when that one bound no other
-  moved object and the object arrives on the table inside it (the fingers seemed to open
-  mid-air).
+  moved object, the object arrives on the table inside it, and an object is seen resting
+  at the arrival place once the hand has left (the fingers seemed to open mid-air; a
+  dropped object is elsewhere).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -55,8 +56,15 @@ class WristPose:
 def rise(it: Interaction, wp: WristPose) -> np.ndarray:
     """(T,) [m] rise of the interaction's object over its rest height from the attachment
     frame to the end of its span (NaN elsewhere, or where the wrist pose is unknown)."""
+    X = carried_centroid(it, wp)
+    return (X - it.centroid_world) @ wp.n
+
+
+def carried_centroid(it: Interaction, wp: WristPose) -> np.ndarray:
+    """(T, 3) world [m] centroid of the interaction's object carried by the wrist from the
+    attachment frame to the end of its span (NaN elsewhere)."""
     T = len(wp.pos)
-    out = np.full(T, np.nan)
+    out = np.full((T, 3), np.nan)
     a, e = it.grasp_frame, min(T - 1, it.span[1])
     moved = np.flatnonzero(np.nan_to_num(it.displaced[a : e + 1], nan=0.0) >= 0.5)
     b = a + int(moved[0]) if len(moved) else e
@@ -66,8 +74,7 @@ def rise(it: Interaction, wp: WristPose) -> np.ndarray:
     t_att = a + int(np.argmin(h))  # the hand is lowest at the grasp pose, before it lifts the object
     offset = wp.R[t_att].T @ (it.centroid_world - wp.pos[t_att])
     seg = np.arange(t_att, e + 1)
-    r = (wp.pos[seg] + wp.R[seg] @ offset - it.centroid_world) @ wp.n
-    out[seg] = np.where(wp.ok[seg], r, np.nan)
+    out[seg] = np.where(wp.ok[seg, None], wp.pos[seg] + wp.R[seg] @ offset, np.nan)
     return out
 
 
@@ -89,9 +96,15 @@ def place_arrival(r: np.ndarray, start: int, stop: int, fps: float, cfg: ObjectC
     return None
 
 
-def continue_carries(interactions: Sequence[Interaction], wp: WristPose, fps: float, cfg: ObjectCapsuleConfig) -> list[Interaction]:
+SeenAt = Callable[[np.ndarray, float, int, int], bool]  # (X [m], radius [m], after, before) -> an object rests at X
+
+
+def continue_carries(interactions: Sequence[Interaction], wp: WristPose, fps: float, cfg: ObjectCapsuleConfig,
+                     seen_at: SeenAt | None = None) -> list[Interaction]:
     """Interactions with every carry that its closure episode cut off mid-air joined to the
-    next episode in which the object is set down (module docstring)."""
+    next episode in which the object is set down (module docstring); ``seen_at``
+    (:func:`howtransfer.contact.interactions.object_seen_at` bound to the demo's images)
+    checks the set-down place after the episode, before the one after it."""
     out = list(interactions)
     i = 0
     while i < len(out) - 1:
@@ -101,9 +114,10 @@ def continue_carries(interactions: Sequence[Interaction], wp: WristPose, fps: fl
             up = np.flatnonzero(np.isfinite(r))
             if len(up) and r[up[-1]] > cfg.carry_lift_m and place_arrival(r, up[0], a.span[1], fps, cfg) is None:
                 joined = replace(a, span=(a.span[0], b.span[1]))
-                rj = rise(joined, wp)
-                t = place_arrival(rj, up[0], b.span[1], fps, cfg)
-                if t is not None and t >= b.span[0]:
+                Xj = carried_centroid(joined, wp)
+                t = place_arrival((Xj - a.centroid_world) @ wp.n, up[0], b.span[1], fps, cfg)
+                before = out[i + 2].span[0] if i + 2 < len(out) else len(wp.pos)
+                if t is not None and t >= b.span[0] and (seen_at is None or seen_at(Xj[t], a.radius, b.span[1] + 1, before)):
                     out[i : i + 2] = [joined]
                     continue
         i += 1

@@ -455,6 +455,34 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
     return Interaction(span, tg, refs, masks, X, r, gap, prox, disp, reason, bool(airborne))
 
 
+def object_seen_at(frames_small: dict[str, Sequence[np.ndarray]], actors: dict[str, Sequence[np.ndarray]], vms: dict[str, ViewModel],
+                   cams: dict[str, CameraModel], known: np.ndarray, X: np.ndarray, radius: float, after: int, before: int,
+                   pcfg: ObjectProposalsConfig, min_fill: float = 0.3) -> bool:
+    """Whether an object rests at world point X [m] (radius [m]) once the hand has left it:
+    per view, the last frame in [after, before) with the hand known and its actor region
+    clear of the projected disc (:func:`reference_frame`); there, at least ``min_fill`` of
+    the disc is resting object foreground. True when a view shows the object (a small
+    object's carried-pose error can put the disc beside it in the other)."""
+    seen = []
+    for v in sorted(frames_small)[:2]:
+        cam = cams[v]
+        ctr = cam.project(np.asarray(X, dtype=np.float64).reshape(1, 3))[0] * pcfg.scale
+        depth = float(cam.to_camera(np.asarray(X, dtype=np.float64).reshape(1, 3))[0, 2])
+        if not np.isfinite(ctr).all() or depth <= 0:
+            continue
+        r_px = max(2.0, 0.7 * radius * float(cam.K[0, 0]) / depth * pcfg.scale)
+        shape = actors[v][0].shape
+        disc = _disc(shape, ctr, r_px)
+        if not disc.any():
+            continue
+        t = reference_frame(actors[v], known, disc, before, after)
+        if t is None or (actors[v][t] & disc).any():
+            continue
+        fg = _resting_foreground(vms[v], frames_small[v][t], actors[v][t], pcfg)
+        seen.append(float((fg & disc).sum()) / float(disc.sum()) >= min_fill)
+    return any(seen)
+
+
 def displaced_score(it: Interaction, cfg: ObjectCapsuleConfig) -> float:
     """D_k: the ``displaced_quantile`` of V_t over the frames where the rest place was
     observable; 0 with fewer than ``displaced_min_frames`` such frames."""

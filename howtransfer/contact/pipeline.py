@@ -25,7 +25,7 @@ from howtransfer.contact.config import (
 from howtransfer.contact.cues import FINGERTIPS, HandCues, fill_nan, logistic, smooth
 from howtransfer.contact.decode import Decoded, decode_contacts, frames, intervals_to_mask
 from howtransfer.contact.evidence import Evidence, compute_evidence, fuse_chi, motion_view, proximity_view
-from howtransfer.contact.interactions import Interaction, bind_interactions, displaced_score
+from howtransfer.contact.interactions import Interaction, bind_interactions, displaced_score, object_seen_at
 from howtransfer.contact.proposals import (
     Proposal,
     ViewModel,
@@ -183,7 +183,12 @@ def object_capsule(
         kp = keypoints_px if keypoints_px is not None else {v: project_joints(cams[v], joints_world) for v in cams}
         inter = tuple(bind_interactions(frames_small, actors, vms, cams, joints_world, kp, kappa, fps, table_normal, table_height, pcfg, cfg, wrist_speed))
         if wrist_pose is not None and cfg.carry_through:
-            inter = tuple(continue_carries(inter, wrist_pose, fps, cfg))
+            known = np.isfinite(joints_world).all(axis=(1, 2))
+
+            def seen_at(X, r, after, before):
+                return object_seen_at(frames_small, actors, vms, cams, known, X, r, after, before, pcfg)
+
+            inter = tuple(continue_carries(inter, wrist_pose, fps, cfg, seen_at))
     flow_frames = intervals_to_mask(active_ranges, T)
     try:
         b = bind(proposals, cams, joints_world, active_ranges, table_normal, table_height, cfg)

@@ -15,12 +15,15 @@ from howtransfer.contact.interactions import (
     displacement,
     grasp_frame,
     grasp_hypotheses,
+    object_seen_at,
     reference_frame,
     reference_mask,
     rest_spans,
 )
 from howtransfer.contact.pipeline import interaction_support
 from howtransfer.contact.proposals import build_view_model, to_lab
+from howtransfer.geometry import se3
+from howtransfer.geometry.camera import CameraModel
 from howtransfer.geometry.so3 import quat_from_rotvec
 
 TABLE = (200, 170, 150)
@@ -292,3 +295,28 @@ def test_a_carry_cut_off_mid_air_continues_to_where_the_object_is_set_down():
     q2 = q.copy()
     q2[40:] = q[20]
     assert len(continue_carries([first, second], WristPose(wrist2, q2, [0, 0, 1]), fps, cfg)) == 2
+
+    assert len(continue_carries([first, second], wp, fps, cfg, seen_at=lambda X, r, a, b: False)) == 2  # nothing rests there
+
+
+def test_an_object_is_seen_where_it_was_set_down_once_the_hand_has_left(vm):
+    """A top-down camera 1 m over the table (160 x 120 px; images at proposal scale 0.5);
+    the object square is drawn where world point X projects."""
+    pcfg = ObjectProposalsConfig()
+    R = np.stack([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]], 1)
+    cam = CameraModel("top", np.array([[100.0, 0, 80], [0, 100.0, 60], [0, 0, 1]]), np.zeros(5), se3.make(R, np.array([0, 0, 1.0])), (160, 120))
+    X = np.array([0.1, -0.04, 0.0])
+    ctr = cam.project(X.reshape(1, 3))[0] * pcfg.scale
+    rng = np.random.default_rng(5)
+    T = 10
+    obj = (int(ctr[0]) - 6, int(ctr[1]) - 6)
+    with_obj = [_scene(rng, obj_at=obj) for _ in range(T)]
+    empty = [_scene(rng) for _ in range(T)]
+    free = [np.zeros((60, 80), bool)] * T
+    known = np.ones(T, bool)
+    args = (known, X, 0.06, 2, T, pcfg)
+    assert object_seen_at({"top": with_obj}, {"top": free}, {"top": vm}, {"top": cam}, *args)
+    assert not object_seen_at({"top": empty}, {"top": free}, {"top": vm}, {"top": cam}, *args)
+    hand = np.zeros((60, 80), bool)
+    hand[10:50, 10:70] = True  # the hand never leaves the place: unobserved, not seen
+    assert not object_seen_at({"top": with_obj}, {"top": [hand] * T}, {"top": vm}, {"top": cam}, *args)
