@@ -306,7 +306,9 @@ def _add_rest_candidates(c: _Ctx, out: list[Interaction]) -> list[Interaction]:
     (speed < 2 × ``grasp_rest_speed_mps``) after the wrist has left the grasp pose by
     ``rest_move_min_m`` (the place). Kept only when its object is bound in both views and moved."""
     T = len(c.joints_world)
-    tip_h = np.nanmean(c.joints_world[:, list(FINGERTIPS)] @ c.n, axis=1) - c.table_height
+    th = c.joints_world[:, list(FINGERTIPS)] @ c.n
+    cnt = np.isfinite(th).sum(axis=1)  # mean over the fingertips that are known (NaN: none)
+    tip_h = np.where(cnt > 0, np.nansum(th, axis=1) / np.maximum(cnt, 1), np.nan) - c.table_height
     wrist = c.joints_world[:, 0]
     rests = rest_spans(c.wrist_speed, tip_h, c.fps, c.cfg)
     busy = np.zeros(T, bool)
