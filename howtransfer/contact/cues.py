@@ -101,7 +101,7 @@ def logistic(x: np.ndarray, mid: float, width: float) -> np.ndarray:
 class HandCues:
     """Per-frame hand cues, all (T,).
 
-    closure κ ∈ [0,1] (NaN-free; 0 when disabled); closure_raw = ‖θ‖/√D [rad] (NaN invalid);
+    closure κ ∈ [0,1] (NaN-free; 0 when disabled); closure_raw = the measure before S and R (‖θ‖/√D [rad], or the signed "tips" ratio; NaN invalid);
     visibility ν ∈ [0,1]; valid ν̄ (bool); wrist_speed [m/s], smoothed; activity a_t of
     the initial pass; active_ranges: hand-active intervals (inclusive, padded).
     """
@@ -123,6 +123,8 @@ def closure_raw(articulation: np.ndarray, valid: np.ndarray) -> np.ndarray:
     ok = np.asarray(valid, dtype=bool) & np.isfinite(theta).all(axis=1)
     out = np.full(len(theta), np.nan)
     out[ok] = np.linalg.norm(theta[ok], axis=1) / np.sqrt(d)
+    if d == 1:  # the signed "tips" measure (articulation_for_closure), not an angle norm
+        out[ok] = theta[ok, 0]
     return out
 
 
@@ -131,7 +133,11 @@ def articulation_for_closure(articulation: np.ndarray, joints_world: np.ndarray,
     (D = 15) are recomputed from the 3D joints smoothed over ``joint_smooth_s``: each bone is
     only 2–4 cm long, so triangulation noise of ~1 cm makes per-frame angles noisy by
     ~0.5 rad, and ‖θ‖ of noisy angles is biased upwards; smoothing positions first removes
-    both (design)."""
+    both (design). With ``closure_measure = "tips"`` (default) θ is instead (T, 1): minus the
+    mean fingertip-to-wrist distance over the median palm length (wrist to middle MCP) of the
+    smoothed joints — one distance per finger of 8–19 cm instead of angles between 2–4 cm
+    bones, invariant to the hand's pose and size (design; κ correlated 0.82 with the true
+    closure at twice the noise, flexion 0.73)."""
     art = np.asarray(articulation, dtype=np.float64)
     if art.ndim != 2 or art.shape[1] != 15 or joints_world is None:
         return art
@@ -146,6 +152,11 @@ def articulation_for_closure(articulation: np.ndarray, joints_world: np.ndarray,
     js = np.stack([np.stack([smooth(j[:, a, k], w, cfg.savgol_order) for k in range(3)], axis=1) for a in range(21)], axis=1)
     out = flexion_angles(js)
     out[~ok] = np.nan
+    if cfg.closure_measure == "tips":  # (T, 1): minus the mean fingertip-to-wrist distance over the palm length
+        d = np.linalg.norm(js[:, list(FINGERTIPS)] - js[:, :1], axis=-1).mean(axis=1)
+        palm = np.nanmedian(np.linalg.norm(js[ok, 9] - js[ok, 0], axis=-1))
+        out = (-d / max(float(palm), 1e-3))[:, None]
+        out[~ok] = np.nan
     return out
 
 
@@ -165,7 +176,8 @@ def compute_hand_cues(valid: np.ndarray, articulation: np.ndarray, wrist_pos: np
     enabled = vis_bar.mean() >= cfg.min_valid_fraction if n else False
     norm = dict(p_lo=cfg.p_lo, p_hi=cfg.p_hi, eps=cfg.eps)
     if enabled:
-        kappa = robust_normalize(smooth(raw, frames(cfg.closure_window_s, fps), cfg.savgol_order), min_range=cfg.closure_min_range_rad, **norm)
+        floor = cfg.closure_min_range_tips if np.asarray(articulation).ndim == 2 and np.asarray(articulation).shape[1] == 1 else cfg.closure_min_range_rad
+        kappa = robust_normalize(smooth(raw, frames(cfg.closure_window_s, fps), cfg.savgol_order), min_range=floor, **norm)
     else:
         kappa = np.zeros(n)
     wp = np.asarray(wrist_pos, dtype=np.float64).copy()

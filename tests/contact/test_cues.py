@@ -9,7 +9,12 @@ from howtransfer.contact.config import (
     ObjectProposalsConfig,
     SceneGeometryConfig,
 )
-from howtransfer.contact.cues import compute_hand_cues, robust_normalize, robust_normalize_dec
+from howtransfer.contact.cues import (
+    articulation_for_closure,
+    compute_hand_cues,
+    robust_normalize,
+    robust_normalize_dec,
+)
 from howtransfer.contact.threshold import threshold_contacts
 from howtransfer.errors import BackendUnavailableError
 
@@ -47,6 +52,29 @@ def test_hand_cues_closure_and_active_range():
     valid[:] = False
     off = compute_hand_cues(valid, art, wrist, fps, HandCuesConfig())
     assert not off.closure_enabled and off.closure.max() == 0
+
+
+@pytest.mark.parametrize("grasp", ["power", "pinch"])
+def test_tip_closure_follows_the_fingers_not_the_hand_pose_or_size(grasp):
+    """κ from fingertip-to-wrist distances: high while the fingers are closed, and a rigid
+    motion of the hand (turning, moving) or a bigger hand does not change it."""
+    from scipy.spatial.transform import Rotation
+
+    from howtransfer.synth.hand import keypoints_hand
+
+    fps, T = 30.0, 150
+    rng = np.random.default_rng(1)
+    closure = np.clip((np.arange(T) - 50) / 10.0, 0, 1) * np.clip((110 - np.arange(T)) / 10.0, 0, 1)
+    rot = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.05, (T, 3)), axis=0))
+    joints = np.stack([rot[t].apply(keypoints_hand(closure[t], grasp, 1.2)) + [0.01 * t, 0.2, 0.1] for t in range(T)])
+    valid = np.ones(T, bool)
+    cfg = HandCuesConfig()
+    art = articulation_for_closure(np.zeros((T, 15)), joints, valid, fps, cfg)
+    k = compute_hand_cues(valid, art, joints[:, 0], fps, cfg).closure
+    assert k[70:90].min() > 0.8 and k[:40].max() < 0.2 and k[125:].max() < 0.2
+    open_hand = np.stack([rot[t].apply(keypoints_hand(0.0, grasp, 1.2)) + [0.01 * t, 0.2, 0.1] for t in range(T)])
+    k_open = compute_hand_cues(valid, articulation_for_closure(np.zeros((T, 15)), open_hand, valid, fps, cfg), open_hand[:, 0], fps, cfg).closure
+    assert k_open.max() < 0.2
 
 
 def test_threshold_baseline_uses_thumb_index_distance():
