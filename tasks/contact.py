@@ -324,7 +324,7 @@ def _geo_backend(section) -> tuple[str, str]:
     return section.backend, str(section.da3_checkpoint or "")
 
 
-HAND_CUES = Stage("hand_cues", "4", ("calibration", "wrist_track"), HAND_CUES_SCHEMA, compute_hand_cues_stage,
+HAND_CUES = Stage("hand_cues", "5", ("calibration", "wrist_track"), HAND_CUES_SCHEMA, compute_hand_cues_stage,
                   config_section="hand_cues")
 OBJECT_PROPOSALS = Stage("object_proposals", "2", ("ingest", "calibration", "wrist_track", "hand_cues"),
                          OBJECT_PROPOSALS_SCHEMA, compute_object_proposals, config_section="object_proposals",

@@ -28,7 +28,7 @@ class HandCuesConfig(_Section):
     p_lo: float = 10.0  # paper App. B.2: robust normalisation lower percentile
     p_hi: float = 90.0  # paper App. B.2: robust normalisation upper percentile
     eps: float = 1e-6  # paper App. B.2: ε in R(x)
-    closure_measure: Literal["flexion", "tips"] = "tips"  # design (keypoint hands; a MANO θ is used as given, paper App. B.3 ‖θ‖/√D): "tips" = −mean fingertip-to-wrist distance / palm length of the smoothed joints; "flexion" = ‖θ‖/√D of 15 flexion angles. Dev F1 (3 seeds) default 0.929 → 0.953, 2x 0.907 → 0.927
+    closure_measure: Literal["flexion", "tips", "both"] = "both"  # design (keypoint hands; a MANO θ is used as given, paper App. B.3 ‖θ‖/√D): "flexion" = ‖θ‖/√D of 15 flexion angles; "tips" = −mean fingertip-to-wrist distance / palm length of the smoothed joints; "both" = mean of the two normalised. Dev F1 (3 seeds, default / 2x): flexion 0.929 / 0.907, tips 0.953 / 0.927, both 0.956 / 0.924; make demo (MediaPipe) 0.902 / 0.859 / 0.907
     closure_min_range_tips: float = 0.15  # design: P90-P10 floor of the "tips" measure [palm lengths]
     closure_min_range_rad: float = 0.35  # design: floor of P90-P10 so an always-open hand is not stretched to κ=1
     speed_min_range_mps: float = 0.15  # design: same floor for wrist speed

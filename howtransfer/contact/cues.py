@@ -116,16 +116,35 @@ class HandCues:
     closure_enabled: bool
 
 
-def closure_raw(articulation: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """(T, D) local articulation θ [rad] -> (T,) ‖θ‖/√D; NaN where invalid or non-finite."""
+def closure_measures(articulation: np.ndarray, valid: np.ndarray) -> list[tuple[np.ndarray, str]]:
+    """(T, D) closure input -> [(raw (T,), kind)], NaN where invalid: D = 15 / 45 angles [rad]
+    give ‖θ‖/√D ("rad"); D = 1 the signed fingertip measure ("tips"); D = 16 both (15 flexion
+    angles, then the fingertip measure: :func:`articulation_for_closure` with "both")."""
     theta = np.asarray(articulation, dtype=np.float64)
-    d = theta.shape[1]
     ok = np.asarray(valid, dtype=bool) & np.isfinite(theta).all(axis=1)
-    out = np.full(len(theta), np.nan)
-    out[ok] = np.linalg.norm(theta[ok], axis=1) / np.sqrt(d)
-    if d == 1:  # the signed "tips" measure (articulation_for_closure), not an angle norm
-        out[ok] = theta[ok, 0]
-    return out
+
+    def norm(th):
+        out = np.full(len(th), np.nan)
+        out[ok] = np.linalg.norm(th[ok], axis=1) / np.sqrt(th.shape[1])
+        return out
+
+    def signed(col):
+        out = np.full(len(col), np.nan)
+        out[ok] = col[ok]
+        return out
+
+    d = theta.shape[1]
+    if d == 1:
+        return [(signed(theta[:, 0]), "tips")]
+    if d == 16:
+        return [(norm(theta[:, :15]), "rad"), (signed(theta[:, 15]), "tips")]
+    return [(norm(theta), "rad")]
+
+
+def closure_raw(articulation: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(T, D) local articulation θ [rad] -> (T,) ‖θ‖/√D (or the first of
+    :func:`closure_measures`); NaN where invalid or non-finite."""
+    return closure_measures(articulation, valid)[0][0]
 
 
 def articulation_for_closure(articulation: np.ndarray, joints_world: np.ndarray, valid: np.ndarray, fps: float, cfg: HandCuesConfig) -> np.ndarray:
@@ -133,11 +152,14 @@ def articulation_for_closure(articulation: np.ndarray, joints_world: np.ndarray,
     (D = 15) are recomputed from the 3D joints smoothed over ``joint_smooth_s``: each bone is
     only 2–4 cm long, so triangulation noise of ~1 cm makes per-frame angles noisy by
     ~0.5 rad, and ‖θ‖ of noisy angles is biased upwards; smoothing positions first removes
-    both (design). With ``closure_measure = "tips"`` (default) θ is instead (T, 1): minus the
-    mean fingertip-to-wrist distance over the median palm length (wrist to middle MCP) of the
+    both (design). ``closure_measure = "tips"``: θ is instead (T, 1), minus the mean
+    fingertip-to-wrist distance over the median palm length (wrist to middle MCP) of the
     smoothed joints — one distance per finger of 8–19 cm instead of angles between 2–4 cm
-    bones, invariant to the hand's pose and size (design; κ correlated 0.82 with the true
-    closure at twice the noise, flexion 0.73)."""
+    bones, invariant to the hand's pose and size (κ correlated 0.82 with the true closure at
+    twice the noise, flexion 0.73); ``"both"`` (default): (T, 16), the flexion angles and the
+    fingertip measure, whose normalised cues :func:`compute_hand_cues` averages (a detector
+    whose fingertips do not re-extend — MediaPipe on a loose grasp — still shows the opening
+    in the angles)."""
     art = np.asarray(articulation, dtype=np.float64)
     if art.ndim != 2 or art.shape[1] != 15 or joints_world is None:
         return art
@@ -152,10 +174,11 @@ def articulation_for_closure(articulation: np.ndarray, joints_world: np.ndarray,
     js = np.stack([np.stack([smooth(j[:, a, k], w, cfg.savgol_order) for k in range(3)], axis=1) for a in range(21)], axis=1)
     out = flexion_angles(js)
     out[~ok] = np.nan
-    if cfg.closure_measure == "tips":  # (T, 1): minus the mean fingertip-to-wrist distance over the palm length
+    if cfg.closure_measure in ("tips", "both"):  # minus the mean fingertip-to-wrist distance over the palm length
         d = np.linalg.norm(js[:, list(FINGERTIPS)] - js[:, :1], axis=-1).mean(axis=1)
         palm = np.nanmedian(np.linalg.norm(js[ok, 9] - js[ok, 0], axis=-1))
-        out = (-d / max(float(palm), 1e-3))[:, None]
+        tips = (-d / max(float(palm), 1e-3))[:, None]
+        out = tips if cfg.closure_measure == "tips" else np.concatenate([out, tips], axis=1)
         out[~ok] = np.nan
     return out
 
@@ -165,19 +188,21 @@ def compute_hand_cues(valid: np.ndarray, articulation: np.ndarray, wrist_pos: np
 
     valid: (T,) bool; articulation: (T, D) local hand articulation [rad] (no global
     rotation/translation); wrist_pos: (T, 3) world [m]; fps [1/s].
-    κ = R(S(‖θ‖/√D)); ν = S(ν̄); activity a = ν·max(κ, R(S(speed))); active ranges =
+    κ = R(S(‖θ‖/√D)) (the mean over :func:`closure_measures`); ν = S(ν̄); activity a = ν·max(κ, R(S(speed))); active ranges =
     hysteresis(a) padded by ``active_pad_s``.
     """
     valid = np.asarray(valid, dtype=bool)
     n = len(valid)
-    raw = closure_raw(articulation, valid)
+    measures = closure_measures(articulation, valid)
+    raw = measures[0][0]
     vis_bar = np.isfinite(raw).astype(np.float64)
     nu = np.clip(smooth(vis_bar, frames(cfg.visibility_window_s, fps), cfg.savgol_order), 0.0, 1.0)
     enabled = vis_bar.mean() >= cfg.min_valid_fraction if n else False
     norm = dict(p_lo=cfg.p_lo, p_hi=cfg.p_hi, eps=cfg.eps)
     if enabled:
-        floor = cfg.closure_min_range_tips if np.asarray(articulation).ndim == 2 and np.asarray(articulation).shape[1] == 1 else cfg.closure_min_range_rad
-        kappa = robust_normalize(smooth(raw, frames(cfg.closure_window_s, fps), cfg.savgol_order), min_range=floor, **norm)
+        floors = {"rad": cfg.closure_min_range_rad, "tips": cfg.closure_min_range_tips}
+        kappa = np.mean([robust_normalize(smooth(r, frames(cfg.closure_window_s, fps), cfg.savgol_order), min_range=floors[kind], **norm)
+                         for r, kind in measures], axis=0)  # "both": the mean of the two normalised measures
     else:
         kappa = np.zeros(n)
     wp = np.asarray(wrist_pos, dtype=np.float64).copy()

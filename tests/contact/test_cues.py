@@ -54,10 +54,12 @@ def test_hand_cues_closure_and_active_range():
     assert not off.closure_enabled and off.closure.max() == 0
 
 
+@pytest.mark.parametrize("measure", ["tips", "both"])
 @pytest.mark.parametrize("grasp", ["power", "pinch"])
-def test_tip_closure_follows_the_fingers_not_the_hand_pose_or_size(grasp):
-    """κ from fingertip-to-wrist distances: high while the fingers are closed, and a rigid
-    motion of the hand (turning, moving) or a bigger hand does not change it."""
+def test_tip_closure_follows_the_fingers_not_the_hand_pose_or_size(grasp, measure):
+    """κ from fingertip-to-wrist distances (alone or averaged with the flexion angles): high
+    while the fingers are closed, and a rigid motion of the hand (turning, moving) or a
+    bigger hand does not change it."""
     from scipy.spatial.transform import Rotation
 
     from howtransfer.synth.hand import keypoints_hand
@@ -68,7 +70,7 @@ def test_tip_closure_follows_the_fingers_not_the_hand_pose_or_size(grasp):
     rot = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.05, (T, 3)), axis=0))
     joints = np.stack([rot[t].apply(keypoints_hand(closure[t], grasp, 1.2)) + [0.01 * t, 0.2, 0.1] for t in range(T)])
     valid = np.ones(T, bool)
-    cfg = HandCuesConfig()
+    cfg = HandCuesConfig(closure_measure=measure)
     art = articulation_for_closure(np.zeros((T, 15)), joints, valid, fps, cfg)
     k = compute_hand_cues(valid, art, joints[:, 0], fps, cfg).closure
     assert k[70:90].min() > 0.8 and k[:40].max() < 0.2 and k[125:].max() < 0.2
