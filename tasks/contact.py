@@ -66,8 +66,9 @@ def _wrist_pose(ctx: StageContext) -> tuple[np.ndarray, np.ndarray]:
     """((T, 3) position [m], (T, 4) orientation xyzw R_world_wrist): the smoothed wrist pose
     of wrist_track (NaN where unknown)."""
     t = ctx.table("wrist_track").sort_by("frame")
+    p = np.array([np.full(3, np.nan) if w is None else w for w in t.column("wrist_pos").to_pylist()], float)
     q = np.array([np.full(4, np.nan) if w is None else w for w in t.column("wrist_quat_xyzw").to_pylist()], float)
-    return _wrist(ctx), q
+    return p, q
 
 
 def _table_plane(ctx: StageContext) -> tuple[list[float], float]:

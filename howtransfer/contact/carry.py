@@ -32,12 +32,13 @@ import numpy as np
 
 from howtransfer.contact.config import ObjectCapsuleConfig
 from howtransfer.contact.decode import frames
-from howtransfer.contact.interactions import Interaction, displaced_score
+from howtransfer.contact.interactions import Interaction, _moved
 from howtransfer.geometry.so3 import quat_to_matrix
 
 
-def _moved(it: Interaction, cfg: ObjectCapsuleConfig) -> bool:
-    return displaced_score(it, cfg) >= cfg.displaced_min and not it.airborne and np.isfinite(it.centroid_world).all()
+def _carried(it: Interaction, cfg: ObjectCapsuleConfig) -> bool:
+    """The interaction moved its object (interactions._moved) and knows where it rested."""
+    return _moved(it, cfg) and np.isfinite(it.centroid_world).all()
 
 
 class WristPose:
@@ -109,7 +110,7 @@ def continue_carries(interactions: Sequence[Interaction], wp: WristPose, fps: fl
     i = 0
     while i < len(out) - 1:
         a, b = out[i], out[i + 1]
-        if _moved(a, cfg) and not (b.bound and _moved(b, cfg)):
+        if _carried(a, cfg) and not (b.bound and _moved(b, cfg)):
             r = rise(a, wp)
             up = np.flatnonzero(np.isfinite(r))
             if len(up) and r[up[-1]] > cfg.carry_lift_m and place_arrival(r, up[0], a.span[1], fps, cfg) is None:
@@ -131,7 +132,7 @@ def carried_object(interactions: Sequence[Interaction], wp: WristPose, fps: floa
     out = np.full(T, np.nan)
     placed = np.zeros(T, bool)
     for it in interactions:
-        if not _moved(it, cfg):
+        if not _carried(it, cfg):
             continue
         r = rise(it, wp)
         have = np.isfinite(r)
