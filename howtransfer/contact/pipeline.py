@@ -7,7 +7,9 @@ outputs that say "full-res" are in raw full-resolution pixels.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +32,7 @@ from howtransfer.contact.proposals import (
     Proposal,
     ViewModel,
     background_indices,
+    background_model,
     build_view_model,
     hand_box,
     hand_hull_mask,
@@ -43,6 +46,18 @@ from howtransfer.contact.threshold import threshold_contacts
 from howtransfer.contact.tracking import LOST, ViewTrack, track_view
 from howtransfer.errors import ContactError
 from howtransfer.geometry.camera import CameraModel
+
+
+def per_view(fn: Callable[[str], object], views: Sequence[str]) -> dict:
+    """{view: fn(view)}, the views in parallel threads (OpenCV and NumPy release the GIL
+    in their loops; the views are independent, so the result does not depend on the
+    schedule). One thread per view, at most the CPU count."""
+    views = list(views)
+    n = min(len(views), os.cpu_count() or 1)
+    if n <= 1:
+        return {v: fn(v) for v in views}
+    with ThreadPoolExecutor(max_workers=n) as ex:
+        return dict(zip(views, ex.map(fn, views)))
 
 
 def project_joints(cam: CameraModel, joints_world: np.ndarray) -> np.ndarray:
@@ -74,14 +89,14 @@ def view_models(
     """Background models, table colour models and off-plane maps of every view
     (wrist_world (T, 3) [m]: restricts the table colour model to the work area)."""
     views = sorted(frames_small)
-    bgs = {}
-    for v in views:
-        idx = background_indices(len(frames_small[v]), cfg.background_frames)
-        from howtransfer.contact.proposals import background_model
 
-        bgs[v] = background_model([frames_small[v][i] for i in idx], [actors[v][i] for i in idx])
-    out = {}
-    for v in views:
+    def bg(v):
+        idx = background_indices(len(frames_small[v]), cfg.background_frames)
+        return background_model([frames_small[v][i] for i in idx], [actors[v][i] for i in idx])
+
+    bgs = per_view(bg, views)
+
+    def model(v):
         others = [o for o in views if o != v]
         shape = bgs[v].shape[:2]
         rays = pixel_rays(cams[v], shape, cfg.scale)
@@ -92,8 +107,9 @@ def view_models(
         else:
             warp, other_bg = None, None
         work = None if wrist_world is None else work_area(cams[v], shape, cfg.scale, table_normal, table_height, wrist_world, cfg.table_reach_m, rays)
-        out[v] = build_view_model(bgs[v], other_bg, warp, cfg, cfg.scale, None if depth_support is None else depth_support.get(v), work)
-    return out
+        return build_view_model(bgs[v], other_bg, warp, cfg, cfg.scale, None if depth_support is None else depth_support.get(v), work)
+
+    return per_view(model, views)
 
 
 def object_proposals(
@@ -105,11 +121,12 @@ def object_proposals(
     cfg: ObjectProposalsConfig,
 ) -> dict[str, list[Proposal]]:
     """Class-agnostic proposals of every view, seeded inside the hand-active ranges."""
-    out = {}
-    for v, fr in frames_small.items():
+    def propose(v):
+        fr = frames_small[v]
         seeds = [(f, fr[f], actors[v][f], hand_box(keypoints_px[v][f], cfg.scale)) for f in seed_frames(active_ranges, len(fr), cfg.seed_frames)]
-        out[v] = propose_view(v, vms[v], seeds, cfg)
-    return out
+        return propose_view(v, vms[v], seeds, cfg)
+
+    return per_view(propose, list(frames_small))
 
 
 @dataclass(frozen=True)
@@ -207,9 +224,7 @@ def object_capsule(
         b = Binding(views=views, chosen=pair, pairs=[])
         seeds = {v: (it.ref_frame[v], it.masks[v]) for v in views}
         ref_area = {v: float(it.masks[v].sum()) / pcfg.scale**2 for v in views}
-    tracks = {}
-    for v in b.views:
-        tracks[v] = track_view(v, frames_small[v], actors[v], seeds[v][0], seeds[v][1], vms[v], flow_frames, pcfg, cfg)
+    tracks = per_view(lambda v: track_view(v, frames_small[v], actors[v], seeds[v][0], seeds[v][1], vms[v], flow_frames, pcfg, cfg), b.views)
     X, gap, rad = triangulate_tracks(tracks, cams, pcfg.scale)
     return Capsule(b, tracks, X, gap, rad, ref_area, int(seed), pcfg.scale, inter)
 

@@ -239,18 +239,25 @@ def build_view_model(bg_rgb: np.ndarray, other_bg_rgb: np.ndarray | None, warp: 
 
 
 def object_coloured(vm: ViewModel, lab: np.ndarray) -> np.ndarray:
-    """(h, w) bool: colour not in the table colour model."""
+    """(h, w) bool: colour not in the table colour model (lab: Lab of an 8-bit image, as
+    :func:`to_lab` gives; integer-valued, so per-channel bin lookups are exact)."""
     nb = vm.table_bins.shape[0]
     if not vm.table_bins.any():
         return np.ones(lab.shape[:2], bool)
-    idx = np.clip((lab / vm.bin_width).astype(int), 0, nb - 1)
-    return ~vm.table_bins[idx[..., 0], idx[..., 1], idx[..., 2]]
+    q = lab.astype(np.uint8)
+    b = np.minimum((np.arange(256) / vm.bin_width).astype(np.intp), nb - 1)  # bin of each 8-bit value
+    idx = np.take(b * (nb * nb), q[..., 0])
+    idx += np.take(b * nb, q[..., 1])
+    idx += np.take(b, q[..., 2])
+    return ~np.take(vm.table_bins.ravel(), idx)
 
 
 def changed(vm: ViewModel, lab: np.ndarray, cfg: ObjectProposalsConfig) -> np.ndarray:
-    """(h, w) bool scene change against the background model (squared distances: no sqrt)."""
-    d = lab - vm.background_lab
-    return np.einsum("...k,...k->...", d, d) > cfg.change_threshold**2
+    """(h, w) bool scene change against the background model (squared Lab distance; exact
+    in float32 for 8-bit Lab)."""
+    d = cv2.absdiff(np.ascontiguousarray(lab, np.float32), np.ascontiguousarray(vm.background_lab, np.float32))
+    d2 = cv2.transform(cv2.multiply(d, d), np.ones((1, 3), np.float32))
+    return d2.reshape(lab.shape[:2]) > cfg.change_threshold**2
 
 
 def clean(mask: np.ndarray) -> np.ndarray:
