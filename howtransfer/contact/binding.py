@@ -34,20 +34,29 @@ from howtransfer.geometry.camera import CameraModel
 def triangulate_midpoint(cams: list[CameraModel], uvs: list[np.ndarray]) -> tuple[np.ndarray, float]:
     """Midpoint of two (or N) viewing rays of pixels uv (2,) -> (point (3,) world [m], max
     distance of the point to any ray [m])."""
-    origins, dirs = [], []
+    X, gap = triangulate_midpoints(cams, [np.asarray(uv, dtype=np.float64).reshape(1, 2) for uv in uvs])
+    return X[0], float(gap[0])
+
+
+def triangulate_midpoints(cams: list[CameraModel], uvs: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Batched :func:`triangulate_midpoint`: uvs per camera (M, 2) raw pixels -> (points
+    (M, 3) world [m], ray gaps (M,) [m]); the least-squares point of the rays."""
+    M = len(uvs[0])
+    A = np.zeros((M, 3, 3))
+    b = np.zeros((M, 3))
+    rays = []
     for c, uv in zip(cams, uvs):
-        o, d = c.ray_world(np.asarray(uv, dtype=np.float64).reshape(1, 2))
-        origins.append(o)
-        dirs.append(d[0])
-    A = np.zeros((3, 3))
-    b = np.zeros(3)
-    for o, d in zip(origins, dirs):
-        P = np.eye(3) - np.outer(d, d)
+        o, d = c.ray_world(np.asarray(uv, dtype=np.float64).reshape(-1, 2))
+        P = np.eye(3) - d[:, :, None] * d[:, None, :]  # projector orthogonal to each ray
         A += P
         b += P @ o
-    x = np.linalg.lstsq(A, b, rcond=None)[0]
-    gap = max(float(np.linalg.norm((np.eye(3) - np.outer(d, d)) @ (x - o))) for o, d in zip(origins, dirs))
-    return x, gap
+        rays.append((o, P))
+    try:
+        X = np.linalg.solve(A, b[..., None])[..., 0]
+    except np.linalg.LinAlgError:  # parallel rays: the minimum-norm least-squares point per frame
+        X = np.array([np.linalg.lstsq(a, y, rcond=None)[0] for a, y in zip(A, b)])
+    gap = np.max([np.linalg.norm((P @ (X - o)[..., None])[..., 0], axis=1) for o, P in rays], axis=0)
+    return X, gap
 
 
 def radius_m(cam: CameraModel, area_px: float, point_world: np.ndarray) -> float:
@@ -60,10 +69,14 @@ def radius_m(cam: CameraModel, area_px: float, point_world: np.ndarray) -> float
 def mask_centroid_area(mask: np.ndarray, scale: float) -> tuple[np.ndarray, float] | None:
     """(centroid (u, v) [full-res px], area [full-res px²]) of a bool mask at ``scale``, or None
     when empty (image moments: no np.nonzero)."""
-    mo = cv2.moments(mask.view(np.uint8), binaryImage=True)
+    u8 = mask.view(np.uint8)
+    x, y, w, h = cv2.boundingRect(u8)  # moments of the box only: cv2.moments costs ~1 ms on a whole frame
+    if w == 0 or h == 0:
+        return None
+    mo = cv2.moments(u8[y : y + h, x : x + w], binaryImage=True)
     if mo["m00"] <= 0:
         return None
-    uv = np.array([(mo["m10"] / mo["m00"] + 0.5) / scale - 0.5, (mo["m01"] / mo["m00"] + 0.5) / scale - 0.5])
+    uv = np.array([(mo["m10"] / mo["m00"] + x + 0.5) / scale - 0.5, (mo["m01"] / mo["m00"] + y + 0.5) / scale - 0.5])
     return uv, mo["m00"] / scale**2
 
 
@@ -75,6 +88,28 @@ def triangulate_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: f
         return None
     x, gap = triangulate_midpoint(cams, [o[0] for o in obs])
     return x, gap, [radius_m(c, o[1], x) for c, o in zip(cams, obs)]
+
+
+def triangulate_mask_series(cams: list[CameraModel], masks: list[list[np.ndarray | None]], scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`triangulate_masks` for T frames at once: masks per camera (T entries, None or
+    empty where unseen) -> (centroids (T, 3) [m], ray gaps (T,) [m], mean radius (T,) [m]),
+    NaN where a view has no mask."""
+    T = len(masks[0])
+    obs = [[None if m is None else mask_centroid_area(m, scale) for m in ms] for ms in masks]
+    ok = np.array([all(o[t] is not None for o in obs) for t in range(T)], bool)
+    X, gap, rad = np.full((T, 3), np.nan), np.full(T, np.nan), np.full(T, np.nan)
+    if not ok.any():
+        return X, gap, rad
+    idx = np.flatnonzero(ok)
+    X[idx], gap[idx] = triangulate_midpoints(cams, [np.array([o[t][0] for t in idx]) for o in obs])
+    f = [float(np.sqrt(c.K[0, 0] * c.K[1, 1])) for c in cams]
+    r = []
+    for c, fc, o in zip(cams, f, obs):  # radius_m, batched
+        z = np.maximum(c.to_camera(X[idx])[:, 2], 1e-3)
+        area = np.maximum([o[t][1] for t in idx], 1.0)
+        r.append(np.sqrt(area / np.pi) * z / fc)
+    rad[idx] = np.mean(r, axis=0)
+    return X, gap, rad
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from howtransfer.contact import geometry as geo
-from howtransfer.contact.binding import Binding, PairScore, bind, triangulate_masks
+from howtransfer.contact.binding import Binding, PairScore, bind, triangulate_mask_series
 from howtransfer.contact.carry import WristPose, continue_carries
 from howtransfer.contact.config import (
     ContactsConfig,
@@ -152,19 +152,11 @@ class Capsule:
 def triangulate_tracks(tracks: dict[str, ViewTrack], cams: dict[str, CameraModel], scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per frame: centroid (T, 3) [m], ray gap (T,) [m], radius (T,) [m] from the two views' masks."""
     views = sorted(tracks)[:2]
-    T = len(tracks[views[0]].masks)
-    X = np.full((T, 3), np.nan)
-    gap = np.full(T, np.nan)
-    rad = np.full(T, np.nan)
-    cv = [cams[v] for v in views]
-    for t in range(T):
-        ms = [tracks[v].masks[t] for v in views]
-        if any(m is None for m in ms) or any(tracks[v].state[t] == LOST for v in views):
-            continue
-        tri = triangulate_masks(cv, ms, scale)
-        if tri is not None:
-            X[t], gap[t], rad[t] = tri[0], tri[1], float(np.mean(tri[2]))
-    return X, gap, rad
+    masks = [[None if s == LOST else m for m, s in zip(tracks[v].masks, tracks[v].state)] for v in views]
+    T = len(masks[0])
+    lost = [any(masks[k][t] is None for k in range(len(views))) for t in range(T)]
+    masks = [[None if lost[t] else ms[t] for t in range(T)] for ms in masks]  # a frame counts only when no view is lost
+    return triangulate_mask_series([cams[v] for v in views], masks, scale)
 
 
 def object_capsule(
