@@ -54,23 +54,35 @@ def proximity_view(cam: CameraModel, joints_world: np.ndarray, masks: list[np.nd
     T = len(joints_world)
     out = np.full(T, np.nan)
     size = np.sqrt(max(ref_area_px, 1.0))
+    tips_all = joints_world[:, list(FINGERTIPS)]
+    ok = np.isfinite(tips_all).all(axis=(1, 2))
+    uv_all = np.full(tips_all.shape[:2] + (2,), np.nan)
+    if ok.any():
+        uv_all[ok] = (cam.project(tips_all[ok].reshape(-1, 3)) * mask_scale).reshape(-1, len(FINGERTIPS), 2)
+    # α is 0 beyond proximity_far_rel: the distance transform is needed only that far around
+    # the mask (chamfer distances inside a box containing the mask are those of the frame)
+    pad = int(np.ceil(cfg.proximity_far_rel * size * mask_scale)) + 2
     for t in range(T):
         m = masks[t]
-        tips = joints_world[t, list(FINGERTIPS)]
-        if m is None or not m.any() or not np.isfinite(tips).all():
+        if m is None or not ok[t]:
             continue
-        uv = cam.project(tips) * mask_scale
-        dt = cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, 3)
+        bx, by, bw, bh = cv2.boundingRect(m.view(np.uint8))
+        if bw == 0 or bh == 0:
+            continue
         h, w = m.shape
+        x0, y0, x1, y1 = max(0, bx - pad), max(0, by - pad), min(w, bx + bw + pad), min(h, by + bh + pad)
+        dt = cv2.distanceTransform((~m[y0:y1, x0:x1]).astype(np.uint8), cv2.DIST_L2, 3)
         ds = []
-        for u, v in uv:
+        for u, v in uv_all[t]:
             if not np.isfinite([u, v]).all():
                 continue
             ui, vi = int(round(u)), int(round(v))
-            if 0 <= ui < w and 0 <= vi < h:
-                ds.append(dt[vi, ui])
-            else:
-                ds.append(np.hypot(max(0, -ui, ui - w + 1), max(0, -vi, vi - h + 1)) + dt[np.clip(vi, 0, h - 1), np.clip(ui, 0, w - 1)])
+            cu, cv_ = int(np.clip(ui, 0, w - 1)), int(np.clip(vi, 0, h - 1))
+            if not (x0 <= cu < x1 and y0 <= cv_ < y1):
+                ds.append(np.inf)  # farther than pad from the mask: α = 0
+                continue
+            off = np.hypot(max(0, -ui, ui - w + 1), max(0, -vi, vi - h + 1))  # outside the image: to its border
+            ds.append(off + dt[cv_ - y0, cu - x0])
         if ds:
             d_rel = min(ds) / mask_scale / size
             out[t] = np.clip((cfg.proximity_far_rel - d_rel) / (cfg.proximity_far_rel - cfg.proximity_near_rel), 0.0, 1.0)

@@ -307,7 +307,8 @@ def final_evidence(
     coupled (T,) bool (:func:`interaction_support`): the object moves with the hand there,
     so the fingers are on it (α = 1) whatever the mask track shows."""
     views = sorted(tracks)
-    alpha_v = [proximity_view(cams[v], joints_world, tracks[v].masks, mask_scale, ref_area_px[v], cfg) for v in views]
+    alpha = per_view(lambda v: proximity_view(cams[v], joints_world, tracks[v].masks, mask_scale, ref_area_px[v], cfg), views)
+    alpha_v = [alpha[v] for v in views]
     mu_v = [motion_view(np.nan_to_num(tracks[v].hand_flow), np.nan_to_num(tracks[v].obj_flow), tracks[v].obj_support, cfg) for v in views]
     act_v = [np.where([s != LOST for s in tracks[v].state], tracks[v].actor_overlap, np.nan) for v in views]
     grow_v = [np.array([np.nan if m is None else m.sum() / mask_scale**2 for m in tracks[v].masks]) / max(ref_area_px[v], 1.0) for v in views]
