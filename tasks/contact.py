@@ -330,7 +330,7 @@ HAND_CUES = Stage("hand_cues", "5", ("calibration", "wrist_track"), HAND_CUES_SC
 OBJECT_PROPOSALS = Stage("object_proposals", "2", ("ingest", "calibration", "wrist_track", "hand_cues"),
                          OBJECT_PROPOSALS_SCHEMA, compute_object_proposals, config_section="object_proposals",
                          backend=_sam_backend)
-OBJECT_CAPSULE = Stage("object_capsule", "7", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
+OBJECT_CAPSULE = Stage("object_capsule", "8", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
                        OBJECT_CAPSULE_SCHEMA, compute_object_capsule, config_section="object_capsule")
 SCENE_GEOMETRY = Stage("scene_geometry", "2", ("ingest", "calibration", "wrist_track", "object_capsule"),
                        SCENE_GEOMETRY_SCHEMA, compute_scene_geometry, config_section="scene_geometry", backend=_geo_backend)

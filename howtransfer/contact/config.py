@@ -90,6 +90,8 @@ class ObjectCapsuleConfig(_Section):
     reassoc_min_overlap: float = 0.3  # design: a foreground component re-associates above this overlap
     max_area_growth: float = 2.0  # design: re-associated mask may not grow beyond this × reference area
     flow_min_px: float = 0.5  # design: flow below this [px/frame] counts as static
+    still_level: int = 12  # design: a gray level [0-255] change above this counts as image change (tracking.still_roi); 0 disables the still test
+    still_max_rel: float = 0.01  # design: an ROI with at most this × mask area (≥ 3 px) changed pixels since the last tracked frame is still: the mask is kept
     occlusion_model: Literal["rigid", "none"] = "rigid"  # design: hidden object parts follow the visible part (tracking.py)
     hidden_motion: Literal["still", "hand"] = "hand"  # design: a wholly hidden object moves with the hand ("still" avoids a hovering hand dragging the track; dev corpus: mixed, F1 0.43 vs 0.46)
     full_visible_rel: float = 0.8  # design: a mask this × reference area is "fully visible" and becomes the rigid template

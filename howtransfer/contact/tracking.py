@@ -7,6 +7,12 @@ re-associated with the per-frame object foreground (:func:`proposals.object_fore
 components overlapping the warped mask replace it, bounded by ``max_area_growth``.
 Without a match the warped mask is kept ("propagated"), e.g. while the hand covers it.
 
+Still frames (design, speed): where the ROI's image has not changed since the last
+tracked frame (at most ``still_max_rel`` × mask area pixels differ by more than
+``still_level`` gray levels), nothing in it moved, so the mask is kept and the flow is zero
+without computing flow or foreground. Comparing with the last *tracked* frame, not the
+previous one, means slow motion accumulates until it is seen.
+
 Rigid occlusion model (``occlusion_model="rigid"``, design): the object is rigid, so what
 the hand hides is not gone. The last fully visible mask (template) is moved by the median
 flow of the visible object part (``hidden_motion``: a wholly hidden object stays, or moves
@@ -125,6 +131,15 @@ def _foreground_roi(vm: ViewModel, rgb: np.ndarray, actor: np.ndarray, roi, pcfg
     return out
 
 
+def still_roi(gray_ref: np.ndarray, gray: np.ndarray, roi, mask_area: float, cfg: ObjectCapsuleConfig) -> bool:
+    """True when the image inside roi has not changed between gray_ref and gray (uint8)."""
+    if cfg.still_level <= 0:
+        return False
+    x0, y0, x1, y1 = roi
+    d = cv2.absdiff(gray_ref[y0:y1, x0:x1], gray[y0:y1, x0:x1])
+    return cv2.countNonZero(cv2.threshold(d, cfg.still_level, 255, cv2.THRESH_BINARY)[1]) <= max(3.0, cfg.still_max_rel * mask_area)
+
+
 def _shift(mask: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """mask translated by offset (dx, dy) [px], nearest neighbour, zero fill."""
     if not np.any(np.abs(offset) >= 0.5):
@@ -187,6 +202,7 @@ def track_view(
         prev_t = seed_frame
         # rigid occlusion model: the last fully visible mask (template) and its offset since
         template, offset = seed_mask.copy(), np.zeros(2)
+        ref_t = seed_frame  # last frame whose mask was tracked (not kept as still)
         for t in order:
             m_prev = masks[prev_t]
             actor = actor_masks[t]
@@ -195,6 +211,18 @@ def track_view(
             step = np.zeros(2)
             if use_flow:
                 roi = _roi([_box(m_prev)], m_prev.shape, cfg.roi_pad_rel)
+                if state[prev_t] != LOST and still_roi(grays[ref_t], grays[t], roi, float(m_prev.sum()), cfg):
+                    x0, y0, x1, y1 = roi
+                    masks[t], state[t] = m_prev, state[prev_t]
+                    if actor[y0:y1, x0:x1].any():
+                        hand_flow[t] = 0.0
+                    if (m_prev & ~actor).sum() >= 4:
+                        obj_flow[t] = 0.0
+                    a = float(m_prev.sum())
+                    overlap[t] = float((m_prev & actor).sum() / a) if a else 0.0
+                    visible[t] = float((m_prev & ~actor).sum() / max(ref_area, 1.0))
+                    prev_t = t
+                    continue
                 flow = _flow_step(grays[prev_t], grays[t], roi, cfg.flow_max_side_px)
                 warped = _warp(m_prev, flow, roi)
                 # coupling statistics, reported as motion from t-1 to t (full-res px)
@@ -222,6 +250,7 @@ def track_view(
                 visible[t] = float((m_prev & ~actor).sum() / max(ref_area, 1.0))
                 prev_t = t
                 continue
+            ref_t = t
             fg = _foreground_roi(vm, frames_small[t], actor, _roi([_box(warped), _box(m_prev)], m_prev.shape, cfg.roi_pad_rel), pcfg)
             m = _reassociate(warped, fg, ref_area, cfg)
             if rigid:
