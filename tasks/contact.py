@@ -87,7 +87,8 @@ def _cues(ctx: StageContext) -> HandCues:
 
 
 def _frames_small(ctx: StageContext, scale: float) -> dict[str, list[np.ndarray]]:
-    return {v: [rgb for _, rgb in ctx.frames(v, scale=scale)] for v in ctx.demo_info()["views"]}
+    """Every view's RGB frames at ``scale``, the views decoded in parallel."""
+    return P.per_view(lambda v: [rgb for _, rgb in ctx.frames(v, scale=scale)], ctx.demo_info()["views"])
 
 
 def _proposal_config(ctx: StageContext) -> ObjectProposalsConfig:
