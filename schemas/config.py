@@ -30,6 +30,7 @@ from howtransfer.contact.config import (
     SceneGeometryConfig,
 )
 from howtransfer.errors import ConfigError
+from howtransfer.grasp.config import GraspsConfig
 from howtransfer.hands.config import Hands2DConfig, WristTrackConfig
 
 
@@ -55,6 +56,7 @@ class PipelineConfig(BaseModel):
     scene_geometry: SceneGeometryConfig = SceneGeometryConfig()
     evidence: EvidenceConfig = EvidenceConfig()
     contacts: ContactsConfig = ContactsConfig()
+    grasps: GraspsConfig = GraspsConfig()
 
 
 def _set_path(tree: dict, dotted: str, value: Any) -> None:

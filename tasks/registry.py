@@ -5,10 +5,11 @@ from __future__ import annotations
 from howtransfer.errors import ConfigError
 from tasks.base import Stage
 from tasks.contact import CONTACT_STAGES
+from tasks.grasp import GRASPS
 from tasks.hands import HANDS_2D, WRIST_TRACK
 from tasks.ingest import CALIBRATION, INGEST
 
-STAGES: tuple[Stage, ...] = (INGEST, CALIBRATION, HANDS_2D, WRIST_TRACK, *CONTACT_STAGES)
+STAGES: tuple[Stage, ...] = (INGEST, CALIBRATION, HANDS_2D, WRIST_TRACK, *CONTACT_STAGES, GRASPS)
 STAGE_BY_NAME = {s.name: s for s in STAGES}
 SCHEMAS = {s.name: s.schema for s in STAGES}
 

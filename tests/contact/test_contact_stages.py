@@ -22,10 +22,6 @@ from tasks.contact import CONTACT_STAGES  # noqa: E402
 from tasks.registry import SCHEMAS, stages_until  # noqa: E402
 
 SEEDS = (4211, 4212, 4213)
-# Issue 5 is not met yet: at 320x240 the method misses the grasp of seed 4211 and finds a false
-# segment on the negatives of seeds 4211 and 4212 (2026-12-12). Non-strict, so passing cases
-# show as XPASS and the suite stays green; make these strict once the method meets issue 5.
-OPEN_ISSUE = pytest.mark.usefixtures()  # was a non-strict xfail while issue 5 was open; these now hold
 CONFIG = build_config({}, ["hands_2d.backend=precomputed"])
 SYNTH = SynthConfig(image_size=(320, 240), duration_s=(4.0, 5.0))
 
@@ -48,7 +44,6 @@ def _overlaps(a, b):
 
 
 @pytest.mark.slow
-@OPEN_ISSUE
 @pytest.mark.parametrize("seed", SEEDS)
 def test_grasp_demo_yields_a_segment_overlapping_ground_truth(tmp_path, seed):
     demo = generate_demo(seed, 0, "pick_place", SYNTH)
@@ -62,7 +57,6 @@ def test_grasp_demo_yields_a_segment_overlapping_ground_truth(tmp_path, seed):
 
 
 @pytest.mark.slow
-@OPEN_ISSUE
 @pytest.mark.parametrize("seed", SEEDS)
 def test_negative_demo_yields_no_segment(tmp_path, seed):
     demo = generate_demo(seed, 2, "neg_close_air", SYNTH)
