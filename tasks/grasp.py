@@ -10,7 +10,7 @@ import pyarrow as pa
 
 from howtransfer.contact.decode import frames
 from howtransfer.geometry import se3
-from howtransfer.grasp.cluster import grasp_modes
+from howtransfer.grasp.cluster import grasp_modes, medoid_mode
 from howtransfer.grasp.config import GraspsConfig
 from howtransfer.grasp.hypotheses import onset_hypotheses
 from howtransfer.grasp.propagate import propagate_grasp
@@ -31,9 +31,11 @@ def compute_grasps(ctx: StageContext) -> pa.Table:
     for k, (s, e) in enumerate(sorted(segs)):
         p, q, used = onset_hypotheses(joints, Tw, s, frames(cfg.window_s, fps), frames(cfg.search_s, fps))
         modes = grasp_modes(p, q, cfg.eps_t_m, cfg.eps_r_rad, cfg.min_cluster)[: cfg.max_modes]
-        info = {"segment": k, "onset": s, "release": e, "hypotheses": len(p), "frames": used, "modes": [], "reason": ""}
+        info = {"segment": k, "onset": s, "release": e, "hypotheses": len(p), "frames": used, "modes": [], "reason": "", "medoid": False}
+        if not modes and len(p):  # no dense cluster: the most central hypothesis stands for the segment
+            modes, info["medoid"] = [medoid_mode(p, q, cfg.eps_t_m, cfg.eps_r_rad)], True
         if not modes:
-            info["reason"] = "grasp.no_hand" if len(p) < cfg.min_cluster else "grasp.no_mode"
+            info["reason"] = "grasp.no_hand"
         for m, mode in enumerate(modes):
             if not np.isfinite(Tw[s : e + 1]).all():
                 info["reason"] = "grasp.no_wrist"  # the wrist track has a gap inside the segment
@@ -53,4 +55,4 @@ def compute_grasps(ctx: StageContext) -> pa.Table:
     return tab.replace_schema_metadata({**(tab.schema.metadata or {}), b"grasps": json.dumps({"backend": cfg.backend, "segments": meta}).encode()})
 
 
-GRASPS = Stage("grasps", "3", ("calibration", "wrist_track", "contacts"), GRASPS_SCHEMA, compute_grasps, config_section="grasps")
+GRASPS = Stage("grasps", "4", ("calibration", "wrist_track", "contacts"), GRASPS_SCHEMA, compute_grasps, config_section="grasps")

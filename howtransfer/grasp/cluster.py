@@ -66,3 +66,17 @@ def grasp_modes(p: np.ndarray, q: np.ndarray, eps_t: float = EPS_T_M, eps_r: flo
             continue
         modes.append(GraspMode(p[idx].mean(axis=0), quat_mean_normalized(q[idx]), int(len(idx)), idx))
     return sorted(modes, key=lambda m: (-m.support, int(m.members[0])))
+
+
+def medoid_mode(p: np.ndarray, q: np.ndarray, eps_t: float = EPS_T_M, eps_r: float = EPS_R_RAD, radius: float = RADIUS) -> GraspMode | None:
+    """The hypothesis with the smallest summed d_SE3 to the others, as one mode (design: the
+    fallback when no cluster reaches the minimum size, e.g. few hypotheses spread by fingers
+    still closing); support = hypotheses within ``radius`` of it (itself included)."""
+    p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 4)
+    if not len(p):
+        return None
+    D = se3_distances(p, q, eps_t, eps_r)
+    i = int(np.argmin(D.sum(axis=1)))
+    near = np.flatnonzero(D[i] <= radius)
+    return GraspMode(p[i].copy(), quat_normalize(q[i]), int(len(near)), near)

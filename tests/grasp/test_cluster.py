@@ -54,3 +54,14 @@ def test_too_few_hypotheses_give_no_mode():
     rng = np.random.default_rng(3)
     p, q, _ = _hypotheses(rng, n_per=3, n_out=0)
     assert grasp_modes(p, q) == []
+
+
+def test_medoid_stands_for_hypotheses_too_spread_to_cluster():
+    from howtransfer.grasp.cluster import medoid_mode
+
+    p = np.array([[0.0, 0, 0], [0.03, 0, 0], [0.06, 0, 0]])  # 3 cm apart: no pair within ε_t
+    q = np.tile([0.0, 0, 0, 1], (3, 1))
+    assert grasp_modes(p, q) == []
+    m = medoid_mode(p, q)
+    np.testing.assert_allclose(m.position, [0.03, 0, 0])
+    assert m.support == 1 and medoid_mode(np.zeros((0, 3)), np.zeros((0, 4))) is None
