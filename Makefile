@@ -15,7 +15,7 @@ MODEL := .cache/models/hand_landmarker.task
 APT_PACKAGES := libosmesa6 libgl1 libegl1
 OUT ?= out/demo
 export MUJOCO_GL ?= osmesa
-export PYOPENGL_PLATFORM ?= osmesa
+export PYOPENGL_PLATFORM ?= $(MUJOCO_GL)
 
 .PHONY: env sysdeps models demo test test-fast bench lint clean
 

@@ -1,7 +1,9 @@
 """The ``howtransfer`` command line.
 
 Exit codes: 0 every demo succeeded; 1 some demo failed (the others still completed);
-2 usage or configuration errors.
+2 usage or configuration errors; 3 an unexpected internal error (a bug or a broken
+environment, e.g. no OpenGL for rendering; traceback printed) — distinct from 1 so that
+``make demo``, which accepts failed demos, still stops on a crash.
 """
 
 from __future__ import annotations
@@ -316,6 +318,12 @@ def main(argv: list[str] | None = None) -> int:
     except HowTransferError as exc:
         print(f"howtransfer: {exc}", file=sys.stderr)
         return 1
+    except Exception:  # noqa: BLE001 - report, then a distinct exit code (module docstring)
+        import traceback
+
+        traceback.print_exc()
+        print("howtransfer: internal error (exit 3)", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

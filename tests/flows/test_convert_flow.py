@@ -72,6 +72,18 @@ def test_usage_and_config_errors_exit_2(corpus, tmp_path):
     assert main(["convert", str(corpus / "nope"), "--out", out]) == 2
 
 
+def test_an_unexpected_crash_exits_3_not_1(tmp_path, monkeypatch, capsys):
+    """Exit 1 means "some demo failed" and `make demo` accepts it; a crash must not look like that."""
+    from flows import cli
+
+    def boom(args):
+        raise RuntimeError("no OpenGL")
+
+    monkeypatch.setitem(cli.COMMANDS, "status", boom)
+    assert main(["status", str(tmp_path)]) == 3
+    assert "no OpenGL" in capsys.readouterr().err
+
+
 def test_rerun_recomputes_the_stage_and_only_what_changes(corpus, tmp_path):
     out = str(tmp_path / "out")
     assert main(["convert", str(corpus), "--out", out, "--quiet", *UNTIL]) == 0
