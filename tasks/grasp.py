@@ -22,7 +22,8 @@ from tasks.contact import _hand_stream, _wrist_pose
 def compute_grasps(ctx: StageContext) -> pa.Table:
     cfg: GraspsConfig = ctx.config
     fps = ctx.demo_info()["fps"]
-    segs = [(int(s), int(e)) for k, s, e in zip(*ctx.table("contacts").select(["kind", "start", "end"]).to_pydict().values()) if k == "contact"]
+    c = ctx.table("contacts").to_pydict()
+    segs = [(int(s), int(e)) for kind, s, e in zip(c["kind"], c["start"], c["end"]) if kind == "contact"]
     _, joints, _, _ = _hand_stream(ctx)
     pos, quat = _wrist_pose(ctx)
     Tw = se3.from_pos_quat(pos, quat)
@@ -36,10 +37,9 @@ def compute_grasps(ctx: StageContext) -> pa.Table:
             modes, info["medoid"] = [medoid_mode(p, q, cfg.eps_t_m, cfg.eps_r_rad)], True
         if not modes:
             info["reason"] = "grasp.no_hand"
+        if not np.isfinite(Tw[s : e + 1]).all():  # the wrist track has a gap inside the segment
+            modes, info["reason"] = [], "grasp.no_wrist"
         for m, mode in enumerate(modes):
-            if not np.isfinite(Tw[s : e + 1]).all():
-                info["reason"] = "grasp.no_wrist"  # the wrist track has a gap inside the segment
-                break
             g = propagate_grasp(Tw, s, e, se3.from_pos_quat(mode.position, mode.quat_xyzw))
             gp, gq = se3.to_pos_quat(g)
             n = len(g)
@@ -55,4 +55,4 @@ def compute_grasps(ctx: StageContext) -> pa.Table:
     return tab.replace_schema_metadata({**(tab.schema.metadata or {}), b"grasps": json.dumps({"backend": cfg.backend, "segments": meta}).encode()})
 
 
-GRASPS = Stage("grasps", "4", ("calibration", "wrist_track", "contacts"), GRASPS_SCHEMA, compute_grasps, config_section="grasps")
+GRASPS = Stage("grasps", "5", ("calibration", "wrist_track", "contacts"), GRASPS_SCHEMA, compute_grasps, config_section="grasps")
