@@ -56,19 +56,21 @@ def _hand_stream(ctx: StageContext) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     return valid, joints, art, wrist
 
 
+def _rows(t, column: str, dim: int) -> np.ndarray:
+    """(T, dim) float array of a list column (NaN rows where null)."""
+    return np.array([np.full(dim, np.nan) if w is None else w for w in t.column(column).to_pylist()], float)
+
+
 def _wrist(ctx: StageContext) -> np.ndarray:
     """(T, 3) smoothed wrist position [m] from wrist_track (NaN where unknown)."""
-    t = ctx.table("wrist_track").sort_by("frame")
-    return np.array([np.full(3, np.nan) if w is None else w for w in t.column("wrist_pos").to_pylist()], float)
+    return _rows(ctx.table("wrist_track").sort_by("frame"), "wrist_pos", 3)
 
 
 def _wrist_pose(ctx: StageContext) -> tuple[np.ndarray, np.ndarray]:
     """((T, 3) position [m], (T, 4) orientation xyzw R_world_wrist): the smoothed wrist pose
     of wrist_track (NaN where unknown)."""
     t = ctx.table("wrist_track").sort_by("frame")
-    p = np.array([np.full(3, np.nan) if w is None else w for w in t.column("wrist_pos").to_pylist()], float)
-    q = np.array([np.full(4, np.nan) if w is None else w for w in t.column("wrist_quat_xyzw").to_pylist()], float)
-    return p, q
+    return _rows(t, "wrist_pos", 3), _rows(t, "wrist_quat_xyzw", 4)
 
 
 def _table_plane(ctx: StageContext) -> tuple[list[float], float]:

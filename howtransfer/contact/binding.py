@@ -61,9 +61,14 @@ def triangulate_midpoints(cams: list[CameraModel], uvs: list[np.ndarray]) -> tup
 
 def radius_m(cam: CameraModel, area_px: float, point_world: np.ndarray) -> float:
     """Object radius [m] from its mask area [px²] at the depth of ``point_world``."""
-    z = float(cam.to_camera(point_world.reshape(1, 3))[0, 2])
+    return float(radii_m(cam, np.array([area_px]), np.asarray(point_world).reshape(1, 3))[0])
+
+
+def radii_m(cam: CameraModel, area_px: np.ndarray, points_world: np.ndarray) -> np.ndarray:
+    """:func:`radius_m` for M masks at once: areas (M,) [px²], points (M, 3) [m] -> (M,) [m]."""
+    z = np.maximum(cam.to_camera(points_world)[:, 2], 1e-3)
     f = float(np.sqrt(cam.K[0, 0] * cam.K[1, 1]))
-    return float(np.sqrt(max(area_px, 1.0) / np.pi) * max(z, 1e-3) / f)
+    return np.sqrt(np.maximum(area_px, 1.0) / np.pi) * z / f
 
 
 def mask_centroid_area(mask: np.ndarray, scale: float) -> tuple[np.ndarray, float] | None:
@@ -102,13 +107,7 @@ def triangulate_mask_series(cams: list[CameraModel], masks: list[list[np.ndarray
         return X, gap, rad
     idx = np.flatnonzero(ok)
     X[idx], gap[idx] = triangulate_midpoints(cams, [np.array([o[t][0] for t in idx]) for o in obs])
-    f = [float(np.sqrt(c.K[0, 0] * c.K[1, 1])) for c in cams]
-    r = []
-    for c, fc, o in zip(cams, f, obs):  # radius_m, batched
-        z = np.maximum(c.to_camera(X[idx])[:, 2], 1e-3)
-        area = np.maximum([o[t][1] for t in idx], 1.0)
-        r.append(np.sqrt(area / np.pi) * z / fc)
-    rad[idx] = np.mean(r, axis=0)
+    rad[idx] = np.mean([radii_m(c, np.array([o[t][1] for t in idx]), X[idx]) for c, o in zip(cams, obs)], axis=0)
     return X, gap, rad
 
 

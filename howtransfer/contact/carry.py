@@ -32,13 +32,13 @@ import numpy as np
 
 from howtransfer.contact.config import ObjectCapsuleConfig
 from howtransfer.contact.decode import frames
-from howtransfer.contact.interactions import Interaction, _moved
+from howtransfer.contact.interactions import Interaction, object_moved
 from howtransfer.geometry.so3 import quat_to_matrix
 
 
 def _carried(it: Interaction, cfg: ObjectCapsuleConfig) -> bool:
-    """The interaction moved its object (interactions._moved) and knows where it rested."""
-    return _moved(it, cfg) and np.isfinite(it.centroid_world).all()
+    """The interaction moved its object (interactions.object_moved) and knows where it rested."""
+    return object_moved(it, cfg) and np.isfinite(it.centroid_world).all()
 
 
 class WristPose:
@@ -110,7 +110,7 @@ def continue_carries(interactions: Sequence[Interaction], wp: WristPose, fps: fl
     i = 0
     while i < len(out) - 1:
         a, b = out[i], out[i + 1]
-        if _carried(a, cfg) and not (b.bound and _moved(b, cfg)):
+        if _carried(a, cfg) and not (b.bound and object_moved(b, cfg)):
             r = rise(a, wp)
             up = np.flatnonzero(np.isfinite(r))
             if len(up) and r[up[-1]] > cfg.carry_lift_m and place_arrival(r, up[0], a.span[1], fps, cfg) is None:

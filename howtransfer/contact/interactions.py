@@ -267,15 +267,15 @@ def bind_interactions(
         chosen = None
         for h in grasp_hypotheses(kappa, wrist_speed, span, fps, cfg):
             it = _bind_one(ctx, span, h, prev_end, stop)
-            if chosen is None or (_moved(it, cfg) and not _moved(chosen, cfg)):
+            if chosen is None or (object_moved(it, cfg) and not object_moved(chosen, cfg)):
                 chosen = it
-            if _moved(it, cfg) and it.bound:
+            if object_moved(it, cfg) and it.bound:
                 chosen = it
                 break
         out.append(chosen)
-        if _moved(chosen, cfg):
+        if object_moved(chosen, cfg):
             out[-1:] = _split_regrasps(ctx, chosen, stop)
-        if _moved(out[-1], cfg):  # only a moved object changed the scene the next reference must show
+        if object_moved(out[-1], cfg):  # only a moved object changed the scene the next reference must show
             prev_end = out[-1].span[1] + 1
     if cfg.rest_candidates and wrist_speed is not None:
         out = _add_rest_candidates(ctx, out)
@@ -313,7 +313,7 @@ def _add_rest_candidates(c: _Ctx, out: list[Interaction]) -> list[Interaction]:
     rests = rest_spans(c.wrist_speed, tip_h, c.fps, c.cfg)
     busy = np.zeros(T, bool)
     for it in out:
-        if _moved(it, c.cfg):  # a closure episode that moved nothing does not own its frames
+        if object_moved(it, c.cfg):  # a closure episode that moved nothing does not own its frames
             busy[it.span[0] : it.span[1] + 1] = True
     added = []
     v = np.nan_to_num(np.asarray(c.wrist_speed, dtype=np.float64), nan=np.inf)
@@ -334,13 +334,14 @@ def _add_rest_candidates(c: _Ctx, out: list[Interaction]) -> list[Interaction]:
         stop = min(T, end + frames(c.cfg.displacement_pad_s, c.fps) + 1)
         prev = max([it.span[1] + 1 for it in out + added if it.span[1] < rs], default=0)
         it = _bind_one(c, (rs, end), g, prev, stop)
-        if it.bound and _moved(it, c.cfg):
+        if it.bound and object_moved(it, c.cfg):
             added.append(it)
             busy[rs : end + 1] = True
     return sorted(out + added, key=lambda it: it.span[0])
 
 
-def _moved(it: Interaction, cfg: ObjectCapsuleConfig) -> bool:
+def object_moved(it: Interaction, cfg: ObjectCapsuleConfig) -> bool:
+    """The candidate displaced its object (D_k ≥ displaced_min) and grasped it at the table."""
     return displaced_score(it, cfg) >= cfg.displaced_min and not it.airborne
 
 
@@ -359,7 +360,7 @@ def _split_regrasps(c: _Ctx, first: Interaction, stop: int) -> list[Interaction]
             it = _bind_one(c, (h, e), g, cur.grasp_frame, stop)
             far = not np.isfinite(cur.centroid_world).all() or (
                 np.linalg.norm(it.centroid_world - cur.centroid_world) > max(it.radius, cur.radius))
-            if it.bound and _moved(it, c.cfg) and far:
+            if it.bound and object_moved(it, c.cfg) and far:
                 out[-1] = replace(cur, span=(cur.span[0], low_start - 1))
                 out.append(it)
                 break

@@ -198,6 +198,13 @@ def track_view(
     masks[seed_frame] = seed_mask.copy()
     state[seed_frame] = OBSERVED
     rigid = cfg.occlusion_model == "rigid"
+
+    def keep(t: int, m: np.ndarray, st: str, actor: np.ndarray) -> None:  # frame t keeps mask m unchanged
+        masks[t], state[t] = m, st
+        a = float(m.sum())
+        overlap[t] = float((m & actor).sum() / a) if a else 0.0
+        visible[t] = float((m & ~actor).sum() / max(ref_area, 1.0))
+
     for order in (range(seed_frame + 1, T), range(seed_frame - 1, -1, -1)):
         prev_t = seed_frame
         # rigid occlusion model: the last fully visible mask (template) and its offset since
@@ -213,14 +220,11 @@ def track_view(
                 roi = _roi([_box(m_prev)], m_prev.shape, cfg.roi_pad_rel)
                 if state[prev_t] != LOST and still_roi(grays[ref_t], grays[t], roi, float(m_prev.sum()), cfg):
                     x0, y0, x1, y1 = roi
-                    masks[t], state[t] = m_prev, state[prev_t]
                     if actor[y0:y1, x0:x1].any():
                         hand_flow[t] = 0.0
                     if (m_prev & ~actor).sum() >= 4:
                         obj_flow[t] = 0.0
-                    a = float(m_prev.sum())
-                    overlap[t] = float((m_prev & actor).sum() / a) if a else 0.0
-                    visible[t] = float((m_prev & ~actor).sum() / max(ref_area, 1.0))
+                    keep(t, m_prev, state[prev_t], actor)
                     prev_t = t
                     continue
                 flow = _flow_step(grays[prev_t], grays[t], roi, cfg.flow_max_side_px)
@@ -244,10 +248,7 @@ def track_view(
             offset = offset + step
             if not flow_frames[t] and not use_flow and state[prev_t] != LOST:
                 # outside the hand-active ranges nothing moves the object: keep it (speed)
-                masks[t], state[t] = m_prev, state[prev_t] if state[prev_t] == OBSERVED else PROPAGATED
-                a = float(m_prev.sum())
-                overlap[t] = float((m_prev & actor).sum() / a) if a else 0.0
-                visible[t] = float((m_prev & ~actor).sum() / max(ref_area, 1.0))
+                keep(t, m_prev, state[prev_t] if state[prev_t] == OBSERVED else PROPAGATED, actor)
                 prev_t = t
                 continue
             ref_t = t

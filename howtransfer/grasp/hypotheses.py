@@ -66,12 +66,17 @@ def onset_hypotheses(joints_world: np.ndarray, T_world_wrist: np.ndarray, onset:
     with a hand within ± ``search`` of the onset are added (the hand is often lost as it
     closes on an object). Returns (positions (N, 3) [m], quaternions (N, 4) xyzw, frames used)."""
     T = len(joints_world)
-
-    def usable(t: int) -> bool:
-        return 0 <= t < T and np.isfinite(T_world_wrist[t]).all() and len(keypoint_hypotheses(joints_world, range(t, t + 1))[0]) > 0
-
     if not (0 <= onset < T) or not np.isfinite(T_world_wrist[onset]).all():
         return np.zeros((0, 3)), np.zeros((0, 4)), []
+    hyp: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def usable(t: int) -> bool:  # the wrist pose and a hypothesis at t (computed once per frame)
+        if not (0 <= t < T and np.isfinite(T_world_wrist[t]).all()):
+            return False
+        if t not in hyp:
+            hyp[t] = keypoint_hypotheses(joints_world, range(t, t + 1))
+        return len(hyp[t][0]) > 0
+
     used = [t for t in range(onset, min(T, onset + window + 1)) if usable(t)]
     if len(used) < min_frames:
         near = sorted((t for t in range(onset - search, onset + search + 1) if t not in used), key=lambda t: (abs(t - onset), t))
@@ -80,14 +85,14 @@ def onset_hypotheses(joints_world: np.ndarray, T_world_wrist: np.ndarray, onset:
                 break
             if usable(t):
                 used.append(t)
+    if not used:
+        return np.zeros((0, 3)), np.zeros((0, 4)), []
+    used.sort()
     ps, qs = [], []
-    for t in sorted(used):
-        p, q = keypoint_hypotheses(joints_world, range(t, t + 1))
-        M = T_world_wrist[onset] @ se3.inverse(T_world_wrist[t])
-        g = M @ se3.from_pos_quat(p, q)
+    for t in used:
+        p, q = hyp[t]
+        g = T_world_wrist[onset] @ se3.inverse(T_world_wrist[t]) @ se3.from_pos_quat(p, q)
         gp, gq = se3.to_pos_quat(g)
         ps.append(gp)
         qs.append(gq)
-    if not ps:
-        return np.zeros((0, 3)), np.zeros((0, 4)), []
-    return np.concatenate(ps), np.concatenate(qs), sorted(used)
+    return np.concatenate(ps), np.concatenate(qs), used
