@@ -92,6 +92,16 @@ class StageContext:
             self._tables[stage] = self.store.load(self.demo_id, stage, key, schema)
         return self._tables[stage]
 
+    def upstream_config(self, stage: str, model: type[BaseModel]) -> BaseModel:
+        """The config section an upstream artifact was computed with (from its provenance), so a
+        stage that re-applies an upstream stage's parameters uses exactly those; the upstream
+        key already covers them, so this stage's key needs no copy of that section."""
+        if stage not in self.upstream:
+            raise ArtifactError("artifact.undeclared_input", f"stage input {stage!r} is not declared",
+                                demo=self.demo_id)
+        prov = self.store.provenance(self.demo_id, stage, self.upstream[stage][0])
+        return model.model_validate(prov.get("config") or {})
+
     def cameras(self) -> dict[str, CameraModel]:
         """Calibrated views, translations in metres (needs the calibration input)."""
         cal = self.table("calibration").to_pylist()

@@ -310,7 +310,8 @@ def compute_contacts_stage(ctx: StageContext) -> pa.Table:
         wrist = _wrist(ctx)
         normal, height = _table_plane(ctx)
         n = np.asarray(normal, float) / np.linalg.norm(normal)
-        dec, _ = P.contacts(ev, fps, EvidenceConfig(), cfg, speed, wrist @ n - height, _placed(ctx))
+        ecfg = ctx.upstream_config("evidence", EvidenceConfig)  # the χ parameters the evidence was made with
+        dec, _ = P.contacts(ev, fps, ecfg, cfg, speed, wrist @ n - height, _placed(ctx))
     rows = ([("contact", s, e, None) for s, e in dec.contacts] + [("verifier", s, e, None) for s, e in dec.verifier]
             + [("backbone", s, e, None) for s, e in dec.backbone] + [("phase", s, e, lab) for s, e, lab in dec.phases])
     return pa.table({"kind": [r[0] for r in rows], "start": pa.array([r[1] for r in rows], pa.int32()),
@@ -347,7 +348,7 @@ def _contacts_reads(section) -> tuple[str, ...]:
     return CONTACTS.inputs
 
 
-CONTACTS = Stage("contacts", "5", ("calibration", "wrist_track", "hand_cues", "object_capsule", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
+CONTACTS = Stage("contacts", "6", ("calibration", "wrist_track", "hand_cues", "object_capsule", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
                  config_section="contacts", reads=_contacts_reads)
 
 CONTACT_STAGES = (HAND_CUES, OBJECT_PROPOSALS, OBJECT_CAPSULE, SCENE_GEOMETRY, EVIDENCE, CONTACTS)

@@ -26,10 +26,10 @@ CONFIG = build_config({}, ["hands_2d.backend=precomputed"])
 SYNTH = SynthConfig(image_size=(320, 240), duration_s=(4.0, 5.0))
 
 
-def _run(corpus, store, demo_id):
+def _run(corpus, store, demo_id, config=CONFIG):
     done = {}
     for s in stages_until("contacts"):
-        done[s.name] = run_stage(s, demo_id, corpus=corpus, store=store, config=CONFIG,
+        done[s.name] = run_stage(s, demo_id, corpus=corpus, store=store, config=config,
                                  upstream={i: done[i] for i in s.inputs}, schemas=SCHEMAS)
     return done
 
@@ -69,3 +69,18 @@ def test_negative_demo_yields_no_segment(tmp_path, seed):
     else:  # a negative may also have nothing to bind; then that must be the reason
         failed = [r for r in res.values() if r.status == FAILED]
         assert failed and failed[0].error["code"] == "contact.no_object", [r.error for r in failed]
+
+
+@pytest.mark.slow
+def test_contacts_decode_the_chi_of_the_users_evidence_config(tmp_path):
+    """The contacts stage fuses χ with the evidence section the evidence artifact was made with
+    (it once used EvidenceConfig() defaults, so evidence.chi_window_s was ignored there): a χ
+    window as long as the demo smears χ below τ_on, and the segments change."""
+    demo = generate_demo(SEEDS[0], 0, "pick_place", SYNTH)
+    write_demo(demo, tmp_path / "corpus")
+    store = ArtifactStore(str(tmp_path / "out"))
+    base = _segments(store, demo.demo_id, _run(tmp_path / "corpus", store, demo.demo_id))
+    smeared = build_config({}, ["hands_2d.backend=precomputed", "evidence.chi_window_s=20.0"])
+    res = _run(tmp_path / "corpus", store, demo.demo_id, smeared)
+    assert res["contacts"].status == COMPUTED, res["contacts"].error
+    assert base and _segments(store, demo.demo_id, res) != base
