@@ -88,7 +88,7 @@ def convert_flow(corpus: str, out: str, demos: list[str], until: str | None, con
 
 
 def _status_entry(r: StageResult) -> dict[str, Any]:
-    return {"status": r.status, "key": r.key, "seconds": round(r.seconds, 4), "error": r.error}
+    return {"status": r.status, "key": r.key, "seconds": round(r.seconds, 4), "error": r.error, "note": r.note}
 
 
 def select_demos(corpus: Path, demos: list[str] | None) -> list[str]:

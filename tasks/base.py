@@ -3,12 +3,19 @@
 A :class:`Stage` declares its name, code version, inputs, output schema, config section and
 backend. :func:`run_stage` resolves upstream keys, computes the key, skips when the artifact
 exists, runs the stage's compute function, validates and publishes, and returns a
-:class:`StageResult` (status, key, seconds, error) — never raising for bad input, so one bad
-demo blocks only its own downstream stages. :func:`as_prefect_task` wraps a stage as a task.
+:class:`StageResult` (status, key, seconds, error, note) — never raising for bad input, so one
+bad demo blocks only its own downstream stages. :func:`as_prefect_task` wraps a stage as a task.
+
+A *note* is an outcome worth reporting that is not a failure (e.g. ``contact.no_object``: the
+demo has no object to bind, so its artifacts are empty): the compute function returns
+``with_note(table, code, message)``; run_stage moves the note into the artifact's provenance
+(key "note") and into ``StageResult.note``, a cache hit reads it back from there, and a
+downstream stage reads an upstream artifact's note with :meth:`StageContext.note`.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 import traceback
@@ -31,6 +38,25 @@ from storage.video import iter_frames, read_depth
 log = logging.getLogger("howtransfer.stage")
 
 COMPUTED, CACHED, FAILED, BLOCKED = "computed", "cached", "failed", "blocked"
+NOTE_META_KEY = b"note"  # schema metadata of a computed table: JSON {"code", "message"}; moved into the provenance
+
+
+def with_note(table: pa.Table, code: str, message: str) -> pa.Table:
+    """``table`` carrying a note (a stable reason ``code`` and a message for people) for
+    run_stage to record: the stage succeeded, and this is what its result means."""
+    meta = dict(table.schema.metadata or {})
+    meta[NOTE_META_KEY] = json.dumps({"code": str(code), "message": str(message)}).encode()
+    return table.replace_schema_metadata(meta)
+
+
+def _take_note(table: pa.Table) -> tuple[pa.Table, dict[str, str] | None]:
+    """(``table`` without its note metadata, the note or None)."""
+    meta = dict(table.schema.metadata or {})
+    raw = meta.pop(NOTE_META_KEY, None)
+    if raw is None:
+        return table, None
+    note = json.loads(raw)
+    return table.replace_schema_metadata(meta), {"code": str(note["code"]), "message": str(note["message"])}
 
 
 @dataclass(frozen=True)
@@ -59,6 +85,7 @@ class StageResult:
     seconds: float = 0.0
     error: dict[str, str] | None = None
     uri: str | None = None
+    note: dict[str, str] | None = None  # {"code", "message"}: a reportable outcome of a successful stage
 
     def ok(self) -> bool:
         return self.status in (COMPUTED, CACHED)
@@ -77,6 +104,7 @@ class StageContext:
     config: BaseModel | None
     upstream: dict[str, tuple[str, pa.Schema]]  # stage -> (key, schema)
     _tables: dict[str, pa.Table] = field(default_factory=dict)
+    _notes: dict[str, dict[str, str] | None] = field(default_factory=dict)
 
     @property
     def demo_dir(self) -> Path:
@@ -91,6 +119,20 @@ class StageContext:
             key, schema = self.upstream[stage]
             self._tables[stage] = self.store.load(self.demo_id, stage, key, schema)
         return self._tables[stage]
+
+    def note(self, stage: str) -> dict[str, str] | None:
+        """The note ({"code", "message"}) an upstream artifact was published with, or None
+        (read from its provenance; artifacts from before notes existed have none)."""
+        if stage not in self.upstream:
+            raise ArtifactError("artifact.undeclared_input", f"stage input {stage!r} is not declared",
+                                demo=self.demo_id)
+        if stage not in self._notes:
+            self._notes[stage] = self.store.provenance(self.demo_id, stage, self.upstream[stage][0]).get("note")
+        return self._notes[stage]
+
+    def upstream_note(self) -> dict[str, str] | None:
+        """The first note among the upstream artifacts this stage reads, in input order."""
+        return next((n for n in map(self.note, self.upstream) if n), None)
 
     def upstream_config(self, stage: str, model: type[BaseModel]) -> BaseModel:
         """The config section an upstream artifact was computed with (from its provenance), so a
@@ -174,15 +216,17 @@ def run_stage(stage: Stage, demo_id: str, *, corpus: Path, store: ArtifactStore,
         uri = store.path(demo_id, stage.name, key)
         if not force and store.exists(demo_id, stage.name, key):
             try:
-                store.provenance(demo_id, stage.name, key)
-                return StageResult(demo_id, stage.name, CACHED, key, time.perf_counter() - t0, uri=uri)
+                note = store.provenance(demo_id, stage.name, key).get("note")
+                return StageResult(demo_id, stage.name, CACHED, key, time.perf_counter() - t0, uri=uri, note=note)
             except ArtifactError:
                 log.warning("%s/%s: cached artifact %s is unreadable; recomputing", demo_id, stage.name, key)
-        table = stage.compute(ctx)
+        table, note = _take_note(stage.compute(ctx))
         provenance = {"version": stage.version, "config": cfg_json, "backend": list(backend) if backend else None,
                       "upstream": upstream_keys, "howtransfer": __version__}
+        if note is not None:  # only then: the provenance (and bytes) of artifacts without a note stay as they were
+            provenance["note"] = note
         store.publish(demo_id, stage.name, key, table, stage.schema, provenance)
-        return StageResult(demo_id, stage.name, COMPUTED, key, time.perf_counter() - t0, uri=uri)
+        return StageResult(demo_id, stage.name, COMPUTED, key, time.perf_counter() - t0, uri=uri, note=note)
     except Exception as exc:  # one demo's failure must never stop the corpus
         if not isinstance(exc, HowTransferError):
             log.error("%s/%s failed unexpectedly:\n%s", demo_id, stage.name, traceback.format_exc())

@@ -9,7 +9,7 @@ from corpus_factory import make_demo
 from schemas.arrow import artifact_schema
 from schemas.config import build_config
 from storage.store import ArtifactStore
-from tasks.base import Stage, run_stage
+from tasks.base import Stage, run_stage, with_note
 from tasks.ingest import CALIBRATION, INGEST
 
 TOY_SCHEMA = artifact_schema("toy", 1, [pa.field("n", pa.int64(), nullable=False)])
@@ -119,3 +119,41 @@ def test_a_config_that_reads_fewer_inputs_is_not_blocked_by_the_others(setup):
     assert r2.status == "cached" and r2.key == r.key
     assert CONTACTS.reads(build_config(overrides=["contacts.method=threshold"]).contacts) == ("calibration", "wrist_track")
     assert CONTACTS.reads(build_config().contacts) == CONTACTS.inputs
+
+
+def _noted(ctx):
+    calls.append(ctx.demo_id)
+    return with_note(pa.table({"n": pa.array([], pa.int64())}), "toy.nothing", "nothing to count")
+
+
+NOTED = Stage("toy", "4", ("calibration",), TOY_SCHEMA, _noted, config_section="ingest")
+
+
+def test_a_note_is_a_result_recorded_in_the_provenance_and_read_back_when_cached(setup):
+    """A compute function may return with_note(table, code, message): the stage succeeds, the
+    note goes into StageResult.note and the artifact's provenance (not the table's metadata),
+    a cache hit reports the same note, and a downstream stage reads it with ctx.note."""
+    from tasks.base import NOTE_META_KEY, StageContext
+
+    corpus, store = setup
+    cfg = build_config()
+    res = _run_all(corpus, store, cfg)
+    assert res["calibration"].note is None and "note" not in store.provenance("d", "calibration", res["calibration"].key)
+    up = {"calibration": res["calibration"]}
+    calls.clear()
+    first = run_stage(NOTED, "d", corpus=corpus, store=store, config=cfg, upstream=up, schemas=SCHEMAS)
+    assert first.status == "computed" and first.ok()
+    assert first.note == {"code": "toy.nothing", "message": "nothing to count"}
+    assert store.provenance("d", "toy", first.key)["note"] == first.note
+    table = store.load("d", "toy", first.key, TOY_SCHEMA)
+    assert table.num_rows == 0 and NOTE_META_KEY not in (table.schema.metadata or {})
+    again = run_stage(NOTED, "d", corpus=corpus, store=store, config=cfg, upstream=up, schemas=SCHEMAS)
+    assert again.status == "cached" and again.key == first.key and again.note == first.note
+    assert calls == ["d"]
+    ctx = StageContext("d", corpus, store, None, {"calibration": (res["calibration"].key, SCHEMAS["calibration"]),
+                                                  "toy": (first.key, TOY_SCHEMA)})
+    assert ctx.note("toy") == first.note and ctx.note("calibration") is None
+    assert ctx.upstream_note() == first.note
+    with pytest.raises(Exception, match="not declared"):
+        ctx.note("evidence")
+
