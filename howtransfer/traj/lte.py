@@ -29,6 +29,7 @@ midpoint, up to five per base trajectory.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -84,11 +85,11 @@ def refine(X0: np.ndarray, delta: np.ndarray, lambda_c: float = LAMBDA_C, lambda
     return lte(X0, [(0, X0[0] + np.asarray(delta, dtype=np.float64), lambda_c), (len(X0) - 1, X0[-1], lambda_e)], lambda_p)
 
 
-def contact_correction(points: np.ndarray, grasp_pos: np.ndarray, jaw_axis: np.ndarray,
-                       radial_m: float = JAW_RADIAL_M, half_opening_m: float = JAW_HALF_OPENING_M) -> np.ndarray | None:
-    """δ = c − x (3,) [m] for one grasp: points (N, 3) [m] of the object cloud, the grasp
-    position x and its jaw (closing) axis in the same frame; c is the middle of the extremal
-    projections on the axis of the points between the jaws. None when no point is there."""
+def jaw_span(points: np.ndarray, grasp_pos: np.ndarray, jaw_axis: np.ndarray,
+             radial_m: float = JAW_RADIAL_M, half_opening_m: float = JAW_HALF_OPENING_M) -> tuple[float, float, int] | None:
+    """(s_min, s_max [m], n): the extremal projections on the jaw (closing) axis, measured from
+    the grasp position, of the n object points (N, 3) [m] between the jaws (within radial_m of
+    the axis and half_opening_m along it); None when no point is there. Same frame throughout."""
     a = np.asarray(jaw_axis, dtype=np.float64)
     a = a / np.linalg.norm(a)
     d = np.asarray(points, dtype=np.float64).reshape(-1, 3) - np.asarray(grasp_pos, dtype=np.float64)
@@ -97,7 +98,19 @@ def contact_correction(points: np.ndarray, grasp_pos: np.ndarray, jaw_axis: np.n
     sel = (radial <= radial_m) & (np.abs(s) <= half_opening_m)
     if not sel.any():
         return None
-    return a * 0.5 * (s[sel].min() + s[sel].max())
+    return float(s[sel].min()), float(s[sel].max()), int(sel.sum())
+
+
+def contact_correction(points: np.ndarray, grasp_pos: np.ndarray, jaw_axis: np.ndarray,
+                       radial_m: float = JAW_RADIAL_M, half_opening_m: float = JAW_HALF_OPENING_M) -> np.ndarray | None:
+    """δ = c − x (3,) [m] for one grasp: points (N, 3) [m] of the object cloud, the grasp
+    position x and its jaw (closing) axis in the same frame; c is the middle of the extremal
+    projections on the axis of the points between the jaws. None when no point is there."""
+    span = jaw_span(points, grasp_pos, jaw_axis, radial_m, half_opening_m)
+    if span is None:
+        return None
+    a = np.asarray(jaw_axis, dtype=np.float64)
+    return a / np.linalg.norm(a) * 0.5 * (span[0] + span[1])
 
 
 def clearance_count(X: np.ndarray, clearance_points: np.ndarray, radius_m: float = CLEARANCE_RADIUS_M) -> int:
@@ -106,14 +119,28 @@ def clearance_count(X: np.ndarray, clearance_points: np.ndarray, radius_m: float
     return int((np.linalg.norm(P - np.asarray(X)[len(X) // 2], axis=1) <= radius_m).sum())
 
 
-def augment(X: np.ndarray, rng: np.random.Generator, clearance_points: np.ndarray | None = None, tries: int = 20,
-            keep: int = AUG_KEEP, lambda_c: float = LAMBDA_C, lambda_p: float = LAMBDA_P) -> list[np.ndarray]:
-    """Up to ``keep`` collision-checked variants (T, 3) of a refined trajectory X (T, 3) [m]:
-    the centre point pulled (weight lambda_c) to a point moved orthogonally to the tangent,
-    the ends fixed."""
+@dataclass(frozen=True)
+class Augmentation:
+    """One drawn perturbation: the re-solved positions (T, 3) [m], the clearance points within
+    the radius of its midpoint, and whether it was kept."""
+
+    positions_m: np.ndarray
+    clearance_count: int
+    accepted: bool
+
+
+def augmentations(X: np.ndarray, rng: np.random.Generator, clearance_points: np.ndarray | None = None, tries: int = 20,
+                  keep: int = AUG_KEEP, lambda_c: float = LAMBDA_C, lambda_p: float = LAMBDA_P,
+                  r_min: float = AUG_R_MIN, r_max: float = AUG_R_MAX, clearance_radius_m: float = CLEARANCE_RADIUS_M,
+                  clearance_max_points: int = CLEARANCE_MAX_POINTS) -> list[Augmentation]:
+    """Every perturbation drawn for a refined trajectory X (T, 3) [m], accepted or not, until
+    ``keep`` are accepted or ``tries`` are drawn: the centre point pulled (weight lambda_c)
+    to a point moved by r ~ U(r_min D, r_max D) orthogonally to the tangent, the ends fixed;
+    accepted when at most ``clearance_max_points`` clearance points lie within
+    ``clearance_radius_m`` of the variant's midpoint."""
     X = np.asarray(X, dtype=np.float64)
     T = len(X)
-    if T < 5:
+    if T < 5 or keep <= 0:
         return []
     c = T // 2
     D = float(np.linalg.norm(X[-1] - X[1]))
@@ -122,18 +149,24 @@ def augment(X: np.ndarray, rng: np.random.Generator, clearance_points: np.ndarra
     tangent = X[c + 1] - X[c - 1]
     tn = np.linalg.norm(tangent)
     tangent = tangent / tn if tn > 1e-9 else (X[-1] - X[0]) / max(float(np.linalg.norm(X[-1] - X[0])), 1e-9)
-    out = []
+    out: list[Augmentation] = []
     for _ in range(tries):
         u = rng.normal(size=3)
         u -= (u @ tangent) * tangent
         if np.linalg.norm(u) < 1e-9:
             continue
         u /= np.linalg.norm(u)
-        r = rng.uniform(AUG_R_MIN * D, AUG_R_MAX * D)
+        r = rng.uniform(r_min * D, r_max * D)
         Y = lte(X, [(0, X[0], None), (c, X[c] + r * u, lambda_c), (T - 1, X[-1], None)], lambda_p)
-        if clearance_points is not None and clearance_count(Y, clearance_points) > CLEARANCE_MAX_POINTS:
-            continue
-        out.append(Y)
-        if len(out) == keep:
+        n = 0 if clearance_points is None else clearance_count(Y, clearance_points, clearance_radius_m)
+        out.append(Augmentation(Y, n, n <= clearance_max_points))
+        if sum(a.accepted for a in out) == keep:
             break
     return out
+
+
+def augment(X: np.ndarray, rng: np.random.Generator, clearance_points: np.ndarray | None = None, tries: int = 20,
+            keep: int = AUG_KEEP, lambda_c: float = LAMBDA_C, lambda_p: float = LAMBDA_P) -> list[np.ndarray]:
+    """Up to ``keep`` collision-checked variants (T, 3) of a refined trajectory X (T, 3) [m]
+    (the accepted ones of :func:`augmentations`)."""
+    return [a.positions_m for a in augmentations(X, rng, clearance_points, tries, keep, lambda_c, lambda_p) if a.accepted]
