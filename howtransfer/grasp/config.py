@@ -14,7 +14,7 @@ class GraspsConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    backend: Literal["keypoints"] = "keypoints"  # design: offline default from the 3D hand keypoints (HOGraspFlow needs weights we do not have)
+    backend: Literal["keypoints", "template"] = "keypoints"  # design: offline default from the 3D hand keypoints (HOGraspFlow needs weights we do not have); template = the paper §4.2 baseline
     window_s: float = Field(0.2, gt=0)  # design: hypotheses from every frame of onset … onset + this (the hand settles on the object)
     search_s: float = Field(0.5, ge=0)  # design: with fewer than four hand frames in the window, the nearest ones within ± this of the onset
     eps_t_m: float = Field(EPS_T_M, gt=0)  # paper App. C: ε_t

@@ -1,0 +1,52 @@
+"""Trajectory and episode parameters (paper §3.3, App. D, App. E) with their source."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from howtransfer.traj import lte
+
+
+class TrajectoriesConfig(BaseModel):
+    """Contact-aware LTE refinement and collision-aware augmentation of propagated grasps."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    refine: bool = True  # paper App. D: contact-aware refinement (off: the propagated trajectory is used as is)
+    lambda_c: float = Field(lte.LAMBDA_C, gt=0)  # paper App. D: onset (contact-corrected) constraint weight λc
+    lambda_e: float = Field(lte.LAMBDA_E, gt=0)  # paper App. D: segment end constraint weight λe
+    lambda_p: float = Field(lte.LAMBDA_P, ge=0)  # paper App. D: regularisation towards the propagated trajectory λp
+    jaw_radial_m: float = Field(lte.JAW_RADIAL_M, gt=0)  # design: cloud points this close to the jaw axis are between the jaws
+    jaw_half_opening_m: float = Field(lte.JAW_HALF_OPENING_M, gt=0)  # design: ... and this far along it (half a 10 cm stroke)
+    min_cloud_points: int = Field(3, ge=1)  # design: fewer object points between the jaws is no usable cloud
+    augment: bool = True  # paper App. D: collision-aware augmentation of each refined trajectory
+    aug_r_min: float = Field(lte.AUG_R_MIN, gt=0)  # paper App. D: r ~ U(0.15 D, 0.25 D)
+    aug_r_max: float = Field(lte.AUG_R_MAX, gt=0)  # paper App. D
+    aug_keep: int = Field(lte.AUG_KEEP, ge=0)  # paper App. D: at most 5 accepted variants per base trajectory
+    aug_tries: int = Field(20, ge=0)  # design: perturbations drawn per base trajectory before giving up
+    clearance_radius_m: float = Field(lte.CLEARANCE_RADIUS_M, gt=0)  # paper App. D: 5 cm around the midpoint
+    clearance_max_points: int = Field(lte.CLEARANCE_MAX_POINTS, ge=0)  # paper App. D: N_max = 30
+    seed: int = 0  # design: augmentation draws are seeded by (seed, segment, mode): same input, same variants
+
+
+class EpisodesConfig(BaseModel):
+    """Multi-segment robot episodes: pre-grasp, approach, close, segment, open, retreat, transit."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    max_per_demo: int = Field(10, ge=1)  # paper App. E: 10 episodes per demo in the evaluative replay
+    control_hz: float | None = Field(None, gt=0)  # design: control rate [Hz]; None = the demo's fps
+    pregrasp_m: float = Field(0.08, gt=0)  # paper App. E: pre-grasp 8 cm behind the grasp along the approach axis
+    retreat_m: float = Field(0.08, gt=0)  # design: retreat as far as the pre-grasp, along −approach
+    transit_speed_mps: float = Field(0.5, gt=0)  # design: peak TCP speed of free-space moves (robosuite OSC-like)
+    approach_speed_mps: float = Field(0.1, gt=0)  # design: peak TCP speed of the straight approach and retreat
+    angular_speed_radps: float = Field(1.5, gt=0)  # design: peak TCP angular speed of free-space moves
+    min_move_s: float = Field(0.3, ge=0)  # design: shortest free-space move (a near-zero move still gets a smooth profile)
+    pregrasp_hold_s: float = Field(0.2, ge=0)  # design: settle at the pre-grasp pose
+    close_s: float = Field(0.5, gt=0)  # design: gripper closing time at the grasp pose (a Franka hand closes 8 cm in ~0.5 s)
+    open_s: float = Field(0.5, gt=0)  # design: gripper opening time at the release pose
+    gripper_clearance_m: float = Field(0.02, ge=0)  # design: open width = object extent along the closing axis + this
+    gripper_stroke_m: float = Field(0.08, gt=0)  # Franka hand: 2 × 40 mm finger travel
+    min_tcp_height_m: float = Field(0.005, ge=0)  # design: TCP steps are kept at least this far above the table plane
+    seed: int = 0  # design: order in which candidate combinations become episodes
+    qa_picture: bool = True  # design: write diagnostics/<demo>/trajectories.png when the stage computes
