@@ -32,6 +32,7 @@ from howtransfer.contact.config import (
 from howtransfer.errors import ConfigError
 from howtransfer.grasp.config import GraspsConfig
 from howtransfer.hands.config import Hands2DConfig, WristTrackConfig
+from howtransfer.traj.config import EpisodesConfig, TrajectoriesConfig
 
 
 class IngestConfig(BaseModel):
@@ -57,6 +58,8 @@ class PipelineConfig(BaseModel):
     evidence: EvidenceConfig = EvidenceConfig()
     contacts: ContactsConfig = ContactsConfig()
     grasps: GraspsConfig = GraspsConfig()
+    trajectories: TrajectoriesConfig = TrajectoriesConfig()
+    episodes: EpisodesConfig = EpisodesConfig()
 
 
 def _set_path(tree: dict, dotted: str, value: Any) -> None:

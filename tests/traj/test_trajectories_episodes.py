@@ -1,0 +1,220 @@
+"""The trajectories and episodes stages' pure runs on crafted segments: LTE refinement and
+augmentation properties (App. D), the plan's geometry (pre-grasp 8 cm behind along +z, never
+below the table, free-space speed limit) and the reason codes of incomplete input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from howtransfer.geometry import se3
+from howtransfer.geometry.so3 import quat_from_matrix, quat_to_matrix
+from howtransfer.traj import episodes as E
+from howtransfer.traj import lte
+from howtransfer.traj import trajectories as TR
+from howtransfer.traj.config import EpisodesConfig, TrajectoriesConfig
+
+FPS = 30.0
+
+
+def _grasp_track(rng, onset=20, n=60, lift=0.15, mode=0):
+    """A pick: the TCP starts 4 cm above the table, closing axis world x, approach world −z
+    (top grasp), rises by ``lift`` and moves sideways, with a little noise in the path."""
+    s = np.linspace(0, 1, n)
+    pos = np.c_[0.3 * s, 0.05 * np.sin(np.pi * s), 0.04 + lift * np.sin(np.pi * s)] + rng.normal(0, 1e-4, (n, 3))
+    R = np.stack([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]], axis=1)  # columns x, y (closing), z (approach)
+    q = np.tile(quat_from_matrix(R), (n, 1))
+    return TR.GraspTrack(mode, 5, np.arange(onset, onset + n), pos, q)
+
+
+def _box_cloud(centre, half, n=800, seed=0):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(np.asarray(centre) - half, np.asarray(centre) + half, (n, 3))
+
+
+def _inputs(rng, offset=(0.012, 0.0, 0.0), clearance=None, modes=1):
+    g = [_grasp_track(rng, mode=m) for m in range(modes)]
+    cloud = _box_cloud(g[0].position_m[0] + np.asarray(offset), [0.02, 0.015, 0.02])
+    seg = TR.SegmentGrasps(0, 20, 79, tuple(g))
+    return TR.TrajectoriesInputs((seg,), cloud, np.zeros((0, 3)) if clearance is None else clearance)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_refinement_moves_the_onset_by_delta_bar_and_keeps_the_end(seed):
+    rng = np.random.default_rng(seed)
+    off = rng.uniform(-0.015, 0.015)
+    inputs = _inputs(rng, offset=(off, 0.0, 0.0))
+    res = TR.run(inputs, TrajectoriesConfig())
+    base = next(c for c in res.candidates if c.kind == TR.BASE)
+    ref = next(c for c in res.candidates if c.kind == TR.REFINED)
+    d = np.array(res.segments[0].delta_bar_m)
+    assert abs(d[0] - off) < 0.004 and np.abs(d[1:]).max() < 1e-9  # the box centre along the closing axis (x)
+    assert np.linalg.norm(ref.position_m[0] - (base.position_m[0] + d)) < 0.001  # onset moved by δ̄ within 1 mm
+    assert np.linalg.norm(ref.position_m[-1] - base.position_m[-1]) < 0.001  # segment end moves < 1 mm
+    np.testing.assert_allclose(ref.quat_xyzw, base.quat_xyzw)  # orientations from propagation
+    assert abs(ref.object_width_m - 0.04) < 0.004  # the box is 4 cm wide along the closing axis
+
+
+def test_augmented_variants_keep_both_ends_and_the_shape():
+    res = TR.run(_inputs(np.random.default_rng(3)), TrajectoriesConfig())
+    ref = next(c for c in res.candidates if c.kind == TR.REFINED)
+    augs = [c for c in res.candidates if c.kind == TR.AUGMENTED]
+    assert len(augs) == 5 and res.segments[0].to_json()["augmentations_accepted"] == 5
+    L = lte.laplacian(len(ref.position_m))
+    D = np.linalg.norm(ref.position_m[-1] - ref.position_m[1])
+    for a in augs:
+        assert np.linalg.norm(a.position_m[0] - ref.position_m[0]) < 0.001
+        assert np.linalg.norm(a.position_m[-1] - ref.position_m[-1]) < 0.001
+        mid = np.linalg.norm(a.position_m[len(a.position_m) // 2] - ref.position_m[len(ref.position_m) // 2])
+        assert 0.1 * D < mid < 0.3 * D  # the centre moved by r ∈ [0.15 D, 0.25 D] (LTE pulls it almost there)
+        resid = np.linalg.norm(L @ a.position_m - L @ ref.position_m, axis=1).max()
+        assert resid < 0.002  # a smooth deformation: second differences barely change
+
+
+def test_same_input_gives_the_same_variants_and_the_seed_changes_them():
+    a = TR.run(_inputs(np.random.default_rng(4)), TrajectoriesConfig())
+    b = TR.run(_inputs(np.random.default_rng(4)), TrajectoriesConfig())
+    c = TR.run(_inputs(np.random.default_rng(4)), TrajectoriesConfig(seed=1))
+    pa_ = [x.position_m for x in a.candidates if x.kind == TR.AUGMENTED]
+    assert all(np.array_equal(x, y.position_m) for x, y in zip(pa_, [x for x in b.candidates if x.kind == TR.AUGMENTED]))
+    assert not np.allclose(pa_[0], [x.position_m for x in c.candidates if x.kind == TR.AUGMENTED][0])
+
+
+def test_clearance_check_rejects_variants_through_an_obstacle():
+    rng = np.random.default_rng(5)
+    free = TR.run(_inputs(rng), TrajectoriesConfig())
+    ref = next(c for c in free.candidates if c.kind == TR.REFINED)
+    mid = ref.position_m[len(ref.position_m) // 2]
+    wall = _box_cloud(mid, [0.08, 0.08, 0.08], n=4000, seed=1)  # a dense obstacle around the whole middle
+    res = TR.run(_inputs(np.random.default_rng(5), clearance=wall), TrajectoriesConfig())
+    rep = res.segments[0].to_json()
+    assert rep["augmentations_accepted"] == 0 and rep["augmentations_rejected"] == TrajectoriesConfig().aug_tries
+    assert min(rep["clearance_counts"]) > TrajectoriesConfig().clearance_max_points
+    assert not [c for c in res.candidates if c.kind == TR.AUGMENTED]
+
+
+def test_incomplete_segments_get_reasons_and_the_others_go_on():
+    rng = np.random.default_rng(6)
+    ok = _inputs(rng)
+    no_grasp = TR.SegmentGrasps(1, 100, 140, ())
+    res = TR.run(TR.TrajectoriesInputs((ok.segments[0], no_grasp), ok.object_cloud_m, ok.clearance_cloud_m), TrajectoriesConfig())
+    assert [s.reason for s in res.segments] == ["", TR.NO_GRASP]
+    empty = TR.run(TR.TrajectoriesInputs(ok.segments, np.zeros((0, 3)), np.zeros((0, 3))), TrajectoriesConfig())
+    assert empty.segments[0].reason == TR.NO_OBJECT_CLOUD and empty.segments[0].delta_bar_m is None
+    kinds = {c.kind for c in empty.candidates}
+    assert TR.BASE in kinds and TR.REFINED not in kinds  # the base trajectory is kept
+
+
+def _episodes(rng, n_segments=2, cfg=None, modes=2, moving_wrist=False):
+    cands, segs = [], []
+    T = 40 + 90 * n_segments
+    for k in range(n_segments):
+        onset = 20 + 90 * k
+        tr = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(k, onset, onset + 59, tuple(
+            _grasp_track(rng, onset=onset, mode=m) for m in range(modes))),),
+            _box_cloud(_grasp_track(rng, onset=onset).position_m[0], 0.015), np.zeros((0, 3))), TrajectoriesConfig())
+        cands += [TR.Candidate(k, c.mode, c.variant, c.kind, c.frames, c.position_m + [0.4 * k, 0, 0], c.quat_xyzw,
+                               c.object_width_m) for c in tr.candidates]
+        segs.append((k, onset, onset + 59))
+    Tw = np.tile(np.eye(4), (T, 1, 1))
+    Tw[:, :3, 3] = [0.1, -0.3, 0.2]
+    if moving_wrist:  # the hand comes from the side and leaves upwards, turning about z
+        Tw[:, :3, 3] = np.c_[np.linspace(-0.2, 0.3, T), np.linspace(-0.3, 0.1, T), np.linspace(0.1, 0.3, T)]
+        Tw[:, :3, :3] = [quat_to_matrix(np.r_[0, 0, np.sin(a / 2), np.cos(a / 2)]) for a in np.linspace(0, 1.0, T)]
+    inputs = E.EpisodesInputs(FPS, tuple(segs), tuple(cands), Tw, np.array([0.0, 0.0, 1.0]), 0.0)
+    return inputs, E.run(inputs, cfg or EpisodesConfig())
+
+
+def test_every_pregrasp_is_8cm_behind_the_segment_start_along_the_approach_axis():
+    inputs, res = _episodes(np.random.default_rng(7))
+    assert len(res.episodes) == EpisodesConfig().max_per_demo
+    for ep in res.episodes:
+        for k in (0, 1):
+            contact = np.flatnonzero((ep.segment == k) & (np.array(ep.phase) == E.CLOSE))
+            pre = np.flatnonzero((ep.segment == k) & (np.array(ep.phase) == E.PREGRASP))
+            start_p, start_q = ep.position_m[contact[0]], ep.quat_xyzw[contact[0]]
+            z = quat_to_matrix(start_q)[:, 2]
+            for i in pre:
+                assert np.linalg.norm(ep.position_m[i] - (start_p - 0.08 * z)) < 0.001
+            assert np.array(ep.phase)[pre[0] - 1] == E.TRANSIT and np.array(ep.phase)[pre[-1] + 1] == E.APPROACH
+
+
+def test_no_step_below_the_table_and_free_space_moves_respect_the_speed_limit():
+    cfg = EpisodesConfig(transit_speed_mps=0.3, approach_speed_mps=0.05)
+    inputs, res = _episodes(np.random.default_rng(8), cfg=cfg)
+    for ep in res.episodes:
+        assert (ep.position_m[:, 2] >= cfg.min_tcp_height_m - 1e-9).all()
+        v = np.linalg.norm(np.diff(ep.position_m, axis=0), axis=1) * ep.rate_hz
+        ph = np.array(ep.phase)[1:]
+        assert v[ph == E.TRANSIT].max() <= cfg.transit_speed_mps * 1.001
+        assert v[(ph == E.APPROACH) | (ph == E.RETREAT)].max() <= cfg.approach_speed_mps * 1.001
+        assert set(ph) == set(E.PHASES)
+        np.testing.assert_allclose(np.linalg.norm(ep.quat_xyzw, axis=1), 1.0, atol=1e-9)
+
+
+def test_a_tcp_below_the_table_is_lifted_to_the_minimum_height():
+    rng = np.random.default_rng(9)
+    inputs, _ = _episodes(rng, n_segments=1)
+    low = tuple(TR.Candidate(c.segment, c.mode, c.variant, c.kind, c.frames, c.position_m - [0, 0, 0.06], c.quat_xyzw,
+                             c.object_width_m) for c in inputs.candidates)
+    res = E.run(E.EpisodesInputs(FPS, inputs.segments, low, inputs.T_world_wrist_seq, inputs.table_normal, 0.0),
+                EpisodesConfig())
+    assert res.episodes[0].clamped_steps > 0
+    assert res.episodes[0].position_m[:, 2].min() >= EpisodesConfig().min_tcp_height_m - 1e-9
+
+
+def test_episodes_enumerate_distinct_combinations_spread_over_segments():
+    inputs, res = _episodes(np.random.default_rng(10))
+    choices = [ep.choice for ep in res.episodes]
+    assert len(set(choices)) == len(choices)
+    first = choices[0]
+    assert all(kind == TR.REFINED and mode == 0 for _, mode, _, kind in first)  # every segment's best candidate first
+    varied = {k for ch in choices[1:4] for k, (a, b) in enumerate(zip(ch, first)) if a != b}
+    assert varied == {0, 1}  # the first variations touch both segments
+    _, again = _episodes(np.random.default_rng(10))
+    assert [ep.choice for ep in again.episodes] == choices
+    assert E.combinations([3, 1, 4], 100, 0) == sorted(set(E.combinations([3, 1, 4], 100, 0)), key=E.combinations([3, 1, 4], 100, 0).index)
+    assert len(E.combinations([3, 1, 4], 100, 0)) == 12
+
+
+def test_gripper_command_opens_to_the_object_width_plus_clearance_and_closes_in_contact():
+    cfg = EpisodesConfig()
+    inputs, res = _episodes(np.random.default_rng(11), n_segments=1)
+    ep = res.episodes[0]
+    ph = np.array(ep.phase)
+    c = next(c for c in inputs.candidates if c.kind == TR.REFINED)
+    assert abs(ep.gripper_m[ph == E.APPROACH][0] - min(c.object_width_m + cfg.gripper_clearance_m, cfg.gripper_stroke_m)) < 1e-9
+    assert (ep.gripper_m[ph == E.CONTACT] == 0).all()
+    assert ep.gripper_m[np.flatnonzero(ph == E.CLOSE)[-1]] == 0.0
+
+
+def test_no_segments_and_no_trajectories_are_reasons_not_errors():
+    rng = np.random.default_rng(12)
+    inputs, _ = _episodes(rng, n_segments=1)
+    none = E.run(E.EpisodesInputs(FPS, (), (), inputs.T_world_wrist_seq, inputs.table_normal, 0.0), EpisodesConfig())
+    assert none.episodes == () and none.reason == E.NO_SEGMENTS
+    empty = E.run(E.EpisodesInputs(FPS, inputs.segments, (), inputs.T_world_wrist_seq, inputs.table_normal, 0.0), EpisodesConfig())
+    assert empty.episodes == () and empty.reason == E.NO_TRAJECTORIES and empty.left_out == (0,)
+
+
+def test_control_rate_resamples_the_segment_and_keeps_its_ends():
+    inputs, _ = _episodes(np.random.default_rng(13), n_segments=1)
+    res = E.run(inputs, EpisodesConfig(control_hz=10.0))
+    ep = res.episodes[0]
+    c = next(c for c in inputs.candidates if c.kind == TR.REFINED)
+    contact = ep.position_m[np.array(ep.phase) == E.CONTACT]
+    assert abs(len(contact) - (len(c.frames) - 1) / FPS * 10) <= 1.5
+    np.testing.assert_allclose(contact[-1], c.position_m[-1], atol=1e-9)
+    assert ep.rate_hz == 10.0 and np.allclose(np.diff(ep.time_s), 0.1)
+
+
+def test_start_and_end_follow_the_demonstrated_wrist():
+    inputs, res = _episodes(np.random.default_rng(14), n_segments=1, moving_wrist=True)
+    ep = res.episodes[0]
+    c = next(c for c in inputs.candidates if (c.mode, c.variant) == ep.choice[0][1:3])
+    Tw = inputs.T_world_wrist_seq
+    start = Tw[0] @ se3.inverse(Tw[c.frames[0]]) @ se3.from_pos_quat(c.position_m[0], c.quat_xyzw[0])
+    end = Tw[-1] @ se3.inverse(Tw[c.frames[-1]]) @ se3.from_pos_quat(c.position_m[-1], c.quat_xyzw[-1])
+    np.testing.assert_allclose(ep.position_m[0], start[:3, 3], atol=1e-9)
+    np.testing.assert_allclose(ep.position_m[-1], end[:3, 3], atol=1e-9)
+    assert np.linalg.norm(ep.position_m[0] - c.position_m[0]) > 0.05  # the start is where the hand was, not the grasp
