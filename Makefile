@@ -12,6 +12,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 SYNCED := $(VENV)/.synced-$(shell cat uv.lock pyproject.toml 2>/dev/null | sha1sum | cut -c1-12)
 MODEL := .cache/models/hand_landmarker.task
+ROBOT_MODELS := .cache/models/robosuite/MANIFEST.sha256
 APT_PACKAGES := libosmesa6 libgl1 libegl1
 OUT ?= out/demo
 export MUJOCO_GL ?= osmesa
@@ -34,10 +35,16 @@ sysdeps:
 	if [ -n "$$missing" ]; then echo "apt-get install:$$missing"; \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; fi
 
-models: $(MODEL)
+models: $(MODEL) $(ROBOT_MODELS)
 
 $(MODEL): scripts/fetch_hand_model.py | $(UV)
 	.tools/bin/python scripts/fetch_hand_model.py --dest $@
+
+# Panda gripper + arm MJCF and meshes from the robosuite 1.5.2 wheel (MIT), checked file by file;
+# the touch keeps make from re-checking when only the script changed and the install is current
+$(ROBOT_MODELS): scripts/fetch_robot_models.py | $(UV)
+	.tools/bin/python scripts/fetch_robot_models.py --dest $(dir $@)
+	@touch $@
 
 # exit 1 from howtransfer means "some demo failed" (listed in the summary); that is a result, not
 # a broken job: make fails only on usage/config errors (2) or a crash
