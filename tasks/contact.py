@@ -1,6 +1,11 @@
 """Contact stages (DESIGN §2): hand_cues, object_proposals, object_capsule, scene_geometry,
 evidence, contacts. Each compute function loads its inputs, calls one function of
 ``howtransfer.contact.pipeline`` and returns a table; the method lives there.
+
+No object bound is an outcome, not a failure: object_capsule then publishes an empty capsule
+(zero rows, metadata "bound": false) noted ``contact.no_object``; scene_geometry, evidence and
+contacts publish empty artifacts carrying that root note. Contacts with zero contact segments
+for any other reason are noted ``contacts.none``.
 """
 
 from __future__ import annotations
@@ -37,7 +42,10 @@ from schemas.contact import (
     OBJECT_PROPOSALS_SCHEMA,
     SCENE_GEOMETRY_SCHEMA,
 )
-from tasks.base import Stage, StageContext
+from tasks.base import Stage, StageContext, with_note
+
+NO_OBJECT = "contact.no_object"  # no grasp candidate or proposal bound an object (note, not failure)
+NO_SEGMENT = ("contacts.none", "no contact segment found")  # the contacts stage found none (note)
 
 
 # ---- loading helpers -------------------------------------------------------------------
@@ -111,6 +119,20 @@ def _meta(table: pa.Table, payload: dict) -> pa.Table:
     return table.replace_schema_metadata({**(table.schema.metadata or {}), b"contact": json.dumps(payload).encode()})
 
 
+def _root_note(ctx: StageContext) -> dict[str, str]:
+    """The note an empty upstream artifact carries (the root cause, e.g. contact.no_object)."""
+    return ctx.upstream_note() or {"code": NO_OBJECT, "message": "the object capsule is empty"}
+
+
+def _empty(ctx: StageContext, schema: pa.Schema, payload: dict | None = None) -> pa.Table:
+    """A zero-row artifact of ``schema`` downstream of an empty capsule, with its root note."""
+    tab = schema.empty_table()
+    if payload is not None:
+        tab = _meta(tab, payload)
+    note = _root_note(ctx)
+    return with_note(tab, note["code"], note["message"])
+
+
 # ---- stages ------------------------------------------------------------------------------
 def compute_hand_cues_stage(ctx: StageContext) -> pa.Table:
     valid, joints, art, wrist = _hand_stream(ctx)
@@ -170,10 +192,22 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
     cues = _cues(ctx)
     fps = ctx.demo_info()["fps"]
     wp = WristPose(*_wrist_pose(ctx), normal)
-    cap = P.object_capsule(frames, actors, vms, _load_proposals(ctx), cams, joints, cues.active_ranges,
-                           normal, height, pcfg, ctx.config, cues.closure, fps, cues.wrist_speed, kp, wp)
-    d_int, coupled = P.interaction_support(cap.interactions, len(joints), ctx.config)
-    P.require_object_evidence(cap, coupled, normal, height, ctx.config)
+    cap = None
+    try:
+        cap = P.object_capsule(frames, actors, vms, _load_proposals(ctx), cams, joints, cues.active_ranges,
+                               normal, height, pcfg, ctx.config, cues.closure, fps, cues.wrist_speed, kp, wp)
+        d_int, coupled = P.interaction_support(cap.interactions, len(joints), ctx.config)
+        P.require_object_evidence(cap, coupled, normal, height, ctx.config)
+    except ContactError as exc:
+        if exc.code != NO_OBJECT:
+            raise
+        # nothing to bind (a hand that waves, hovers, closes in the air): an empty capsule, noted;
+        # the grasp candidates that bound nothing stay in the metadata for diagnosis
+        inter = cap.interactions if cap is not None else ()
+        tab = _meta(OBJECT_CAPSULE_SCHEMA.empty_table(),
+                    {"bound": False, "views": [], "scale": pcfg.scale,
+                     "interactions": [_interaction_meta(it, ctx.config) for it in inter]})
+        return with_note(tab, NO_OBJECT, exc.reason)
     rise, placed = carried_object(cap.interactions, wp, fps, ctx.config)
     cols: dict[str, list] = {k: [] for k in OBJECT_CAPSULE_SCHEMA.names}
     for v in sorted(cap.tracks):
@@ -203,7 +237,7 @@ def compute_object_capsule(ctx: StageContext) -> pa.Table:
             cols["placed"].append(bool(placed[t]))
     tab = pa.table(cols, schema=OBJECT_CAPSULE_SCHEMA)
     c = cap.binding.chosen
-    return _meta(tab, {"views": list(cap.binding.views), "seed_frame": cap.seed_frame, "scale": cap.scale,
+    return _meta(tab, {"bound": True, "views": list(cap.binding.views), "seed_frame": cap.seed_frame, "scale": cap.scale,
                        "ref_area_px": cap.ref_area_px,
                        "chosen": {k: getattr(c, k) for k in ("i", "j", "score", "G", "A", "U", "Q", "R", "centroid_world", "radius_m")},
                        "pairs": len(cap.binding.pairs),
@@ -225,9 +259,14 @@ def _interaction_meta(it, cfg) -> dict:
             "masks": {v: {"rle": rle.encode(m), "shape": list(m.shape)} for v, m in it.masks.items()}}
 
 
-def _capsule(ctx: StageContext) -> tuple[dict[str, ViewTrack], dict, np.ndarray, np.ndarray, np.ndarray]:
+def _capsule(ctx: StageContext) -> tuple[dict[str, ViewTrack], dict, np.ndarray, np.ndarray, np.ndarray] | None:
+    """(tracks per view, metadata with the per-frame interaction_delta and coupled, centroid
+    (T, 3), ray gap (T,), radius (T,)), or None for the empty capsule (no object bound: zero
+    rows, metadata "bound": false, noted contact.no_object)."""
     tab = ctx.table("object_capsule")
     meta = json.loads(tab.schema.metadata[b"contact"])
+    if not meta["bound"] or tab.num_rows == 0:
+        return None
     d = tab.to_pydict()
     views = meta["views"]
     tracks = {}
@@ -253,8 +292,11 @@ def compute_scene_geometry(ctx: StageContext) -> pa.Table:
         from howtransfer.contact.da3_backend import check_available
 
         check_available(cfg)
+    capsule = _capsule(ctx)
+    if capsule is None:
+        return _empty(ctx, SCENE_GEOMETRY_SCHEMA, {"backend": cfg.backend, "bound": False})
     wrist = _wrist(ctx)
-    _, meta, cent, gap, rad = _capsule(ctx)
+    _, meta, cent, gap, rad = capsule
     normal, height = _table_plane(ctx)
     g = P.scene_geometry(cent, gap, rad, wrist, ctx.demo_info()["fps"], normal, height, cfg,
                          interaction_delta=meta["interaction_delta"])
@@ -273,9 +315,12 @@ def compute_scene_geometry(ctx: StageContext) -> pa.Table:
 
 
 def compute_evidence_stage(ctx: StageContext) -> pa.Table:
+    capsule = _capsule(ctx)
+    if capsule is None:
+        return _empty(ctx, EVIDENCE_SCHEMA)
     cams = ctx.cameras()
     _, joints, _, _ = _hand_stream(ctx)
-    tracks, meta, cent, gap, rad = _capsule(ctx)
+    tracks, meta, cent, gap, rad = capsule
     g = ctx.table("scene_geometry")
     geo = g.filter(pc.equal(g.column("kind"), "frame")).sort_by("frame").to_pydict()
     ev = P.final_evidence(_cues(ctx), tracks, meta["ref_area_px"], meta["scale"], cams, joints, cent, rad, gap,
@@ -301,6 +346,8 @@ def compute_contacts_stage(ctx: StageContext) -> pa.Table:
     if cfg.method == "threshold":
         _, joints, _, _ = _hand_stream(ctx)
         dec, _ = P.threshold_baseline(joints, fps, cfg)
+    elif ctx.table("evidence").num_rows == 0:  # no object bound upstream: no segment, the root note says why
+        return _empty(ctx, CONTACTS_SCHEMA)
     else:
         from howtransfer.contact.config import EvidenceConfig
 
@@ -314,9 +361,13 @@ def compute_contacts_stage(ctx: StageContext) -> pa.Table:
         dec, _ = P.contacts(ev, fps, ecfg, cfg, speed, wrist @ n - height, _placed(ctx))
     rows = ([("contact", s, e, None) for s, e in dec.contacts] + [("verifier", s, e, None) for s, e in dec.verifier]
             + [("backbone", s, e, None) for s, e in dec.backbone] + [("phase", s, e, lab) for s, e, lab in dec.phases])
-    return pa.table({"kind": [r[0] for r in rows], "start": pa.array([r[1] for r in rows], pa.int32()),
-                     "end": pa.array([r[2] for r in rows], pa.int32()), "label": pa.array([r[3] for r in rows], pa.string())},
-                    schema=CONTACTS_SCHEMA)
+    tab = pa.table({"kind": [r[0] for r in rows], "start": pa.array([r[1] for r in rows], pa.int32()),
+                    "end": pa.array([r[2] for r in rows], pa.int32()), "label": pa.array([r[3] for r in rows], pa.string())},
+                   schema=CONTACTS_SCHEMA)
+    if not dec.contacts:  # zero segments is a result; say so (an upstream note, if any, is the root cause)
+        note = ctx.upstream_note()
+        return with_note(tab, *((note["code"], note["message"]) if note else NO_SEGMENT))
+    return tab
 
 
 def _sam_backend(section) -> tuple[str, str]:
@@ -334,21 +385,21 @@ HAND_CUES = Stage("hand_cues", "5", ("calibration", "wrist_track"), HAND_CUES_SC
 OBJECT_PROPOSALS = Stage("object_proposals", "2", ("ingest", "calibration", "wrist_track", "hand_cues"),
                          OBJECT_PROPOSALS_SCHEMA, compute_object_proposals, config_section="object_proposals",
                          backend=_sam_backend)
-OBJECT_CAPSULE = Stage("object_capsule", "8", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
+OBJECT_CAPSULE = Stage("object_capsule", "9", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
                        OBJECT_CAPSULE_SCHEMA, compute_object_capsule, config_section="object_capsule")
-SCENE_GEOMETRY = Stage("scene_geometry", "2", ("ingest", "calibration", "wrist_track", "object_capsule"),
+SCENE_GEOMETRY = Stage("scene_geometry", "3", ("ingest", "calibration", "wrist_track", "object_capsule"),
                        SCENE_GEOMETRY_SCHEMA, compute_scene_geometry, config_section="scene_geometry", backend=_geo_backend)
-EVIDENCE = Stage("evidence", "2", ("calibration", "wrist_track", "hand_cues", "object_capsule", "scene_geometry"),
+EVIDENCE = Stage("evidence", "3", ("calibration", "wrist_track", "hand_cues", "object_capsule", "scene_geometry"),
                  EVIDENCE_SCHEMA, compute_evidence_stage, config_section="evidence")
 def _contacts_reads(section) -> tuple[str, ...]:
-    """The threshold baseline reads only the hand: a demo whose object stages failed
-    (contact.no_object) still gets its baseline segments."""
+    """The threshold baseline reads only the hand: a demo whose object stages failed or are
+    empty (contact.no_object) still gets its baseline segments."""
     if section is not None and section.method == "threshold":
         return ("calibration", "wrist_track")
     return CONTACTS.inputs
 
 
-CONTACTS = Stage("contacts", "6", ("calibration", "wrist_track", "hand_cues", "object_capsule", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
+CONTACTS = Stage("contacts", "7", ("calibration", "wrist_track", "hand_cues", "object_capsule", "evidence"), CONTACTS_SCHEMA, compute_contacts_stage,
                  config_section="contacts", reads=_contacts_reads)
 
 CONTACT_STAGES = (HAND_CUES, OBJECT_PROPOSALS, OBJECT_CAPSULE, SCENE_GEOMETRY, EVIDENCE, CONTACTS)
