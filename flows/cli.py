@@ -1,8 +1,9 @@
 """The ``howtransfer`` command line.
 
-Exit codes: 0 every demo succeeded; 1 some demo failed (the others still completed);
-2 usage or configuration errors; 3 an unexpected internal error (a bug or a broken
-environment, e.g. no OpenGL for rendering; traceback printed) — distinct from 1 so that
+Exit codes: 0 every demo succeeded (a demo without contact segments succeeded: its note,
+contact.no_object or contacts.none, is counted in the summary); 1 some demo failed (the others
+still completed); 2 usage or configuration errors; 3 an unexpected internal error (a bug or a
+broken environment, e.g. no OpenGL for rendering; traceback printed) — distinct from 1 so that
 ``make demo``, which accepts failed demos, still stops on a crash.
 """
 
@@ -133,9 +134,10 @@ def _print_summary(record: dict) -> None:
     from rich.table import Table
 
     from flows.convert import summarize
+    from flows.summary import demo_note, without_segments_line
 
     table = Table(title=f"run {record['run_id']} ({record['seconds']:.1f} s)")
-    for col in ("demo", "computed", "cached", "failed", "blocked", "error"):
+    for col in ("demo", "computed", "cached", "failed", "blocked", "error / note"):
         table.add_column(col)
     for demo, stages in record["demos"].items():
         counts = {k: 0 for k in ("computed", "cached", "failed", "blocked")}
@@ -144,9 +146,13 @@ def _print_summary(record: dict) -> None:
             counts[e["status"]] += 1
             if e["status"] == "failed" and not err:
                 err = f"{name}: {e['error']['code']} — {e['error']['message']}"
+        note = demo_note(stages)
+        if not err and note:  # not a failure: why the demo has no contact segment
+            err = f"note: {note['code']} — {note['message']}"
         table.add_row(demo, *(str(counts[k]) for k in counts), err)
     _console().print(table)
     _console().print(summarize(record))
+    _console().print(without_segments_line(record))
 
 
 def cmd_convert(args) -> int:
@@ -184,7 +190,10 @@ def cmd_status(args) -> int:
 
     record = latest_run(args.out)
     if args.json:
-        print(json.dumps({"run_id": record["run_id"], "demos": record["demos"]}, indent=1, sort_keys=True))
+        from flows.summary import without_segments
+
+        print(json.dumps({"run_id": record["run_id"], "demos": record["demos"],
+                          "without_segments": without_segments(record)}, indent=1, sort_keys=True))
     else:
         _print_summary(record)
     return 0

@@ -117,6 +117,7 @@ def summarize(record: dict[str, Any]) -> dict[str, int]:
 
 
 def demo_failed(stages: dict[str, Any]) -> bool:
+    """A stage failed or was blocked; a note (e.g. contact.no_object) is a result, not a failure."""
     return any(e["status"] in (FAILED, BLOCKED) for e in stages.values())
 
 

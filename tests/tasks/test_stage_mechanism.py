@@ -157,3 +157,24 @@ def test_a_note_is_a_result_recorded_in_the_provenance_and_read_back_when_cached
     with pytest.raises(Exception, match="not declared"):
         ctx.note("evidence")
 
+
+def test_run_records_carry_the_note_and_old_records_read_as_none():
+    from flows.convert import _status_entry, demo_failed
+    from flows.summary import demo_note, without_segments, without_segments_line
+    from tasks.base import StageResult
+
+    no_obj = {"code": "contact.no_object", "message": "the bound object was never triangulated"}
+    e = _status_entry(StageResult("a", "contacts", "computed", key="k", note=no_obj))
+    assert e["note"] == no_obj and not demo_failed({"contacts": e})
+    old = {"contacts": {"status": "cached", "key": "k", "seconds": 0.1, "error": None}}  # before notes
+    assert demo_note(old) is None
+    record = {"demos": {"a": {"object_capsule": {**e, "note": no_obj}, "contacts": e},
+                        "b": {"contacts": {**e, "note": {"code": "contacts.none", "message": "no contact segment found"}}},
+                        "c": {"object_capsule": {**e, "note": no_obj}},  # --until object_capsule
+                        "d": old,
+                        "e": {"contacts": {"status": "blocked", "key": None, "seconds": 0, "error": {"code": "upstream.failed", "message": ""}, "note": None}}}}
+    w = without_segments(record)
+    assert w == {"count": 3, "by_reason": {"contact.no_object": 2, "contacts.none": 1},
+                 "demos": {"a": "contact.no_object", "b": "contacts.none", "c": "contact.no_object"}}
+    assert without_segments_line(record) == "demos without contact segments: 3 (contact.no_object 2, contacts.none 1)"
+    assert without_segments_line({"demos": {"d": old}}) == "demos without contact segments: 0"
