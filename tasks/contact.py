@@ -16,6 +16,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from howtransfer.contact import geometry as geo
 from howtransfer.contact import pipeline as P
 from howtransfer.contact import rle
 from howtransfer.contact.binding import Binding, PairScore
@@ -301,15 +302,19 @@ def compute_scene_geometry(ctx: StageContext) -> pa.Table:
     g = P.scene_geometry(cent, gap, rad, wrist, ctx.demo_info()["fps"], normal, height, cfg,
                          interaction_delta=meta["interaction_delta"])
     T = len(cent)
+    bound = geo.bound_object_clouds(meta["interactions"], cfg)
     n_obj, n_clr = len(g.object_cloud), len(g.clearance_cloud)
+    n_b = sum(len(b.points_m) for b in bound)
     none = [None] * (n_obj + n_clr)
     tab = pa.table({
-        "kind": ["frame"] * T + ["object_cloud"] * n_obj + ["clearance_cloud"] * n_clr,
-        "frame": pa.array(list(range(T)) + none, pa.int32()),
-        "centroid_world": pa.array([c.tolist() for c in g.centroid_world] + none, pa.list_(pa.float64(), 3)),
-        "radius_m": pa.array(g.radius_m.tolist() + none, pa.float64()),
-        **{k: pa.array(getattr(g, k).tolist() + none, pa.float64()) for k in ("z_depth", "z_compact", "z_motion", "z_reg", "delta")},
-        "point": pa.array([None] * T + [p.tolist() for p in g.object_cloud] + [p.tolist() for p in g.clearance_cloud], pa.list_(pa.float64(), 3)),
+        "kind": ["frame"] * T + ["object_cloud"] * n_obj + ["clearance_cloud"] * n_clr + ["bound_object_cloud"] * n_b,
+        "frame": pa.array(list(range(T)) + none + [b.grasp_frame for b in bound for _ in b.points_m], pa.int32()),
+        "centroid_world": pa.array([c.tolist() for c in g.centroid_world] + none
+                                   + [b.centroid_m.tolist() for b in bound for _ in b.points_m], pa.list_(pa.float64(), 3)),
+        "radius_m": pa.array(g.radius_m.tolist() + none + [b.radius_m for b in bound for _ in b.points_m], pa.float64()),
+        **{k: pa.array(getattr(g, k).tolist() + none + [None] * n_b, pa.float64()) for k in ("z_depth", "z_compact", "z_motion", "z_reg", "delta")},
+        "point": pa.array([None] * T + [p.tolist() for p in g.object_cloud] + [p.tolist() for p in g.clearance_cloud]
+                          + [p.tolist() for b in bound for p in b.points_m], pa.list_(pa.float64(), 3)),
     }, schema=SCENE_GEOMETRY_SCHEMA)
     return _meta(tab, {"backend": g.backend, "rest_frame": g.rest_frame, "keyframes": g.keyframes})
 
@@ -387,7 +392,7 @@ OBJECT_PROPOSALS = Stage("object_proposals", "2", ("ingest", "calibration", "wri
                          backend=_sam_backend)
 OBJECT_CAPSULE = Stage("object_capsule", "9", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
                        OBJECT_CAPSULE_SCHEMA, compute_object_capsule, config_section="object_capsule")
-SCENE_GEOMETRY = Stage("scene_geometry", "3", ("ingest", "calibration", "wrist_track", "object_capsule"),
+SCENE_GEOMETRY = Stage("scene_geometry", "4", ("ingest", "calibration", "wrist_track", "object_capsule"),
                        SCENE_GEOMETRY_SCHEMA, compute_scene_geometry, config_section="scene_geometry", backend=_geo_backend)
 EVIDENCE = Stage("evidence", "3", ("calibration", "wrist_track", "hand_cues", "object_capsule", "scene_geometry"),
                  EVIDENCE_SCHEMA, compute_evidence_stage, config_section="evidence")

@@ -171,3 +171,29 @@ def clouds(centroid: np.ndarray, radius: float, rest_points: np.ndarray | None, 
         pts = sphere_points(centroid, radius, cfg.cloud_points)
     clear = table_patch(centroid, cfg.clearance_extent_m, cfg.clearance_points, normal, height)
     return pts.astype(np.float64), clear
+
+
+@dataclass(frozen=True)
+class BoundObjectCloud:
+    """The object a grasp candidate bound at its rest place: the candidate's grasp frame t_g,
+    its centroid (3,) and radius [m] at rest, and a sphere cloud (n, 3) of that size, world [m]."""
+
+    grasp_frame: int
+    centroid_m: np.ndarray
+    radius_m: float
+    points_m: np.ndarray
+
+
+def bound_object_clouds(interactions: list[dict], cfg: SceneGeometryConfig) -> list[BoundObjectCloud]:
+    """One cloud per bound grasp candidate (the capsule's interactions: JSON with grasp_frame,
+    centroid_world [m], radius_m and reason, "" when bound). Each manipulated object gets
+    its own cloud where it rested before its grasp, so a multi-object demo's later segments
+    are not refined against the first object's place."""
+    out = []
+    for it in interactions:
+        c, r = it.get("centroid_world"), it.get("radius_m")
+        if it.get("reason") or c is None or r is None or any(x is None for x in c) or not np.isfinite(r) or r <= 0:
+            continue
+        c = np.asarray(c, dtype=np.float64)
+        out.append(BoundObjectCloud(int(it["grasp_frame"]), c, float(r), sphere_points(c, float(r), cfg.cloud_points)))
+    return out
