@@ -12,7 +12,7 @@ import pyarrow.compute as pc
 
 from howtransfer.contact.cues import JOINT_GAP_S, complete_joints
 from howtransfer.geometry import se3
-from howtransfer.traj.trajectories import Candidate, GraspTrack
+from howtransfer.traj.trajectories import Candidate, GraspTrack, ObjectCloud
 from tasks.base import StageContext
 
 
@@ -73,13 +73,31 @@ def grasp_tracks(ctx: StageContext) -> dict[int, list[GraspTrack]]:
 
 
 def point_clouds(ctx: StageContext) -> tuple[np.ndarray, np.ndarray]:
-    """(object cloud (N, 3), clearance cloud (M, 3)) world [m] (scene_geometry)."""
+    """(object cloud (N, 3), clearance cloud (M, 3)) world [m] of the whole-demo object track
+    (scene_geometry)."""
     g = ctx.table("scene_geometry")
     out = []
     for kind in ("object_cloud", "clearance_cloud"):
         sel = g.filter(pc.equal(g.column("kind"), kind))
         out.append(rows(sel, "point", 3))
     return out[0], out[1]
+
+
+def object_clouds(ctx: StageContext) -> tuple[ObjectCloud, ...]:
+    """Every object cloud of scene_geometry, world [m]: one per bound grasp candidate (its
+    grasp frame, centre at rest), then the whole-demo track's (grasp frame −1)."""
+    g = ctx.table("scene_geometry")
+    b = g.filter(pc.equal(g.column("kind"), "bound_object_cloud"))
+    frame = np.asarray(b.column("frame").to_numpy(zero_copy_only=False), int)
+    pts, cen = rows(b, "point", 3), rows(b, "centroid_world", 3)
+    out = []
+    for f in sorted(set(frame.tolist())):
+        sel = frame == f
+        out.append(ObjectCloud(f, cen[sel][0], pts[sel]))
+    whole, _ = point_clouds(ctx)
+    if len(whole):
+        out.append(ObjectCloud(-1, whole.mean(axis=0), whole))
+    return tuple(out)
 
 
 def trajectory_candidates(ctx: StageContext) -> tuple[Candidate, ...]:

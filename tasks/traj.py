@@ -34,8 +34,8 @@ def _no_segments_note(ctx: StageContext, table: pa.Table, code: str) -> pa.Table
 def load_trajectories_inputs(ctx: StageContext) -> TR.TrajectoriesInputs:
     grasps = I.grasp_tracks(ctx)
     segs = tuple(TR.SegmentGrasps(k, s, e, tuple(grasps.get(k, ()))) for k, (s, e) in enumerate(I.contact_segments(ctx)))
-    obj, clear = I.point_clouds(ctx)
-    return TR.TrajectoriesInputs(segs, obj, clear)
+    _, clear = I.point_clouds(ctx)
+    return TR.TrajectoriesInputs(segs, I.object_clouds(ctx), clear)
 
 
 def trajectories_table(res: TR.TrajectoriesResult) -> pa.Table:
@@ -97,7 +97,8 @@ def compute_episodes(ctx: StageContext) -> pa.Table:
     res = E.run(inputs, cfg)
     if cfg.qa_picture and inputs.segments:
         wrist, _ = I.wrist_pose(ctx)
-        png = trajectories_png(wrist, inputs.candidates, res.episodes, I.point_clouds(ctx)[0],
+        clouds = [c.points_m for c in I.object_clouds(ctx) if c.grasp_frame >= 0] or [I.point_clouds(ctx)[0]]
+        png = trajectories_png(wrist, inputs.candidates, res.episodes, np.concatenate(clouds),
                                title=f"{ctx.demo_id}: {len(inputs.segments)} segments, {len(res.episodes)} episodes")
         ctx.store.write_bytes(DIAGNOSTIC_PATH.format(demo=ctx.demo_id, name="trajectories.png"), png)
     tab = episodes_table(res)
@@ -108,7 +109,7 @@ def compute_episodes(ctx: StageContext) -> pa.Table:
     return tab
 
 
-TRAJECTORIES = Stage("trajectories", "1", ("calibration", "contacts", "grasps", "scene_geometry"), TRAJECTORIES_SCHEMA,
+TRAJECTORIES = Stage("trajectories", "3", ("calibration", "contacts", "grasps", "scene_geometry"), TRAJECTORIES_SCHEMA,
                      compute_trajectories, config_section="trajectories")
 EPISODES = Stage("episodes", "1", ("calibration", "wrist_track", "contacts", "trajectories", "scene_geometry"),
                  EPISODES_SCHEMA, compute_episodes, config_section="episodes")

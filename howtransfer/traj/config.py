@@ -18,6 +18,7 @@ class TrajectoriesConfig(BaseModel):
     lambda_p: float = Field(lte.LAMBDA_P, ge=0)  # paper App. D: regularisation towards the propagated trajectory λp
     jaw_radial_m: float = Field(lte.JAW_RADIAL_M, gt=0)  # design: cloud points this close to the jaw axis are between the jaws
     jaw_half_opening_m: float = Field(lte.JAW_HALF_OPENING_M, gt=0)  # design: ... and this far along it (half a 10 cm stroke)
+    object_match_m: float = Field(0.1, gt=0)  # design: a segment's object cloud is the nearest one whose centre is this close to the onset grasp
     min_cloud_points: int = Field(3, ge=1)  # design: fewer object points between the jaws is no usable cloud
     augment: bool = True  # paper App. D: collision-aware augmentation of each refined trajectory
     aug_r_min: float = Field(lte.AUG_R_MIN, gt=0)  # paper App. D: r ~ U(0.15 D, 0.25 D)

@@ -6,9 +6,10 @@ Frames: every pose is T_world_tcp, the parallel-jaw TCP (DESIGN §6: origin betw
 +y closing, +z approach) in the world frame [m]; orientations are the propagated ones,
 renormalised (LTE edits positions only).
 
-Refinement: for each mode, the object cloud points between the jaws at the onset give the
-contact centre on the closing axis, δ = c − x; δ̄ is their mean over the segment's modes
-(App. D); LTE moves the onset by δ̄ and keeps the end. The extent of those points along the
+Refinement: the segment's object cloud is the one (of scene_geometry's per-grasp clouds)
+nearest the onset grasp; for each mode, its points between the jaws at the onset give the
+contact centre on the closing axis, δ = c − x (:func:`onset_correction`); δ̄ is their mean
+over the segment's modes (App. D); LTE moves the onset by δ̄ and keeps the end. The extent of those points along the
 closing axis is the object's width at the grasp (the episodes' gripper opening).
 """
 
@@ -24,7 +25,7 @@ from howtransfer.traj.config import TrajectoriesConfig
 
 BASE, REFINED, AUGMENTED = "base", "refined", "augmented"
 NO_GRASP = "traj.no_grasp"  # the grasps stage gave this segment no mode (no hand, or a wrist gap)
-NO_OBJECT_CLOUD = "traj.no_object_cloud"  # no object point between the jaws of any mode: base kept
+NO_OBJECT_CLOUD = "traj.no_object_cloud"  # no object cloud near the grasp, or no point between the jaws: base kept
 TOO_SHORT = "traj.too_short"  # fewer than 5 frames: nothing to augment (LTE needs a centre)
 
 
@@ -51,11 +52,22 @@ class SegmentGrasps:
 
 
 @dataclass(frozen=True)
+class ObjectCloud:
+    """An object's points (n, 3) at rest and their centre (3,), world [m]; grasp_frame: the
+    frame of the grasp candidate that bound it (−1 for the whole-demo track's cloud)."""
+
+    grasp_frame: int
+    centroid_m: np.ndarray
+    points_m: np.ndarray
+
+
+@dataclass(frozen=True)
 class TrajectoriesInputs:
-    """object_cloud_m (N, 3) and clearance_cloud_m (M, 3): scene_geometry's clouds, world [m]."""
+    """object_clouds: scene_geometry's object clouds (one per bound grasp candidate, and the
+    whole-demo track's); clearance_cloud_m (M, 3): obstacle points, world [m]."""
 
     segments: tuple[SegmentGrasps, ...]
-    object_cloud_m: np.ndarray
+    object_clouds: tuple[ObjectCloud, ...]
     clearance_cloud_m: np.ndarray
 
 
@@ -84,12 +96,15 @@ class SegmentReport:
     modes: int
     delta_bar_m: tuple[float, float, float] | None
     reason: str
+    object_grasp_frame: int | None = None  # the object cloud used (its grasp frame; −1 whole-demo cloud)
+    correction: tuple[str, ...] = ()  # per mode: "jaws", "centre" (onset_correction) or "" (none)
     clearance_counts: tuple[int, ...] = ()
     accepted: tuple[bool, ...] = ()
 
     def to_json(self) -> dict:
         return {"segment": self.segment, "onset": self.onset, "release": self.release, "modes": self.modes,
                 "delta_bar_m": None if self.delta_bar_m is None else list(self.delta_bar_m), "reason": self.reason,
+                "object_grasp_frame": self.object_grasp_frame, "correction": list(self.correction),
                 "augmentations_accepted": int(sum(self.accepted)),
                 "augmentations_rejected": int(len(self.accepted) - sum(self.accepted)),
                 "clearance_counts": list(self.clearance_counts), "accepted": list(self.accepted)}
@@ -101,13 +116,40 @@ class TrajectoriesResult:
     segments: tuple[SegmentReport, ...] = field(default_factory=tuple)
 
 
-def _onset_span(g: GraspTrack, cloud: np.ndarray, cfg: TrajectoriesConfig) -> tuple[float, float, int] | None:
-    """The cloud's extent on mode g's closing axis (+y of the TCP) at the onset."""
-    if len(cloud) == 0:
+def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesConfig
+                     ) -> tuple[np.ndarray, float, str] | None:
+    """(δ (3,) [m], object width on the closing axis [m], how) for mode g at its onset, or None.
+
+    ``jaws`` (App. D): the cloud points between the jaws (within jaw_radial_m of the closing
+    axis +y and jaw_half_opening_m along it) give the contact centre, the middle of their
+    extremal projections. ``centre`` (design, when no point is between the jaws but the
+    segment's object is matched): a coarse cloud (the capsule's sphere of the bound object,
+    several cm off the fingertips) is still right about where the object is along the
+    axis, so c is its centre projected on the axis, if that is within the half opening.
+    """
+    if obj is None or len(obj.points_m) == 0:
         return None
     y = quat_to_matrix(g.quat_xyzw[0])[:, 1]
-    span = lte.jaw_span(cloud, g.position_m[0], y, cfg.jaw_radial_m, cfg.jaw_half_opening_m)
-    return span if span is not None and span[2] >= cfg.min_cloud_points else None
+    x = g.position_m[0]
+    span = lte.jaw_span(obj.points_m, x, y, cfg.jaw_radial_m, cfg.jaw_half_opening_m)
+    if span is not None and span[2] >= cfg.min_cloud_points:
+        return 0.5 * (span[0] + span[1]) * y, float(span[1] - span[0]), "jaws"
+    s_c = float((obj.centroid_m - x) @ y)
+    if abs(s_c) > cfg.jaw_half_opening_m:
+        return None
+    ext = (obj.points_m - obj.centroid_m) @ y
+    return s_c * y, float(ext.max() - ext.min()), "centre"
+
+
+def segment_cloud(seg: SegmentGrasps, clouds: tuple[ObjectCloud, ...], cfg: TrajectoriesConfig) -> ObjectCloud | None:
+    """The object cloud of a segment: the one whose centre is nearest the onset grasp of mode 0
+    (the jaws close on the object they reach), within ``object_match_m``."""
+    if not clouds or not seg.modes:
+        return None
+    p = seg.modes[0].position_m[0]
+    d = [float(np.linalg.norm(c.centroid_m - p)) for c in clouds]
+    i = int(np.argmin(d))
+    return clouds[i] if d[i] <= cfg.object_match_m else None
 
 
 def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: TrajectoriesConfig
@@ -115,20 +157,17 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
     """Base, refined and augmented candidates of one segment, and its report."""
     if not seg.modes:
         return [], SegmentReport(seg.segment, seg.onset, seg.release, 0, None, NO_GRASP)
-    spans = [_onset_span(g, inputs.object_cloud_m, cfg) for g in seg.modes]
-    deltas = []
-    for g, sp in zip(seg.modes, spans):
-        if sp is not None:
-            y = quat_to_matrix(g.quat_xyzw[0])[:, 1]
-            deltas.append(0.5 * (sp[0] + sp[1]) * y)
-    delta_bar = np.mean(deltas, axis=0) if deltas and cfg.refine else None
+    obj = segment_cloud(seg, inputs.object_clouds, cfg)
+    corr = [onset_correction(g, obj, cfg) for g in seg.modes]
+    deltas = [c[0] for c in corr if c is not None]
+    delta_bar = np.mean(deltas, axis=0) if deltas and cfg.refine else None  # App. D: δ̄ = mean over the modes
     reason = "" if deltas else NO_OBJECT_CLOUD
     out: list[Candidate] = []
     counts: list[int] = []
     accepted: list[bool] = []
-    for g, sp in zip(seg.modes, spans):
+    for g, c in zip(seg.modes, corr):
         quat = quat_normalize(g.quat_xyzw)
-        width = float(sp[1] - sp[0]) if sp is not None else float("nan")
+        width = c[1] if c is not None else float("nan")
         out.append(Candidate(seg.segment, g.mode, 0, BASE, g.frames, g.position_m, quat, width))
         X = g.position_m
         if delta_bar is not None:
@@ -148,7 +187,9 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
         for i, a in enumerate(x for x in augs if x.accepted):
             out.append(Candidate(seg.segment, g.mode, 2 + i, AUGMENTED, g.frames, a.positions_m, quat, width))
     db = None if delta_bar is None else tuple(float(v) for v in delta_bar)
-    return out, SegmentReport(seg.segment, seg.onset, seg.release, len(seg.modes), db, reason, tuple(counts), tuple(accepted))
+    return out, SegmentReport(seg.segment, seg.onset, seg.release, len(seg.modes), db, reason,
+                              None if obj is None else obj.grasp_frame, tuple(c[2] if c else "" for c in corr),
+                              tuple(counts), tuple(accepted))
 
 
 def run(inputs: TrajectoriesInputs, config: TrajectoriesConfig) -> TrajectoriesResult:

@@ -34,9 +34,11 @@ def _box_cloud(centre, half, n=800, seed=0):
 
 def _inputs(rng, offset=(0.012, 0.0, 0.0), clearance=None, modes=1):
     g = [_grasp_track(rng, mode=m) for m in range(modes)]
-    cloud = _box_cloud(g[0].position_m[0] + np.asarray(offset), [0.02, 0.015, 0.02])
+    centre = g[0].position_m[0] + np.asarray(offset)
+    cloud = TR.ObjectCloud(20, centre, _box_cloud(centre, [0.02, 0.015, 0.02]))
+    elsewhere = TR.ObjectCloud(-1, centre + [0.0, 0.3, 0.0], _box_cloud(centre + [0.0, 0.3, 0.0], 0.02))
     seg = TR.SegmentGrasps(0, 20, 79, tuple(g))
-    return TR.TrajectoriesInputs((seg,), cloud, np.zeros((0, 3)) if clearance is None else clearance)
+    return TR.TrajectoriesInputs((seg,), (elsewhere, cloud), np.zeros((0, 3)) if clearance is None else clearance)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -97,12 +99,14 @@ def test_incomplete_segments_get_reasons_and_the_others_go_on():
     rng = np.random.default_rng(6)
     ok = _inputs(rng)
     no_grasp = TR.SegmentGrasps(1, 100, 140, ())
-    res = TR.run(TR.TrajectoriesInputs((ok.segments[0], no_grasp), ok.object_cloud_m, ok.clearance_cloud_m), TrajectoriesConfig())
+    res = TR.run(TR.TrajectoriesInputs((ok.segments[0], no_grasp), ok.object_clouds, ok.clearance_cloud_m), TrajectoriesConfig())
     assert [s.reason for s in res.segments] == ["", TR.NO_GRASP]
-    empty = TR.run(TR.TrajectoriesInputs(ok.segments, np.zeros((0, 3)), np.zeros((0, 3))), TrajectoriesConfig())
-    assert empty.segments[0].reason == TR.NO_OBJECT_CLOUD and empty.segments[0].delta_bar_m is None
-    kinds = {c.kind for c in empty.candidates}
-    assert TR.BASE in kinds and TR.REFINED not in kinds  # the base trajectory is kept
+    assert res.segments[0].object_grasp_frame == 20  # the cloud at the grasp, not the one 30 cm away
+    for clouds in ((), ok.object_clouds[:1]):  # no cloud at all; only a cloud of another object, far away
+        empty = TR.run(TR.TrajectoriesInputs(ok.segments, clouds, np.zeros((0, 3))), TrajectoriesConfig())
+        assert empty.segments[0].reason == TR.NO_OBJECT_CLOUD and empty.segments[0].delta_bar_m is None
+        kinds = {c.kind for c in empty.candidates}
+        assert TR.BASE in kinds and TR.REFINED not in kinds  # the base trajectory is kept
 
 
 def _episodes(rng, n_segments=2, cfg=None, modes=2, moving_wrist=False):
@@ -110,9 +114,10 @@ def _episodes(rng, n_segments=2, cfg=None, modes=2, moving_wrist=False):
     T = 40 + 90 * n_segments
     for k in range(n_segments):
         onset = 20 + 90 * k
+        centre = _grasp_track(rng, onset=onset).position_m[0]
         tr = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(k, onset, onset + 59, tuple(
             _grasp_track(rng, onset=onset, mode=m) for m in range(modes))),),
-            _box_cloud(_grasp_track(rng, onset=onset).position_m[0], 0.015), np.zeros((0, 3))), TrajectoriesConfig())
+            (TR.ObjectCloud(onset, centre, _box_cloud(centre, 0.015)),), np.zeros((0, 3))), TrajectoriesConfig())
         cands += [TR.Candidate(k, c.mode, c.variant, c.kind, c.frames, c.position_m + [0.4 * k, 0, 0], c.quat_xyzw,
                                c.object_width_m) for c in tr.candidates]
         segs.append((k, onset, onset + 59))
@@ -218,3 +223,16 @@ def test_start_and_end_follow_the_demonstrated_wrist():
     np.testing.assert_allclose(ep.position_m[0], start[:3, 3], atol=1e-9)
     np.testing.assert_allclose(ep.position_m[-1], end[:3, 3], atol=1e-9)
     assert np.linalg.norm(ep.position_m[0] - c.position_m[0]) > 0.05  # the start is where the hand was, not the grasp
+
+
+def test_a_coarse_cloud_off_the_jaws_still_corrects_along_the_closing_axis():
+    """A capsule sphere 5 cm below the fingertips has no point between the jaws; its centre,
+    1 cm along the closing axis (world x here), is still where the object is along it."""
+    g = _grasp_track(np.random.default_rng(15))
+    centre = g.position_m[0] + [0.01, 0.0, -0.05]
+    sphere = centre + 0.03 * np.random.default_rng(0).normal(size=(500, 3)) / np.sqrt(3)
+    res = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 79, (g,)),), (TR.ObjectCloud(20, centre, sphere),),
+                                       np.zeros((0, 3))), TrajectoriesConfig(jaw_radial_m=0.005))
+    rep = res.segments[0]
+    assert rep.correction == ("centre",) and rep.reason == ""
+    np.testing.assert_allclose(rep.delta_bar_m, [0.01, 0.0, 0.0], atol=1e-9)
