@@ -22,7 +22,7 @@ from storage.corpus import list_demos
 from storage.runs import new_run_id, write_run
 from storage.store import ArtifactStore
 from tasks.base import BLOCKED, CACHED, COMPUTED, FAILED, StageResult, run_stage
-from tasks.registry import SCHEMAS, STAGES, get_stage, stages_until
+from tasks.registry import SCHEMAS, STAGES, downstream_of, get_stage, stages_until
 
 
 def _stage_task_fn(stage_name: str, demo_id: str, corpus: str, out: str, config_json: dict,
@@ -68,10 +68,11 @@ def convert_flow(corpus: str, out: str, demos: list[str], until: str | None, con
     """Run the stage graph (up to ``until``) for ``demos``; writes and returns the run record."""
     t0 = time.perf_counter()
     stages = stages_until(until)
+    forced = downstream_of(force_stage) if force_stage else set()  # rerun X: X and everything that reads it
     results: dict[tuple[str, str], StageResult] = {}
     for st in stages:  # one wave per stage, mapped over demos; upstream results are plain values
         futures = [STAGE_TASKS[st.name].submit(st.name, demo, corpus, out, config_json,
-                                               {u: results[(demo, u)] for u in st.inputs}, st.name == force_stage)
+                                               {u: results[(demo, u)] for u in st.inputs}, st.name in forced)
                    for demo in demos]
         for fut in as_completed(futures):
             res: StageResult = fut.result()

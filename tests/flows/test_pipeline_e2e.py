@@ -39,7 +39,7 @@ def test_set_recomputes_exactly_that_stage_and_downstream_then_back_is_cached(sy
     corpus, out = synth
     before = latest_run(out)["demos"]
     ok = lambda st: st in ("computed", "cached")  # noqa: E731
-    assert main(["convert", str(corpus), "--out", str(out), *FAST]) in (0, 1)
+    assert main(["convert", str(corpus), "--out", str(out), *FAST]) == 0
     assert {s for st in _status(out).values() for s in st.values() if ok(s)} == {"cached"}
     changed = downstream_of("wrist_track")
     main(["convert", str(corpus), "--out", str(out), *FAST, "--set", "wrist_track.outlier_gate_m=0.05"])
@@ -109,3 +109,42 @@ def test_a_demo_alone_gives_the_bytes_it_gave_beside_another(synth, tmp_path):
     assert set(a) == set(b) and "object_capsule" in a
     for name in a:
         assert a[name] == b[name], name
+
+
+def test_robot_stages_plan_the_grasp_demo_and_say_why_the_negative_has_none(synth):
+    """trajectories and episodes are computed for every demo; the grasp demo gets episodes that
+    start with a transit and contain its contact segment, a QA picture is written, and the
+    negative publishes empty artifacts noted episodes.no_segments."""
+    import json
+
+    from storage.store import ArtifactStore
+    from tasks.registry import SCHEMAS
+
+    _, out = synth
+    rec = latest_run(out)["demos"]
+    store = ArtifactStore(str(out))
+    pos = rec["s0000_pick_place"]
+    assert pos["trajectories"]["status"] in ("computed", "cached") and pos["episodes"]["status"] in ("computed", "cached")
+    segs = [r for r in store.load("s0000_pick_place", "contacts", pos["contacts"]["key"]).to_pylist() if r["kind"] == "contact"]
+    ep = store.load("s0000_pick_place", "episodes", pos["episodes"]["key"], SCHEMAS["episodes"])
+    meta = json.loads(ep.schema.metadata[b"episodes"])
+    if segs:  # the pick-and-place demo normally has one
+        assert 1 <= len(meta["episodes"]) <= 10
+        rows = [r for r in ep.to_pylist() if r["episode"] == 0]
+        assert rows[0]["phase"] == "transit" and {"approach", "close", "contact", "open", "retreat"} <= {r["phase"] for r in rows}
+        assert (out / "diagnostics" / "s0000_pick_place" / "trajectories.png").stat().st_size > 10_000
+    neg = rec["s0001_neg_wave"]
+    for name in ("trajectories", "episodes"):
+        assert neg[name]["status"] in ("computed", "cached"), neg[name]
+        assert store.load("s0001_neg_wave", name, neg[name]["key"]).num_rows == 0
+    assert neg["episodes"]["note"]["code"] == "episodes.no_segments"
+
+
+def test_rerun_of_trajectories_recomputes_exactly_trajectories_and_episodes(synth):
+    corpus, out = synth
+    before = latest_run(out)["demos"]
+    assert main(["rerun", "trajectories", "--out", str(out), "--quiet"]) == 0
+    for demo, stages in _status(out).items():
+        for name, st in stages.items():
+            if before[demo][name]["status"] in ("computed", "cached"):
+                assert st == ("computed" if name in ("trajectories", "episodes") else "cached"), (demo, name, st)
