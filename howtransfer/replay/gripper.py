@@ -187,6 +187,9 @@ def _rotation_z_to(normal) -> np.ndarray:
     return so3.exp(axis / s * math.atan2(s, c))
 
 
+rotation_z_to = _rotation_z_to  # public name: the orientation of objects standing upright on the table
+
+
 def scene_spec(asset_dir: Path | str, *, params: GripperParams = GripperParams(), table_height_m: float = 0.0,
                table_normal=(0.0, 0.0, 1.0), table_center=None) -> mujoco.MjSpec:
     """A spec with the table (its top is the plane n·x = table_height_m, a box centred below
@@ -370,6 +373,13 @@ class GripperScene:
         self._pads = [ids(model, mujoco.mjtObj.mjOBJ_GEOM, p) for p in PADS]
         self.gripper_body_ids = frozenset(
             b for b in range(model.nbody) if b > 0 and _is_in_subtree(model, b, ids(model, mujoco.mjtObj.mjOBJ_BODY, HAND)))
+        self.collision_geom_ids = tuple(  # the gripper's geoms that collide (hand, fingers, pads; not the visual meshes)
+            g for g in range(model.ngeom)
+            if model.geom_bodyid[g] in self.gripper_body_ids and (model.geom_contype[g] or model.geom_conaffinity[g]))
+        self.finger_geom_ids = tuple(  # per finger (1 on +y, 2 on -y): its collision geoms (finger mesh and pad)
+            frozenset(g for g in self.collision_geom_ids
+                      if _is_in_subtree(model, int(model.geom_bodyid[g]), int(model.jnt_bodyid[ids(model, mujoco.mjtObj.mjOBJ_JOINT, j)])))
+            for j in FINGER_JOINTS)
 
     # commands
     def set_tcp_target(self, pos, quat_xyzw) -> None:
