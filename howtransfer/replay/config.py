@@ -1,0 +1,33 @@
+"""Replay verification parameters (paper §4.3 "Success Rate of Evaluative Replay", App. E) with
+their source. Check thresholds are lengths [m] or durations [s]; a check fails when its
+measured value passes the threshold (howtransfer/replay/checks.py)."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from howtransfer.replay import gripper as G
+
+
+class ReplayConfig(BaseModel):
+    """MuJoCo replay of every episode with the floating Panda gripper, and its checks."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    # object models (howtransfer/replay/scene.py)
+    object_match_m: float = Field(0.1, gt=0)  # design: as trajectories.object_match_m, a segment's object is the nearest cloud within 10 cm of its first contact TCP
+    min_object_size_m: float = Field(0.005, gt=0)  # design: a cloud radius or centroid height above the table under 5 mm is no object model
+    density_kg_m3: float = Field(G.DEFAULT_DENSITY, gt=0)  # design (gripper.DEFAULT_DENSITY): water, a household object's order of magnitude
+    object_friction: tuple[float, float, float] = G.DEFAULT_FRICTION  # MuJoCo's default sliding, torsional, rolling friction
+    grip_force_n: float = Field(G.GripperParams().max_force_n, gt=0)  # Franka Hand datasheet: 70 N continuous grasping force
+    # checks (howtransfer/replay/checks.py)
+    slip_m: float = Field(0.01, gt=0)  # design (issue 12): the object moves at most 1 cm in the TCP frame while carried
+    drop_s: float = Field(0.1, gt=0)  # design: no gripper contact with the carried object this long is a drop (contacts flicker for a step)
+    off_path_m: float = Field(0.03, gt=0)  # design (issue 12): the object stays within 3 cm of the demonstrated object path
+    demo_lift_m: float = Field(0.03, gt=0)  # design (issue 12): a demonstrated path that rises more than 3 cm lifts the object ...
+    sim_lift_m: float = Field(0.02, gt=0)  # design (issue 12): ... and then the simulated object must rise more than 2 cm
+    place_m: float = Field(0.02, gt=0)  # design (issue 12): the settled object ends within 2 cm (in the table plane) of the demo's release pose
+    table_penetration_m: float = Field(0.002, ge=0)  # design (issue 12): gripper below the table plane / in a contact deeper than 2 mm
+    max_qvel: float = Field(100.0, gt=0)  # design: |qvel| above 100 m/s or rad/s is an exploding simulation (planned moves: 0.5 m/s, 1.5 rad/s)
+    # execution
+    threads: int = Field(2, ge=1)  # design: episodes of a demo replayed in this many threads (one MjData each; results do not depend on it)

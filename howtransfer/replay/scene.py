@@ -1,0 +1,273 @@
+"""Replay scenes: object models fitted to the bound object clouds, matched to an episode's
+contact segments, the demonstrated object path, and the gripper's convex collision geometry
+for the table and clearance checks. Pure numpy (+ mujoco / scipy for the gripper geometry).
+
+Object model (design). The only shape evidence per object is scene_geometry's
+``bound_object_cloud``: the centroid [m] of the object bound by a grasp candidate, at rest,
+and a radius — the cloud itself is a sphere of that radius around the centroid. A sphere is
+not a usable model (it rolls away on the table), so every manipulated object becomes an
+**upright cylinder**: axis along the table normal, radius = the cloud radius, half-height =
+the centroid's height above the table plane, so it stands on the table at its rest place
+with its centre at the centroid (body frame: the cylinder's centre, z = the table normal).
+Mass = volume × ``density_kg_m3``, friction ``object_friction``. A cloud whose centroid or
+radius is not finite, or whose radius or centroid height is below ``min_object_size_m``, is
+degenerate: no model (the segment then reports ``replay.no_object_model``).
+
+Which object (design). Per episode, the segments in time order; a segment's object is the
+candidate nearest the episode's first ``contact`` TCP of that segment, within
+``object_match_m``: an unclaimed usable bound cloud at its rest centroid, or an object an
+earlier segment of this episode already uses, at the pose where the demo left it (its
+demonstrated release pose, set back onto the table). A cloud whose centroid lies inside an
+existing object's footprint there is that object seen again (a regrasp binds the same object
+at its new place), not a second body. Every object matched by any segment of the episode is
+in the scene, so a multi-segment episode moves several objects and the other segments'
+objects are obstacles. Clouds no segment matches are left out. scene_geometry's
+``clearance_cloud`` (a patch of the table plane) is not geometry: it is only checked against
+the gripper (points inside a gripper collision geom, howtransfer/replay/checks.py).
+
+Demonstrated object path (:func:`demonstrated_path`): the object keeps its rest pose until
+the onset s, then moves rigidly with the smoothed wrist:
+T_world_object(t) = T_world_wrist(t) T_world_wrist(s)⁻¹ T_world_object(s), t = s … release.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from howtransfer.geometry import se3, so3
+from howtransfer.replay import gripper as G
+from howtransfer.replay.config import ReplayConfig
+
+CYLINDER = "cylinder"
+
+
+@dataclass(frozen=True)
+class BoundCloud:
+    """An object a grasp candidate bound at its rest place (scene_geometry ``bound_object_cloud``):
+    the candidate's grasp frame, the object's centroid (3,) at rest and radius [m], and the
+    cloud (n, 3), world [m]."""
+
+    grasp_frame: int
+    centroid_m: np.ndarray
+    radius_m: float
+    points_m: np.ndarray
+
+
+@dataclass(frozen=True)
+class ObjectModel:
+    """One simulated object: an upright cylinder (radius, half-height [m], mass [kg]) whose body
+    frame (its centre; z along the table normal) starts at T_world_object = rest pose
+    (position [m], quat_xyzw); made from the bound cloud of ``cloud_grasp_frame``; the
+    episode's segments that manipulate it."""
+
+    name: str
+    kind: str
+    radius_m: float
+    half_height_m: float
+    mass_kg: float
+    rest_position_m: np.ndarray
+    rest_quat_xyzw: np.ndarray
+    cloud_grasp_frame: int
+    segments: tuple[int, ...] = ()
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "type": self.kind, "size_m": [self.radius_m, self.half_height_m],
+                "size": "radius, half-height [m]", "mass_kg": self.mass_kg,
+                "rest_position_m": self.rest_position_m.tolist(), "rest_quat_xyzw": self.rest_quat_xyzw.tolist(),
+                "cloud_grasp_frame": self.cloud_grasp_frame, "segments": list(self.segments)}
+
+
+@dataclass(frozen=True)
+class SegmentObject:
+    """A segment's object in one episode: its index into the episode's objects (−1: none, then
+    ``message`` says why), the distance [m] from the first contact TCP to the matched source,
+    and the demonstrated object path over the segment's frames onset … release: (n, 4, 4)
+    T_world_object (NaN where the wrist is unknown; empty without an object)."""
+
+    segment: int
+    onset: int
+    release: int
+    object: int
+    message: str = ""
+    match_distance_m: float = float("nan")
+    demo_path: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
+
+
+def table_rotation(normal) -> np.ndarray:
+    """The rotation (3x3) taking +z to the table normal (the upright objects' orientation)."""
+    return G.rotation_z_to(normal)
+
+
+def cloud_problem(c: BoundCloud, normal, height_m: float, cfg: ReplayConfig) -> str:
+    """Why the cloud gives no object model ("" when it does)."""
+    if not (np.isfinite(c.centroid_m).all() and np.isfinite(c.radius_m)):
+        return f"the object cloud of grasp frame {c.grasp_frame} is not finite"
+    if c.radius_m < cfg.min_object_size_m:
+        return f"the object cloud of grasp frame {c.grasp_frame} has radius {c.radius_m * 100:.1f} cm"
+    h = float(np.asarray(c.centroid_m) @ normal - height_m)
+    if h < cfg.min_object_size_m:
+        return f"the object cloud of grasp frame {c.grasp_frame} has its centre {h * 100:.1f} cm above the table"
+    return ""
+
+
+def fit_cylinder(c: BoundCloud, name: str, normal, height_m: float, cfg: ReplayConfig) -> ObjectModel:
+    """The upright cylinder of a usable cloud (module docstring): radius = cloud radius,
+    half-height = the centroid's height above the table, centred at the centroid."""
+    hh = float(np.asarray(c.centroid_m) @ normal - height_m)
+    r = float(c.radius_m)
+    mass = math.pi * r**2 * 2 * hh * cfg.density_kg_m3
+    q = so3.quat_from_matrix(table_rotation(normal))
+    return ObjectModel(name, CYLINDER, r, hh, mass, np.asarray(c.centroid_m, float).copy(), q, int(c.grasp_frame))
+
+
+def demonstrated_path(T_world_wrist_seq: np.ndarray, onset: int, release: int, T_world_object_rest: np.ndarray
+                      ) -> np.ndarray:
+    """(release − onset + 1, 4, 4) T_world_object over frames onset … release: the rest pose
+    carried rigidly by the smoothed wrist from the onset (module docstring). The anchor is the
+    onset, or the segment's first frame with a known wrist; NaN where the wrist is unknown
+    (all NaN when it is unknown over the whole segment)."""
+    n = release - onset + 1
+    out = np.full((max(n, 0), 4, 4), np.nan)
+    if n <= 0:
+        return out
+    T = np.full((n, 4, 4), np.nan)
+    lo, hi = max(onset, 0), min(release + 1, len(T_world_wrist_seq))
+    if hi > lo:
+        T[lo - onset:hi - onset] = T_world_wrist_seq[lo:hi]
+    known = np.flatnonzero(np.isfinite(T).all(axis=(1, 2)))
+    if not len(known) or not np.isfinite(T_world_object_rest).all():
+        return out
+    carry = se3.inverse(T[known[0]]) @ T_world_object_rest
+    out[known] = T[known] @ carry
+    return out
+
+
+def _on_table(T: np.ndarray, half_height_m: float, normal, height_m: float) -> np.ndarray:
+    """T with its position moved along the normal so the centre is half_height_m above the table."""
+    out = T.copy()
+    p = out[:3, 3]
+    out[:3, 3] = p + (height_m + half_height_m - p @ normal) * np.asarray(normal)
+    return out
+
+
+def match_objects(first_tcp: list[tuple[int, np.ndarray]], segments: dict[int, tuple[int, int]],
+                  clouds: tuple[BoundCloud, ...], T_world_wrist_seq: np.ndarray, normal, height_m: float,
+                  cfg: ReplayConfig) -> tuple[tuple[ObjectModel, ...], tuple[SegmentObject, ...]]:
+    """The episode's objects and each segment's object (module docstring). ``first_tcp``: per
+    segment of the episode in time order, its first contact-phase TCP position [m];
+    ``segments``: segment -> (onset, release) frames."""
+    normal = np.asarray(normal, float)
+    problems = [cloud_problem(c, normal, height_m, cfg) for c in clouds]
+    models: list[ObjectModel] = []
+    current: list[np.ndarray] = []  # per object: its demonstrated pose now (4x4)
+    uses: list[list[int]] = []
+    claimed: set[int] = set()
+    out: list[SegmentObject] = []
+    for k, p in first_tcp:
+        onset, release = segments[k]
+        if not np.isfinite(p).all():
+            out.append(SegmentObject(k, onset, release, -1, "the episode has no finite contact TCP for the segment"))
+            continue
+        cands = [(float(np.linalg.norm(T[:3, 3] - p)), 0, j) for j, T in enumerate(current)]
+        cands += [(float(np.linalg.norm(c.centroid_m - p)), 1, i) for i, c in enumerate(clouds)
+                  if i not in claimed and not problems[i]]
+        best = min(cands) if cands else None
+        if best is None or best[0] > cfg.object_match_m:
+            out.append(SegmentObject(k, onset, release, -1, _no_match_message(p, clouds, problems, best, cfg)))
+            continue
+        d, kind, idx = best
+        if kind == 1:
+            c = clouds[idx]
+            claimed.add(idx)
+            same = sorted((_horizontal(c.centroid_m - current[j][:3, 3], normal), j) for j in range(len(current))
+                          if _horizontal(c.centroid_m - current[j][:3, 3], normal) < max(c.radius_m, models[j].radius_m))
+            if same:
+                j = same[0][1]
+            else:
+                models.append(fit_cylinder(c, f"obj{len(models)}", normal, height_m, cfg))
+                current.append(se3.from_pos_quat(models[-1].rest_position_m, models[-1].rest_quat_xyzw))
+                uses.append([])
+                j = len(models) - 1
+        else:
+            j = idx
+        path = demonstrated_path(T_world_wrist_seq, onset, release, current[j])
+        known = np.flatnonzero(np.isfinite(path).all(axis=(1, 2)))
+        if len(known):
+            current[j] = _on_table(path[known[-1]], models[j].half_height_m, normal, height_m)
+        uses[j].append(k)
+        out.append(SegmentObject(k, onset, release, j, "", d, path))
+    objs = tuple(ObjectModel(m.name, m.kind, m.radius_m, m.half_height_m, m.mass_kg, m.rest_position_m, m.rest_quat_xyzw,
+                             m.cloud_grasp_frame, tuple(u)) for m, u in zip(models, uses))
+    return objs, tuple(out)
+
+
+def _horizontal(v: np.ndarray, normal: np.ndarray) -> float:
+    v = np.asarray(v, float)
+    return float(np.linalg.norm(v - (v @ normal) * normal))
+
+
+def _no_match_message(p, clouds, problems, best, cfg: ReplayConfig) -> str:
+    if not clouds:
+        return "scene_geometry has no bound object cloud"
+    near = min(range(len(clouds)), key=lambda i: float(np.linalg.norm(np.nan_to_num(clouds[i].centroid_m, nan=1e9) - p)))
+    if problems[near]:
+        return problems[near]
+    if best is None:
+        return "every bound object cloud is degenerate or used by another object"
+    return (f"no object within {cfg.object_match_m * 100:.0f} cm of the first contact TCP "
+            f"(nearest {best[0] * 100:.1f} cm)")
+
+
+# ---- the gripper's collision geometry --------------------------------------------------------
+
+
+class GripperGeometry:
+    """The gripper's collision geoms of a compiled scene as convex vertex sets and facet
+    half-spaces in their geom frames (MuJoCo collides meshes as their convex hulls): the lowest
+    point above the table plane and the depth of outside points (the clearance cloud) inside
+    the gripper, from the current data."""
+
+    def __init__(self, scene: G.GripperScene):
+        from scipy.spatial import ConvexHull  # only here: the rest of the replay needs no scipy
+
+        m = scene.model
+        self.geoms = scene.collision_geom_ids
+        self.verts, self.facets, self.rbound = [], [], []
+        for g in self.geoms:
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+                mesh = int(m.geom_dataid[g])
+                v = np.array(m.mesh_vert[m.mesh_vertadr[mesh]:m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]], float)
+            elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+                v = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float) * m.geom_size[g]
+            else:  # the Panda hand has only meshes and boxes
+                raise ValueError(f"gripper geom {m.geom(g).name}: unsupported type {int(m.geom_type[g])}")
+            self.verts.append(v)
+            self.facets.append(ConvexHull(v).equations)  # a·x + b <= 0 inside
+            self.rbound.append(float(np.linalg.norm(v, axis=1).max()))
+
+    def lowest_height(self, data: mujoco.MjData, normal: np.ndarray, height_m: float) -> float:
+        """The lowest gripper collision point's height above the table plane [m] (negative: below)."""
+        low = np.inf
+        for g, v in zip(self.geoms, self.verts):
+            R = data.geom_xmat[g].reshape(3, 3)
+            low = min(low, float(data.geom_xpos[g] @ normal + (v @ (R.T @ normal)).min()))
+        return low - height_m
+
+    def max_depth(self, data: mujoco.MjData, points: np.ndarray) -> float:
+        """How deep [m] the deepest of ``points`` (M, 3, world) lies inside a gripper collision geom (0: none inside)."""
+        if not len(points):
+            return 0.0
+        deepest = 0.0
+        for g, eq, rb in zip(self.geoms, self.facets, self.rbound):
+            p = data.geom_xpos[g]
+            near = points[np.sum((points - p) ** 2, axis=1) <= rb**2]
+            if not len(near):
+                continue
+            local = (near - p) @ data.geom_xmat[g].reshape(3, 3)
+            depth = -(local @ eq[:, :3].T + eq[:, 3]).max(axis=1)
+            deepest = max(deepest, float(depth.max()))
+        return deepest

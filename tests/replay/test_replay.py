@@ -1,0 +1,334 @@
+"""The replay stage's pure run (howtransfer/replay/replay.py) on crafted episodes: an upright
+cylinder on the table, a side or top-down grasp that lifts it 10 cm and puts it down 20 cm
+away (planned by the episodes stage's own plan_episode), replayed with the floating Panda
+gripper. One crafted failure per check, verified episodes for several object sizes,
+determinism (twice, and one thread against two), and the object identity of a regrasp.
+
+Needs the robot models of `make env`; without them the tests skip with that reason.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from howtransfer.contact.geometry import sphere_points
+from howtransfer.geometry import se3
+from howtransfer.geometry.so3 import quat_from_matrix
+from howtransfer.replay import checks as C
+from howtransfer.replay import gripper as G
+from howtransfer.replay import replay as RP
+from howtransfer.replay.config import ReplayConfig
+from howtransfer.replay.scene import BoundCloud, demonstrated_path
+from howtransfer.traj import episodes as E
+from howtransfer.traj import trajectories as TR
+from howtransfer.traj.config import EpisodesConfig
+
+REPO = Path(__file__).resolve().parents[2]
+ASSETS = REPO / ".cache" / "models" / "robosuite"
+FPS = 30.0
+UP = np.array([0.0, 0.0, 1.0])
+# TCP axes as columns x, y (closing), z (approach): side grasp approaching along world +x,
+# top-down grasp approaching along world -z; both close along world y
+SIDE = np.stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], axis=1)
+TOP = np.stack([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]], axis=1)
+GAP = 60  # frames between two segments
+
+
+@pytest.fixture(scope="module", autouse=True)
+def assets() -> Path:
+    if not (ASSETS / G.GRIPPER_XML).is_file():
+        pytest.skip(f"robot models not installed: {ASSETS / G.GRIPPER_XML} is absent (run `make env`)")
+    return ASSETS
+
+
+def _mj(s):
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+def _carry(lift=0.10, move=(0.0, 0.2, 0.0), hold=9, k=30) -> np.ndarray:
+    """TCP offsets (n, 3) from the grasp over a segment: hold, lift, move, lower, hold (1 s each move)."""
+    s = _mj(np.arange(1, k + 1) / k)[:, None]
+    up, mv = np.array([0, 0, lift]), np.asarray(move, float)
+    return np.concatenate([np.zeros((hold, 3)), s * up, up + s * mv, mv + up - s * up, np.tile(mv, (hold, 1))])
+
+
+def _pick(centre, radius, hh, grasp="side", move=(0.0, 0.2, 0.0), lift=0.10, grasp_offset=(0, 0, 0)):
+    """(rotation, grasp TCP position, carry offsets) of one pick of the cylinder at centre (x, y)."""
+    c = np.array([centre[0], centre[1], hh])
+    R = SIDE if grasp == "side" else TOP
+    g0 = (c if grasp == "side" else c + [0, 0, hh - 0.02]) + np.asarray(grasp_offset, float)
+    return R, g0, _carry(lift, move)
+
+
+def scenario(objects=((0.1, 0.0, 0.025, 0.04),), picks=None, clouds=None, demo_offset=None, tcp_shift=None,
+             clearance=None, onset=30) -> RP.ReplayInputs:
+    """One episode: per pick (object index, grasp, move) a segment in time order. objects: (x, y,
+    radius, half-height) cylinders standing on the table z = 0; their bound clouds (unless
+    ``clouds``) are spheres of that radius at the centre. The demonstrated wrist is the TCP
+    (T_tcp_wrist = I) over the segments, plus ``demo_offset(s)`` (s ∈ [0, 1] over the segment)
+    of the first one; ``tcp_shift(s)`` moves the first segment's TCP trajectory but not the demo."""
+    picks = picks or [dict(obj=0)]
+    cands, segs, tracks = [], [], []
+    t0 = onset
+    for k, p in enumerate(picks):
+        x, y, r, hh = objects[p["obj"]]
+        R, g0, off = _pick((x, y), r, hh, **{a: b for a, b in p.items() if a != "obj"})
+        pos = g0 + off
+        n = len(pos)
+        demo = pos.copy()
+        s = np.arange(n) / (n - 1)
+        if k == 0 and tcp_shift is not None:
+            pos = pos + tcp_shift(s)
+        if k == 0 and demo_offset is not None:
+            demo = demo + demo_offset(s)
+        q = np.tile(quat_from_matrix(R), (n, 1))
+        cands.append(TR.Candidate(k, 0, 1, TR.REFINED, np.arange(t0, t0 + n), pos, q, 2 * r))
+        segs.append((k, t0, t0 + n - 1))
+        tracks.append((t0, R, demo))
+        t0 += n + GAP
+    T = t0
+    Tw = np.full((T, 4, 4), np.nan)
+    for start, R, demo in tracks:
+        Tw[start:start + len(demo)] = se3.make(np.broadcast_to(R, (len(demo), 3, 3)), demo)
+    first_R, first = tracks[0][1], tracks[0][2][0]
+    Tw[0] = se3.make(first_R, first - 0.15 * first_R[:, 2])  # the hand comes from 15 cm behind the first grasp
+    last_R, last = tracks[-1][1], tracks[-1][2][-1]
+    Tw[-1] = se3.make(last_R, last - 0.15 * last_R[:, 2] + [0, 0, 0.05])
+    einp = E.EpisodesInputs(FPS, tuple(segs), tuple(cands), Tw, UP, 0.0)
+    ep = E.plan_episode(0, cands, einp, EpisodesConfig())
+    if clouds is None:
+        clouds = tuple(BoundCloud(10 + 100 * i, np.array([x, y, hh]), r, sphere_points(np.array([x, y, hh]), r, 64))
+                       for i, (x, y, r, hh) in enumerate(objects))
+    clear = np.zeros((0, 3)) if clearance is None else clearance
+    return RP.ReplayInputs((ep,), FPS, tuple(segs), Tw, clouds, clear, UP, 0.0, ASSETS)
+
+
+def replay(inputs, **cfg) -> RP.EpisodeReplay:
+    res = RP.run(inputs, ReplayConfig(**cfg))
+    assert len(res.episodes) == 1
+    return res.episodes[0]
+
+
+def _codes(ep: RP.EpisodeReplay) -> list[str]:
+    return [f.code for f in ep.failures]
+
+
+# --- verified ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("radius, hh, grasp", [
+    (0.02, 0.03, "side"), (0.025, 0.04, "side"), (0.03, 0.05, "side"), (0.035, 0.04, "side"),
+    (0.02, 0.04, "top"), (0.03, 0.03, "top"), (0.035, 0.05, "top"),
+])
+def test_a_faithful_pick_and_place_is_verified(radius, hh, grasp):
+    ep = replay(scenario(objects=((0.1, 0.0, radius, hh),), picks=[dict(obj=0, grasp=grasp)]))
+    assert ep.verdict == C.VERIFIED and ep.reason == "" and ep.failures == (), ep.failures
+    m, seg = ep.metrics, ep.segments[0]
+    assert seg["grasp_fingers"] == 2 and m["slip_max_m"] < 0.003
+    assert seg["sim_lift_m"] > 0.09 and seg["demo_lift_m"] == pytest.approx(0.10, abs=1e-6)
+    assert m["path_error_max_m"] < 0.015 and m["place_error_max_m"] < 0.01
+    assert m["table_clearance_min_m"] > -0.002 and m["obstacle_contact_steps"] == 0  # a 3 cm side grasp: the palm grazes
+    o = ep.objects[0]
+    assert (o.kind, o.radius_m, o.half_height_m) == ("cylinder", radius, hh)
+    assert o.mass_kg == pytest.approx(np.pi * radius**2 * 2 * hh * 1000.0)
+    # the readings: the object ends 20 cm along y, both pads on it while carried
+    np.testing.assert_allclose(ep.object_position_m[-1, 0], [0.1, 0.2, hh], atol=0.01)  # a 7 cm side grasp: the palm pushes it 7 mm
+    contact = np.array(ep.phase) == E.CONTACT
+    assert ep.pads_on_object[contact].all() and not ep.pads_on_object[np.array(ep.phase) == E.TRANSIT].any()
+    assert (ep.object_index[contact] == 0).all() and (ep.object_index[ep.segment < 0] == -1).all()
+
+
+# --- one failure per check -----------------------------------------------------------------------
+
+
+def test_grasp_3cm_beside_the_object_is_a_missed_grasp():
+    r = 0.025
+    ep = replay(scenario(picks=[dict(obj=0, grasp="top", grasp_offset=(-(r + 0.03), 0, 0))]))
+    assert ep.reason == C.MISSED_GRASP, ep.failures
+    assert ep.segments[0]["grasp_fingers"] == 0
+    assert np.array(ep.phase)[ep.step] == E.CLOSE
+    assert ep.metrics["sim_lift_min_m"] < 0.005  # measured anyway: the object stayed on the table
+    assert C.NOT_LIFTED in _codes(ep) or C.OFF_PATH in _codes(ep)
+
+
+def test_a_trajectory_through_the_table_is_a_table_collision():
+    # the side grasp at 5 mm: the finger meshes reach below the table plane on the way in
+    ep = replay(scenario(picks=[dict(obj=0, grasp="side", grasp_offset=(0, 0, -0.035))]))
+    assert ep.reason == C.TABLE_COLLISION, ep.failures
+    assert ep.metrics["table_clearance_min_m"] < -0.002
+    assert np.array(ep.phase)[ep.step] in (E.TRANSIT, E.PREGRASP, E.APPROACH)
+
+
+def test_lowering_the_carried_object_into_the_table_is_a_table_collision():
+    def down(s):  # 6 cm down in the middle of the carry: the fingers hit the table
+        return np.c_[np.zeros((len(s), 2)), -0.16 * np.sin(np.pi * s)]
+
+    ep = replay(scenario(tcp_shift=down))
+    assert ep.reason == C.TABLE_COLLISION, ep.failures
+    assert np.array(ep.phase)[ep.step] == E.CONTACT
+    assert max(-ep.metrics["table_clearance_min_m"], ep.metrics["table_contact_depth_max_m"]) > 0.002
+
+
+def test_a_demonstrated_path_5cm_away_is_off_path():
+    def bump(s):  # the demo carries the object 5 cm further along x in the middle
+        return np.c_[0.05 * np.sin(np.pi * s), np.zeros((len(s), 2))]
+
+    ep = replay(scenario(demo_offset=bump))
+    assert ep.reason == C.OFF_PATH, ep.failures
+    assert 0.04 < ep.metrics["path_error_max_m"] < 0.06
+    assert ep.metrics["slip_max_m"] < 0.003 and ep.metrics["place_error_max_m"] < 0.005  # held, and put down right
+
+
+def test_placed_elsewhere_than_the_demo_is_misplaced():
+    def drift(s):  # the demo ends 2.5 cm further along x: within the path tolerance, not the placement's
+        return np.c_[0.025 * s, np.zeros((len(s), 2))]
+
+    ep = replay(scenario(demo_offset=drift))
+    assert ep.reason == C.MISPLACED, ep.failures
+    assert ep.metrics["path_error_max_m"] < 0.03
+    assert ep.metrics["place_error_max_m"] == pytest.approx(0.025, abs=0.003)
+
+
+def test_an_obstacle_on_the_transit_is_an_obstacle_collision():
+    # two segments; the second object stands between the start (15 cm behind the first grasp)
+    # and the first pre-grasp (8 cm behind it), in the way of the first transit
+    objects = ((0.1, 0.0, 0.025, 0.04), (-0.015, 0.0, 0.02, 0.04))
+    picks = [dict(obj=0), dict(obj=1, move=(0.0, -0.15, 0.0))]
+    ep = replay(scenario(objects=objects, picks=picks))
+    assert ep.reason == C.OBSTACLE_COLLISION, ep.failures
+    assert np.array(ep.phase)[ep.step] == E.TRANSIT and ep.segment[ep.step] == -1
+    assert ep.metrics["obstacle_contact_steps"] > 0 and len(ep.objects) == 2
+
+
+@pytest.mark.parametrize("clouds", ["none", "far", "radius 0", "nan"])
+def test_a_segment_without_a_usable_object_cloud_has_no_object_model(clouds):
+    c = np.array([0.1, 0.0, 0.04])
+    made = {"none": (), "far": (BoundCloud(10, c + [0.3, 0, 0], 0.025, sphere_points(c + [0.3, 0, 0], 0.025, 64)),),
+            "radius 0": (BoundCloud(10, c, 0.0, np.tile(c, (64, 1))),),
+            "nan": (BoundCloud(10, np.full(3, np.nan), float("nan"), np.full((64, 3), np.nan)),)}[clouds]
+    ep = replay(scenario(clouds=made))
+    assert ep.reason == C.NO_OBJECT_MODEL, ep.failures
+    assert ep.objects == () and ep.object_position_m.shape[1] == 0
+    assert ep.segments[0]["object"] is None and ep.segments[0]["message"]
+    assert ep.metrics["segments_without_object"] == 1
+    assert np.isfinite(ep.metrics["table_clearance_min_m"])  # the rest is still measured
+
+
+def test_a_weak_grip_on_a_heavy_object_slips_and_is_not_lifted():
+    ep = replay(scenario(), grip_force_n=5.0, density_kg_m3=20000.0)  # 3.1 kg held by 5 N per pad (friction 2): 20 N < 31 N
+    assert ep.reason == C.SLIP, ep.failures
+    assert C.NOT_LIFTED in _codes(ep) and ep.metrics["sim_lift_min_m"] < 0.02
+    assert _codes(ep).index(C.SLIP) < _codes(ep).index(C.NOT_LIFTED)  # time order
+
+
+def test_a_grip_that_lets_go_while_carrying_is_a_drop():
+    inputs = scenario()
+    ep0 = inputs.episodes[0]
+    ph = np.array(ep0.phase)
+    grip = ep0.gripper_m.copy()
+    contact = np.flatnonzero(ph == E.CONTACT)
+    grip[contact[len(contact) // 3]:contact[-1] + 1] = 0.08  # opens in the middle of the carry
+    ep = replay(replace(inputs, episodes=(replace(ep0, gripper_m=grip),)))
+    assert C.DROPPED in _codes(ep), ep.failures
+    assert ep.metrics["drop_max_s"] >= 0.1
+
+
+def test_a_non_finite_command_is_unstable_not_a_crash():
+    inputs = scenario()
+    ep0 = inputs.episodes[0]
+    pos = ep0.position_m.copy()
+    pos[100] = np.nan
+    ep = replay(replace(inputs, episodes=(replace(ep0, position_m=pos),)))
+    assert ep.reason == C.UNSTABLE and ep.step == 100
+    assert np.isnan(ep.tcp_position_m[100:]).all() and np.isfinite(ep.tcp_position_m[:100]).all()
+
+
+def test_clearance_points_inside_the_gripper_are_a_table_collision():
+    inputs = scenario()
+    ep0 = inputs.episodes[0]
+    approach = np.flatnonzero(np.array(ep0.phase) == E.APPROACH)
+    p = ep0.position_m[approach[0]]  # a clearance point right between the pads, in the way
+    ep = replay(replace(inputs, clearance_points_m=p[None]))
+    assert ep.reason == C.TABLE_COLLISION, ep.failures
+    assert ep.metrics["clearance_depth_max_m"] > 0.002
+
+
+def test_first_failure_in_time_order_is_the_verdict():
+    r = 0.025
+    ep = replay(scenario(picks=[dict(obj=0, grasp="top", grasp_offset=(-(r + 0.03), 0, 0))], demo_offset=lambda s: np.c_[
+        0.05 * s, np.zeros((len(s), 2))]))
+    steps = [f.step for f in ep.failures]
+    assert steps == sorted(steps) and ep.reason == ep.failures[0].code == C.MISSED_GRASP
+    assert {C.MISSED_GRASP, C.MISPLACED} <= set(_codes(ep))
+
+
+# --- object identity, determinism -----------------------------------------------------------------
+
+
+def test_a_regrasp_moves_one_object_twice():
+    """Pick at A, set down at B (20 cm along y), pick again at B and set down at C: the cloud
+    bound at B is the same object, not a second cylinder standing where the first is put down."""
+    x, y, r, hh = 0.1, 0.0, 0.025, 0.04
+    at_b = np.array([x, y + 0.2, hh])
+    clouds = (BoundCloud(10, np.array([x, y, hh]), r, sphere_points(np.array([x, y, hh]), r, 64)),
+              BoundCloud(200, at_b, r, sphere_points(at_b, r, 64)))
+    objects = ((x, y, r, hh), (x, y + 0.2, r, hh))
+    ep = replay(scenario(objects=objects, clouds=clouds, picks=[dict(obj=0), dict(obj=1, move=(0.15, 0.0, 0.0))]))
+    assert len(ep.objects) == 1 and ep.objects[0].segments == (0, 1)
+    assert ep.verdict == C.VERIFIED, ep.failures
+    np.testing.assert_allclose(ep.object_position_m[-1, 0], [x + 0.15, y + 0.2, hh], atol=0.005)
+
+
+def test_demonstrated_path_keeps_the_rest_pose_then_moves_with_the_wrist():
+    T = 20
+    Tw = np.tile(np.eye(4), (T, 1, 1))
+    Tw[:, 0, 3] = np.linspace(0, 0.19, T)
+    Tw[3] = np.nan  # unknown wrist: unknown object
+    rest = se3.make(np.eye(3), np.array([0.5, 0.0, 0.04]))
+    path = demonstrated_path(Tw, 5, 12, rest)
+    assert path.shape == (8, 4, 4)
+    np.testing.assert_allclose(path[0], rest)
+    np.testing.assert_allclose(path[:, 0, 3], 0.5 + np.linspace(0, 0.19, T)[5:13] - 0.05)
+    Tw[5] = np.nan  # the onset unknown: anchored at the segment's first known frame
+    np.testing.assert_allclose(demonstrated_path(Tw, 5, 12, rest)[1], rest)
+
+
+def _arrays(ep: RP.EpisodeReplay) -> list[np.ndarray]:
+    return [ep.tcp_position_m, ep.tcp_quat_xyzw, ep.opening_m, ep.object_position_m, ep.object_quat_xyzw,
+            ep.pads_on_object, ep.gripper_on_table, ep.object_index]
+
+
+def test_same_input_same_states_and_verdicts_whatever_the_threads():
+    one = scenario()
+    two = scenario(demo_offset=lambda s: np.c_[0.05 * np.sin(np.pi * s), np.zeros((len(s), 2))])
+    three = scenario(picks=[dict(obj=0, grasp="top")])
+    eps = tuple(replace(i.episodes[0], index=k) for k, i in enumerate((one, two, three)))
+    # one demo: the wrist of `one` is the demonstration of all three
+    inputs = replace(one, episodes=eps)
+    a = RP.run(inputs, ReplayConfig(threads=1))
+    b = RP.run(inputs, ReplayConfig(threads=1))
+    c = RP.run(inputs, ReplayConfig(threads=3))
+    assert [e.index for e in a.episodes] == [0, 1, 2]
+    for x, y, z in zip(a.episodes, b.episodes, c.episodes):
+        assert (x.verdict, x.reason, x.step) == (y.verdict, y.reason, y.step) == (z.verdict, z.reason, z.step)
+        assert x.metrics == y.metrics == z.metrics or _same_nan(x.metrics, z.metrics)
+        for u, v, w in zip(_arrays(x), _arrays(y), _arrays(z)):
+            np.testing.assert_array_equal(u, v)
+            np.testing.assert_array_equal(u, w)
+
+
+def _same_nan(a: dict, b: dict) -> bool:
+    return all((a[k] == b[k]) or (a[k] != a[k] and b[k] != b[k]) for k in a)
+
+
+def test_no_episodes_is_an_empty_result_and_a_missing_model_raises(tmp_path):
+    inputs = scenario()
+    res = RP.run(replace(inputs, episodes=()), ReplayConfig())
+    assert res.episodes == () and res.gripper["model"].startswith("robosuite")
+    with pytest.raises(G.ModelMissingError) as e:
+        RP.run(replace(inputs, asset_dir=tmp_path), ReplayConfig())
+    assert e.value.code == "backend.model_missing"
