@@ -149,7 +149,7 @@ def prepare(seed, index, noise, dropout, family, cache=None):
 
 def prepare_pipeline(corpus, artifacts, demo_id, cache=None):
     """Inputs of one corpus demo with the pipeline's hand stream (latest run's wrist_track,
-    loaded by ``tasks.contact._hand_stream``); cached like :func:`prepare`."""
+    loaded by ``tasks.inputs.hand_stream``); cached like :func:`prepare`."""
     path = None if cache is None else Path(cache) / f"pipe_{Path(artifacts).name}_{demo_id}.npz"
     if path is not None and path.exists():
         inp = _load_inputs(path)
@@ -161,7 +161,7 @@ def prepare_pipeline(corpus, artifacts, demo_id, cache=None):
     from storage.runs import latest_run
     from storage.store import ArtifactStore
     from tasks.base import StageContext
-    from tasks.contact import _hand_stream
+    from tasks.inputs import hand_stream
     from tasks.registry import STAGES
 
     store = ArtifactStore(str(artifacts))
@@ -169,7 +169,7 @@ def prepare_pipeline(corpus, artifacts, demo_id, cache=None):
     schemas = {s.name: s.schema for s in STAGES}
     ctx = StageContext(demo_id, Path(corpus), store, None, {s: (rec[s]["key"], schemas[s]) for s in ("ingest", "calibration", "wrist_track")})
     info = ctx.demo_info()
-    valid, joints, artic, wrist = _hand_stream(ctx)
+    valid, joints, artic, wrist = hand_stream(ctx)
     quat = _wrist_quat(corpus, artifacts, demo_id)
     pc = ObjectProposalsConfig()
     t0 = time.perf_counter()
@@ -185,18 +185,18 @@ def prepare_pipeline(corpus, artifacts, demo_id, cache=None):
 
 
 def _wrist_quat(corpus, artifacts, demo_id) -> np.ndarray:
-    """(T, 4) smoothed wrist orientation xyzw of the latest run's wrist_track (as tasks.contact._wrist_pose)."""
+    """(T, 4) smoothed wrist orientation xyzw of the latest run's wrist_track (as tasks.inputs.wrist_pose)."""
     from storage.runs import latest_run
     from storage.store import ArtifactStore
     from tasks.base import StageContext
-    from tasks.contact import _wrist_pose
+    from tasks.inputs import wrist_pose
     from tasks.registry import STAGES
 
     store = ArtifactStore(str(artifacts))
     rec = latest_run(store)["demos"][demo_id]
     schemas = {s.name: s.schema for s in STAGES}
     ctx = StageContext(demo_id, Path(corpus), store, None, {s: (rec[s]["key"], schemas[s]) for s in ("ingest", "calibration", "wrist_track")})
-    return _wrist_pose(ctx)[1]
+    return wrist_pose(ctx)[1]
 
 
 OVERRIDES: dict[str, dict] = {}  # --set section.key=value (class name without "Config", lower case), inherited by the workers

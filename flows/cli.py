@@ -177,9 +177,9 @@ def cmd_rerun(args) -> int:
         raise ConfigError("config.no_previous_run", f"rerun needs an earlier convert into {args.out}: {exc}") from exc
     data = last.get("config", {})
     if args.config:
-        from schemas.config import _merge
+        from schemas.config import merge_config
 
-        data = _merge(data, read_config_file(args.config))
+        data = merge_config(data, read_config_file(args.config))
     config = build_config(data, args.overrides)
     corpus = args.corpus or Path(last["corpus"])
     return _run(args, config, corpus, until=last.get("until"), force_stage=args.stage, command="rerun")

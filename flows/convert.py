@@ -82,13 +82,13 @@ def convert_flow(corpus: str, out: str, demos: list[str], until: str | None, con
         "run_id": run_id or new_run_id(), "command": command, "corpus": str(corpus), "until": until,
         "stages": [s.name for s in stages], "config": config_json, "finished": True,
         "seconds": time.perf_counter() - t0,
-        "demos": {d: {s.name: _status_entry(results[(d, s.name)]) for s in stages} for d in demos},
+        "demos": {d: {s.name: status_entry(results[(d, s.name)]) for s in stages} for d in demos},
     }
     write_run(ArtifactStore(out), record)
     return record
 
 
-def _status_entry(r: StageResult) -> dict[str, Any]:
+def status_entry(r: StageResult) -> dict[str, Any]:
     return {"status": r.status, "key": r.key, "seconds": round(r.seconds, 4), "error": r.error, "note": r.note}
 
 

@@ -88,10 +88,10 @@ def parse_overrides(overrides: list[str]) -> dict:
     return tree
 
 
-def _merge(base: dict, extra: dict) -> dict:
+def merge_config(base: dict, extra: dict) -> dict:
     out = dict(base)
     for k, v in extra.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        out[k] = merge_config(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 
@@ -114,7 +114,7 @@ def read_config_file(path: Path) -> dict:
 def build_config(data: dict | None = None, overrides: list[str] | None = None, *, file: str | None = None
                  ) -> PipelineConfig:
     """Validate a config mapping plus ``--set`` overrides; every problem is listed in one error."""
-    merged = _merge(data or {}, parse_overrides(overrides or []))
+    merged = merge_config(data or {}, parse_overrides(overrides or []))
     try:
         return PipelineConfig.model_validate(merged)
     except ValidationError as exc:

@@ -23,10 +23,8 @@ from howtransfer.contact.binding import Binding, PairScore
 from howtransfer.contact.carry import WristPose, carried_object
 from howtransfer.contact.config import ObjectProposalsConfig
 from howtransfer.contact.cues import (
-    JOINT_GAP_S,
     HandCues,
     articulation_for_closure,
-    complete_joints,
     compute_hand_cues,
 )
 from howtransfer.contact.decode import intervals_to_mask, mask_to_intervals
@@ -43,6 +41,7 @@ from schemas.contact import (
     OBJECT_PROPOSALS_SCHEMA,
     SCENE_GEOMETRY_SCHEMA,
 )
+from tasks import inputs as I
 from tasks.base import Stage, StageContext, with_note
 
 NO_OBJECT = "contact.no_object"  # no grasp candidate or proposal bound an object (note, not failure)
@@ -50,36 +49,9 @@ NO_SEGMENT = ("contacts.none", "no contact segment found")  # the contacts stage
 
 
 # ---- loading helpers -------------------------------------------------------------------
-def _hand_stream(ctx: StageContext) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(valid (T,), joints (T, 21, 3), articulation (T, D), wrist (T, 3)) from wrist_track;
-    keypoints missing for ≤ JOINT_GAP_S are interpolated (cues.complete_joints)."""
-    t = ctx.table("wrist_track").sort_by("frame").to_pydict()
-    T = len(t["frame"])
-    valid = np.array(t["valid"], bool)
-    joints = np.array([np.full(63, np.nan) if j is None else j for j in t["joints_3d"]], float).reshape(T, 21, 3)
-    D = max((len(a) for a in t["articulation"] if a is not None), default=15)
-    art = np.array([np.full(D, np.nan) if a is None else a for a in t["articulation"]], float)
-    wrist = _wrist(ctx)
-    joints = complete_joints(joints, ctx.demo_info()["fps"], JOINT_GAP_S)
-    valid &= np.isfinite(joints).all(axis=(1, 2))
-    return valid, joints, art, wrist
-
-
-def _rows(t, column: str, dim: int) -> np.ndarray:
-    """(T, dim) float array of a list column (NaN rows where null)."""
-    return np.array([np.full(dim, np.nan) if w is None else w for w in t.column(column).to_pylist()], float)
-
-
 def _wrist(ctx: StageContext) -> np.ndarray:
     """(T, 3) smoothed wrist position [m] from wrist_track (NaN where unknown)."""
-    return _rows(ctx.table("wrist_track").sort_by("frame"), "wrist_pos", 3)
-
-
-def _wrist_pose(ctx: StageContext) -> tuple[np.ndarray, np.ndarray]:
-    """((T, 3) position [m], (T, 4) orientation xyzw R_world_wrist): the smoothed wrist pose
-    of wrist_track (NaN where unknown)."""
-    t = ctx.table("wrist_track").sort_by("frame")
-    return _rows(t, "wrist_pos", 3), _rows(t, "wrist_quat_xyzw", 4)
+    return I.wrist_pose(ctx)[0]
 
 
 def _table_plane(ctx: StageContext) -> tuple[list[float], float]:
@@ -136,7 +108,7 @@ def _empty(ctx: StageContext, schema: pa.Schema, payload: dict | None = None) ->
 
 # ---- stages ------------------------------------------------------------------------------
 def compute_hand_cues_stage(ctx: StageContext) -> pa.Table:
-    valid, joints, art, wrist = _hand_stream(ctx)
+    valid, joints, art, wrist = I.hand_stream(ctx)
     fps = ctx.demo_info()["fps"]
     c = compute_hand_cues(valid, articulation_for_closure(art, joints, valid, fps, ctx.config), wrist, fps, ctx.config)
     T = len(valid)
@@ -155,7 +127,7 @@ def compute_object_proposals(ctx: StageContext) -> pa.Table:
 
         check_available(cfg)
     cams = ctx.cameras()
-    _, joints, _, _ = _hand_stream(ctx)
+    _, joints, _, _ = I.hand_stream(ctx)
     frames, kp, actors, vms = _models(ctx, cams, joints, cfg)
     props = P.object_proposals(frames, actors, kp, vms, _cues(ctx).active_ranges, cfg)
     rows = [p for v in sorted(props) for p in props[v]]
@@ -187,12 +159,12 @@ def _load_proposals(ctx: StageContext) -> dict[str, list[Proposal]]:
 def compute_object_capsule(ctx: StageContext) -> pa.Table:
     pcfg = _proposal_config(ctx)
     cams = ctx.cameras()
-    _, joints, _, _ = _hand_stream(ctx)
+    _, joints, _, _ = I.hand_stream(ctx)
     frames, kp, actors, vms = _models(ctx, cams, joints, pcfg)
     normal, height = _table_plane(ctx)
     cues = _cues(ctx)
     fps = ctx.demo_info()["fps"]
-    wp = WristPose(*_wrist_pose(ctx), normal)
+    wp = WristPose(*I.wrist_pose(ctx), normal)
     cap = None
     try:
         cap = P.object_capsule(frames, actors, vms, _load_proposals(ctx), cams, joints, cues.active_ranges,
@@ -324,7 +296,7 @@ def compute_evidence_stage(ctx: StageContext) -> pa.Table:
     if capsule is None:
         return _empty(ctx, EVIDENCE_SCHEMA)
     cams = ctx.cameras()
-    _, joints, _, _ = _hand_stream(ctx)
+    _, joints, _, _ = I.hand_stream(ctx)
     tracks, meta, cent, gap, rad = capsule
     g = ctx.table("scene_geometry")
     geo = g.filter(pc.equal(g.column("kind"), "frame")).sort_by("frame").to_pydict()
@@ -349,7 +321,7 @@ def compute_contacts_stage(ctx: StageContext) -> pa.Table:
     cfg = ctx.config
     fps = ctx.demo_info()["fps"]
     if cfg.method == "threshold":
-        _, joints, _, _ = _hand_stream(ctx)
+        _, joints, _, _ = I.hand_stream(ctx)
         dec, _ = P.threshold_baseline(joints, fps, cfg)
     elif ctx.table("evidence").num_rows == 0:  # no object bound upstream: no segment, the root note says why
         return _empty(ctx, CONTACTS_SCHEMA)

@@ -7,11 +7,15 @@ the name. Tasks load their inputs here once, call one pure ``run`` and convert t
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pyarrow.compute as pc
 
 from howtransfer.contact.cues import JOINT_GAP_S, complete_joints
 from howtransfer.geometry import se3
+from howtransfer.replay.scene import BoundCloud
+from howtransfer.traj.episodes import Episode
 from howtransfer.traj.trajectories import Candidate, GraspTrack, ObjectCloud
 from tasks.base import StageContext
 
@@ -52,6 +56,21 @@ def joints_world(ctx: StageContext) -> np.ndarray:
     t = ctx.table("wrist_track").sort_by("frame")
     J = rows(t, "joints_3d", 63).reshape(-1, 21, 3)
     return complete_joints(J, fps(ctx), JOINT_GAP_S)
+
+
+def hand_stream(ctx: StageContext) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(valid (T,), joints_world (T, 21, 3) [m], articulation (T, D), wrist position (T, 3) [m])
+    of wrist_track, the contact stages' view of the hand: keypoints missing for ≤ JOINT_GAP_S
+    interpolated, valid only where every joint is known (NaN elsewhere)."""
+    t = ctx.table("wrist_track").sort_by("frame").to_pydict()
+    T = len(t["frame"])
+    valid = np.array(t["valid"], bool)
+    joints = np.array([np.full(63, np.nan) if j is None else j for j in t["joints_3d"]], float).reshape(T, 21, 3)
+    D = max((len(a) for a in t["articulation"] if a is not None), default=15)
+    art = np.array([np.full(D, np.nan) if a is None else a for a in t["articulation"]], float)
+    joints = complete_joints(joints, fps(ctx), JOINT_GAP_S)
+    valid &= np.isfinite(joints).all(axis=(1, 2))
+    return valid, joints, art, wrist_pose(ctx)[0]
 
 
 def contact_segments(ctx: StageContext) -> tuple[tuple[int, int], ...]:
@@ -112,4 +131,44 @@ def trajectory_candidates(ctx: StageContext) -> tuple[Candidate, ...]:
     for k, m, v in sorted(set(zip(seg.tolist(), mode.tolist(), var.tolist()))):
         sel = np.flatnonzero((seg == k) & (mode == m) & (var == v))
         out.append(Candidate(k, m, v, kind[sel[0]], frame[sel], pos[sel], quat[sel], float(width[sel[0]])))
+    return tuple(out)
+
+
+def bound_object_clouds(ctx: StageContext) -> tuple[BoundCloud, ...]:
+    """scene_geometry's bound object clouds, one per bound grasp candidate in grasp-frame order:
+    the object's centroid at rest, its radius [m] and the sphere cloud, world [m]."""
+    g = ctx.table("scene_geometry")
+    b = g.filter(pc.equal(g.column("kind"), "bound_object_cloud"))
+    frame = np.asarray(b.column("frame").to_numpy(zero_copy_only=False), int)
+    pts, cen = rows(b, "point", 3), rows(b, "centroid_world", 3)
+    rad = np.array([np.nan if r is None else r for r in b.column("radius_m").to_pylist()], float)
+    out = []
+    for f in sorted(set(frame.tolist())):
+        sel = np.flatnonzero(frame == f)
+        out.append(BoundCloud(f, cen[sel[0]], float(rad[sel[0]]), pts[sel]))
+    return tuple(out)
+
+
+def episodes(ctx: StageContext) -> tuple[Episode, ...]:
+    """Every episode of the episodes artifact in index order: per control step the phase,
+    segment / mode / variant, T_world_tcp [m, xyzw] and gripper command [m], its rate [Hz] and
+    choice from the artifact's metadata."""
+    t = ctx.table("episodes").sort_by([("episode", "ascending"), ("step", "ascending")])
+    meta = json.loads((t.schema.metadata or {}).get(b"episodes", b"{}"))
+    info = {int(e["episode"]): e for e in meta.get("episodes", [])}
+    idx = np.asarray(t.column("episode").to_numpy(), int)
+    phase = t.column("phase").to_pylist()
+    seg, mode, var = (np.asarray(t.column(c).to_numpy(), np.int32) for c in ("segment", "mode", "variant"))
+    time_s = np.asarray(t.column("time_s").to_numpy(), float)
+    pos, quat = rows(t, "position", 3), rows(t, "quat_xyzw", 4)
+    grip = np.asarray(t.column("gripper").to_numpy(), float)
+    out = []
+    for k in sorted(set(idx.tolist())):
+        sel = np.flatnonzero(idx == k)
+        e = info.get(k, {})
+        dt = np.diff(time_s[sel])
+        rate = float(e.get("rate_hz") or (1.0 / np.median(dt) if len(dt) else 1.0))
+        choice = tuple((int(c["segment"]), int(c["mode"]), int(c["variant"]), str(c["kind"])) for c in e.get("choice", []))
+        out.append(Episode(k, rate, tuple(phase[i] for i in sel), seg[sel], mode[sel], var[sel], pos[sel], quat[sel],
+                           grip[sel], choice, int(e.get("clamped_steps", 0))))
     return tuple(out)

@@ -55,3 +55,17 @@ def test_every_howtransfer_module_imports_without_pulling_in_the_pipeline():
             "assert not bad, bad\n")
     res = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr[-2000:]
+
+
+def test_no_module_imports_a_private_name_of_another():
+    """A name with a leading underscore is its module's own: importing it from elsewhere (code,
+    bench, scripts or tests) couples the importer to internals (issue 16). Make it public, or
+    move it where both can reach it (tasks/inputs.py for shared stage loaders)."""
+    bad = []
+    for pkg in ("howtransfer", "schemas", "storage", "tasks", "flows", "bench", "scripts", "tests"):
+        for p in (REPO / pkg).rglob("*.py"):
+            for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+                if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                    bad += [f"{p.relative_to(REPO)}: {node.module}.{a.name}" for a in node.names
+                            if a.name.startswith("_") and not a.name.startswith("__")]
+    assert bad == []

@@ -448,7 +448,7 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
             vals = [x for x in vals if np.isfinite(x)]
             if vals:
                 disp[t] = float(np.max(vals))
-    tg = _last_rise_before_move(c.kappa, span, tg, disp, c.fps, cfg, c.tip_height)
+    tg = last_rise_before_move(c.kappa, span, tg, disp, c.fps, cfg, c.tip_height)
     # airborne: the fingers close far above the table, or the bound "object" floats: nothing
     # resting on the table was grasped (a waving hand, a sleeve blob)
     g_h = float(np.mean(tips[tg], axis=0) @ n) - c.table_height if np.isfinite(tips[tg]).all() else float(gp @ n) - c.table_height
@@ -495,7 +495,7 @@ def displaced_score(it: Interaction, cfg: ObjectCapsuleConfig) -> float:
     return float(np.percentile(d, cfg.displaced_quantile))
 
 
-def _last_rise_before_move(kappa: np.ndarray, span: Interval, tg: int, disp: np.ndarray, fps: float, cfg: ObjectCapsuleConfig,
+def last_rise_before_move(kappa: np.ndarray, span: Interval, tg: int, disp: np.ndarray, fps: float, cfg: ObjectCapsuleConfig,
                            tip_height: np.ndarray | None = None) -> int:
     """The grasp is the *last* closure rise before the object leaves its place: with a
     noisy κ, an earlier rise inside the same candidate (pre-shaping) is not the grasp.

@@ -87,7 +87,7 @@ def _roi(boxes, shape, pad_rel: float) -> tuple[int, int, int, int]:
     return max(0, x0 - pad), max(0, y0 - pad), min(w, x1 + pad), min(h, y1 + pad)
 
 
-def _flow_step(gray_prev, gray_cur, roi, max_side: int):
+def flow_step(gray_prev, gray_cur, roi, max_side: int):
     """Flow from the current frame to the previous one inside roi: (fh, fw, 2) [px].
 
     The ROI is downsampled to at most ``max_side`` px for DIS, and the flow scaled back."""
@@ -227,7 +227,7 @@ def track_view(
                     keep(t, m_prev, state[prev_t], actor)
                     prev_t = t
                     continue
-                flow = _flow_step(grays[prev_t], grays[t], roi, cfg.flow_max_side_px)
+                flow = flow_step(grays[prev_t], grays[t], roi, cfg.flow_max_side_px)
                 warped = _warp(m_prev, flow, roi)
                 # coupling statistics, reported as motion from t-1 to t (full-res px)
                 sign = -1.0 if t > prev_t else 1.0

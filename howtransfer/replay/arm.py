@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 from howtransfer.geometry import se3
-from howtransfer.replay.gripper import ARM_XML, GRIPPER_XML, _load_spec
+from howtransfer.replay.gripper import arm_model_path, gripper_model_path
 
 FLANGE = "right_hand"
 TCP_SITE = "arm_tcp"
@@ -62,8 +62,8 @@ class ArmResult:
 
 def arm_model(asset_dir: Path | str, T_world_base: np.ndarray, tcp_offset_m: float) -> mujoco.MjModel:
     """The Panda arm at T_world_base with the Franka hand on its flange and a TCP site."""
-    spec = _load_spec(asset_dir, ARM_XML, "the Panda arm model")
-    gripper = _load_spec(asset_dir, GRIPPER_XML, "the Panda gripper model")
+    spec = mujoco.MjSpec.from_file(str(arm_model_path(asset_dir)))  # both raise ModelMissingError when absent
+    gripper = mujoco.MjSpec.from_file(str(gripper_model_path(asset_dir)))
     for act in list(spec.actuators):  # torque motors are not used by a kinematic check
         spec.delete(act)
     base = spec.worldbody.first_body()

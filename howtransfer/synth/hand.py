@@ -16,10 +16,10 @@ GRASP_TYPES = ("pinch", "power", "lateral", "power_top")
 
 # MCP positions in H [m] at scale 1 (index, middle, ring, little) and phalanx lengths [m].
 _MCP = np.array([[0.086, -0.026, 0.0], [0.090, 0.0, 0.0], [0.085, 0.016, 0.0], [0.076, 0.034, 0.0]])
-_PHAL = np.array([[0.040, 0.024, 0.021], [0.044, 0.027, 0.022], [0.041, 0.026, 0.021], [0.032, 0.020, 0.019]])
+PHAL = np.array([[0.040, 0.024, 0.021], [0.044, 0.027, 0.022], [0.041, 0.026, 0.021], [0.032, 0.020, 0.019]])
 _SPLAY = np.array([-0.12, -0.02, 0.08, 0.2])  # finger yaw about +z [rad], open hand
 _THUMB_CMC = np.array([0.024, -0.024, 0.010])
-_THUMB_PHAL = np.array([0.040, 0.032, 0.027])
+THUMB_PHAL = np.array([0.040, 0.032, 0.027])
 _THUMB_OPEN = np.array([0.62, -0.74, 0.22])
 
 # Open (relaxed) finger flexion (MCP, PIP, DIP) [rad] and thumb (direction, MCP, IP flexion).
@@ -76,7 +76,7 @@ def keypoints_hand(kappa: float, grasp: str, scale: float = 1.0) -> np.ndarray:
         kp[5 + 4 * f] = p
         for j in range(3):
             ang += flex[j]
-            p = p + _axis_rot(axis, ang) @ d0 * _PHAL[f, j] * scale
+            p = p + _axis_rot(axis, ang) @ d0 * PHAL[f, j] * scale
             kp[6 + 4 * f + j] = p
     # thumb: CMC fixed, metacarpal direction blends open -> opposed, then MCP/IP flexion
     d = _THUMB_OPEN + k * (thumb_dir_c - _THUMB_OPEN)
@@ -85,12 +85,12 @@ def keypoints_hand(kappa: float, grasp: str, scale: float = 1.0) -> np.ndarray:
     flex = _OPEN_THUMB_FLEX + k * (thumb_flex_c - _OPEN_THUMB_FLEX)
     p = _THUMB_CMC * scale
     kp[1] = p
-    p = p + d * _THUMB_PHAL[0] * scale
+    p = p + d * THUMB_PHAL[0] * scale
     kp[2] = p
     ang = 0.0
     for j in range(2):
         ang += flex[j]
-        p = p + _axis_rot(axis, ang) @ d * _THUMB_PHAL[j + 1] * scale
+        p = p + _axis_rot(axis, ang) @ d * THUMB_PHAL[j + 1] * scale
         kp[3 + j] = p
     return kp
 

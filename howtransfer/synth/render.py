@@ -19,7 +19,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from howtransfer.geometry.camera import CameraModel
-from howtransfer.synth.hand import _PHAL, _THUMB_PHAL, BONE_RADII, BONES, bone_poses
+from howtransfer.synth.hand import BONE_RADII, BONES, PHAL, THUMB_PHAL, bone_poses
 from howtransfer.synth.scene import Scene
 
 _CV_TO_MJ_CAMERA = np.diag([1.0, -1.0, -1.0])  # OpenCV camera axes -> MuJoCo camera axes
@@ -36,7 +36,7 @@ def _f(v) -> str:
 
 
 def _bone_half_lengths(scale: float) -> np.ndarray:
-    lens = [_THUMB_PHAL[0], _THUMB_PHAL[1], _THUMB_PHAL[2]] + [L for f in range(4) for L in _PHAL[f]]
+    lens = [THUMB_PHAL[0], THUMB_PHAL[1], THUMB_PHAL[2]] + [L for f in range(4) for L in PHAL[f]]
     return 0.5 * np.asarray(lens) * scale
 
 
@@ -185,7 +185,7 @@ class SceneRenderer(SceneModel):
         super().__init__(scene)
         W, H = next(iter(scene.cameras.values())).image_size
         self._rgb = mujoco.Renderer(self.model, H, W)
-        self._maps = {n: _distortion_map(c) for n, c in scene.cameras.items() if np.any(c.dist)}
+        self._maps = {n: distortion_map(c) for n, c in scene.cameras.items() if np.any(c.dist)}
 
     def __enter__(self) -> SceneRenderer:
         return self
@@ -218,7 +218,7 @@ class SceneRenderer(SceneModel):
         return mm.astype(np.uint16)
 
 
-def _distortion_map(cam: CameraModel) -> tuple[np.ndarray, np.ndarray]:
+def distortion_map(cam: CameraModel) -> tuple[np.ndarray, np.ndarray]:
     """cv2.remap maps: for every raw (distorted) pixel, where it lies in the pinhole render."""
     W, H = cam.image_size
     u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))

@@ -9,12 +9,12 @@ from howtransfer.contact.config import ContactsConfig, ObjectCapsuleConfig, Obje
 from howtransfer.contact.decode import refine_with_hand
 from howtransfer.contact.interactions import (
     Interaction,
-    _last_rise_before_move,
     candidate_spans,
     displaced_score,
     displacement,
     grasp_frame,
     grasp_hypotheses,
+    last_rise_before_move,
     object_seen_at,
     reference_frame,
     reference_mask,
@@ -169,9 +169,9 @@ def test_the_grasp_moves_to_the_last_rise_at_the_table_before_the_object_leaves(
     disp[100:] = 1.0  # the place shows empty from frame 100
     tips = np.full(150, 0.03)
     tips[70:130] = 0.3  # lifted
-    assert 53 <= _last_rise_before_move(k, (30, 120), 31, disp, fps, cfg, tips) <= 56
+    assert 53 <= last_rise_before_move(k, (30, 120), 31, disp, fps, cfg, tips) <= 56
     tips[:] = 0.03  # were the blip at the table, it would be the last rise
-    assert _last_rise_before_move(k, (30, 120), 31, disp, fps, cfg, tips) >= 94
+    assert last_rise_before_move(k, (30, 120), 31, disp, fps, cfg, tips) >= 94
 
 
 def _interaction(span, tg, disp):

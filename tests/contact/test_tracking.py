@@ -7,7 +7,7 @@ import pytest
 
 from howtransfer.contact.config import ObjectCapsuleConfig, ObjectProposalsConfig
 from howtransfer.contact.proposals import build_view_model
-from howtransfer.contact.tracking import LOST, _flow_step, track_view
+from howtransfer.contact.tracking import LOST, flow_step, track_view
 
 
 def test_flow_does_not_depend_on_what_was_computed_before():
@@ -15,11 +15,11 @@ def test_flow_does_not_depend_on_what_was_computed_before():
     a = (rng.random((60, 80)) * 255).astype(np.uint8)
     b = np.roll(a, 2, axis=1)
     roi = (0, 0, 80, 60)
-    first = _flow_step(a, b, roi, 96).copy()
+    first = flow_step(a, b, roi, 96).copy()
     for shape in [(37, 91), (120, 96), (50, 64)]:  # other ROI sizes in between, as other demos would
         x = (rng.random(shape) * 255).astype(np.uint8)
-        _flow_step(x, np.roll(x, 1, axis=0), (0, 0, shape[1], shape[0]), 96)
-    np.testing.assert_array_equal(_flow_step(a, b, roi, 96), first)
+        flow_step(x, np.roll(x, 1, axis=0), (0, 0, shape[1], shape[0]), 96)
+    np.testing.assert_array_equal(flow_step(a, b, roi, 96), first)
 
 
 TABLE = np.array((200, 170, 150), float)

@@ -7,7 +7,7 @@ import numpy as np
 
 from howtransfer.geometry.camera import CameraModel
 from howtransfer.synth.hand import BONES, keypoints_hand, wrist_frame
-from howtransfer.synth.render import _distortion_map
+from howtransfer.synth.render import distortion_map
 from howtransfer.synth.scene import lowest_z, make_object, pose
 
 
@@ -53,7 +53,7 @@ def test_distortion_warp_moves_pixels_where_project_says():
         pin = K @ p / p[2]
         img = np.zeros((H, W), np.float32)
         cv2.circle(img, (int(round(pin[0] * 8)), int(round(pin[1] * 8))), 24, 1.0, -1, cv2.LINE_AA, shift=3)
-        warped = cv2.remap(img, *_distortion_map(cam), cv2.INTER_LINEAR)
+        warped = cv2.remap(img, *distortion_map(cam), cv2.INTER_LINEAR)
         ys, xs = np.nonzero(warped > 0)
         w = warped[ys, xs]
         centroid = np.array([xs @ w, ys @ w]) / w.sum()

@@ -159,12 +159,12 @@ def test_a_note_is_a_result_recorded_in_the_provenance_and_read_back_when_cached
 
 
 def test_run_records_carry_the_note_and_old_records_read_as_none():
-    from flows.convert import _status_entry, demo_failed
+    from flows.convert import demo_failed, status_entry
     from flows.summary import demo_note, without_segments, without_segments_line
     from tasks.base import StageResult
 
     no_obj = {"code": "contact.no_object", "message": "the bound object was never triangulated"}
-    e = _status_entry(StageResult("a", "contacts", "computed", key="k", note=no_obj))
+    e = status_entry(StageResult("a", "contacts", "computed", key="k", note=no_obj))
     assert e["note"] == no_obj and not demo_failed({"contacts": e})
     old = {"contacts": {"status": "cached", "key": "k", "seconds": 0.1, "error": None}}  # before notes
     assert demo_note(old) is None
