@@ -32,6 +32,7 @@ from howtransfer.contact.config import (
 from howtransfer.errors import ConfigError
 from howtransfer.grasp.config import GraspsConfig
 from howtransfer.hands.config import Hands2DConfig, WristTrackConfig
+from howtransfer.replay.config import ReplayConfig
 from howtransfer.traj.config import EpisodesConfig, TrajectoriesConfig
 
 
@@ -60,6 +61,7 @@ class PipelineConfig(BaseModel):
     grasps: GraspsConfig = GraspsConfig()
     trajectories: TrajectoriesConfig = TrajectoriesConfig()
     episodes: EpisodesConfig = EpisodesConfig()
+    replay: ReplayConfig = ReplayConfig()
 
 
 def _set_path(tree: dict, dotted: str, value: Any) -> None:

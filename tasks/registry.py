@@ -8,9 +8,11 @@ from tasks.contact import CONTACT_STAGES
 from tasks.grasp import GRASPS
 from tasks.hands import HANDS_2D, WRIST_TRACK
 from tasks.ingest import CALIBRATION, INGEST
+from tasks.replay import REPLAY_STAGES
 from tasks.traj import TRAJECTORY_STAGES
 
-STAGES: tuple[Stage, ...] = (INGEST, CALIBRATION, HANDS_2D, WRIST_TRACK, *CONTACT_STAGES, GRASPS, *TRAJECTORY_STAGES)
+STAGES: tuple[Stage, ...] = (INGEST, CALIBRATION, HANDS_2D, WRIST_TRACK, *CONTACT_STAGES, GRASPS, *TRAJECTORY_STAGES,
+                            *REPLAY_STAGES)
 STAGE_BY_NAME = {s.name: s for s in STAGES}
 SCHEMAS = {s.name: s.schema for s in STAGES}
 

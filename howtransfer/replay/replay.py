@@ -257,14 +257,14 @@ def gripper_info(asset_dir: Path | str, cfg: ReplayConfig) -> dict:
 
 
 def run(inputs: ReplayInputs, config: ReplayConfig) -> ReplayResult:
-    """Replay and verify every episode (none: an empty result). A missing gripper model raises
-    gripper.ModelMissingError (``backend.model_missing``); everything else about an episode is a
-    reason code in its result."""
+    """Replay and verify every episode (none: an empty result, without looking for the models).
+    A missing gripper model raises gripper.ModelMissingError (``backend.model_missing``);
+    everything else about an episode is a reason code in its result."""
     n = np.asarray(inputs.table_normal, float)
     n = n / np.linalg.norm(n)
+    if not inputs.episodes:  # nothing to simulate: no model needed
+        return ReplayResult((), n, inputs.table_height_m, {"model": GRIPPER_MODEL})
     info = gripper_info(inputs.asset_dir, config)  # also: the model files exist
-    if not inputs.episodes:
-        return ReplayResult((), n, inputs.table_height_m, info)
     if config.threads == 1 or len(inputs.episodes) == 1:
         eps = [replay_episode(ep, inputs, config) for ep in inputs.episodes]
     else:

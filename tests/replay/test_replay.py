@@ -327,7 +327,7 @@ def _same_nan(a: dict, b: dict) -> bool:
 
 def test_no_episodes_is_an_empty_result_and_a_missing_model_raises(tmp_path):
     inputs = scenario()
-    res = RP.run(replace(inputs, episodes=()), ReplayConfig())
+    res = RP.run(replace(inputs, episodes=(), asset_dir=tmp_path), ReplayConfig())  # nothing to simulate, no model needed
     assert res.episodes == () and res.gripper["model"].startswith("robosuite")
     with pytest.raises(G.ModelMissingError) as e:
         RP.run(replace(inputs, asset_dir=tmp_path), ReplayConfig())
