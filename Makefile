@@ -13,7 +13,10 @@ BIN := $(VENV)/bin
 SYNCED := $(VENV)/.synced-$(shell cat uv.lock pyproject.toml 2>/dev/null | sha1sum | cut -c1-12)
 MODEL := .cache/models/hand_landmarker.task
 ROBOT_MODELS := .cache/models/robosuite/MANIFEST.sha256
-APT_PACKAGES := libosmesa6 libgl1 libegl1
+# libosmesa6 libgl1 libegl1: MuJoCo offscreen rendering. The FFmpeg 5.1 shared libraries (Debian 12):
+# torchcodec 0.10, lerobot's default video decoder, links against them and finds none on a bare machine
+APT_PACKAGES := libosmesa6 libgl1 libegl1 libavutil57 libavcodec59 libavformat59 libavdevice59 libavfilter8 \
+	libswscale6 libswresample4
 OUT ?= out/demo
 export MUJOCO_GL ?= osmesa
 export PYOPENGL_PLATFORM ?= $(MUJOCO_GL)
