@@ -406,6 +406,15 @@ class GripperScene:
         self.set_gripper_opening(opening_m)
         mujoco.mj_forward(self.model, self.data)
 
+    def place(self, tcp_pos, tcp_quat_xyzw, opening_m: float) -> None:
+        """Put the hand at the TCP pose and the fingers at the pad gap opening_m [m], kinematically
+        (qpos only, objects untouched; call mj_kinematics / forward before reading or rendering)."""
+        self.set_tcp_target(tcp_pos, tcp_quat_xyzw)
+        self.data.qpos[self._hand_qpos:self._hand_qpos + 3] = self.data.mocap_pos[self._mocap]
+        self.data.qpos[self._hand_qpos + 3:self._hand_qpos + 7] = self.data.mocap_quat[self._mocap]
+        half = opening_to_ctrl(opening_m, self.gap_at_zero_m) / 2
+        self.data.qpos[self._fingers[0]], self.data.qpos[self._fingers[1]] = half, -half
+
     def step(self, n: int = 1) -> None:
         """Advance n physics steps (n x timestep seconds). As with mj_step, the readings below
         (poses, contacts) are then those computed at the start of the last step, one step behind
