@@ -37,7 +37,7 @@ import os
 import re
 import shutil
 import uuid
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -151,11 +151,13 @@ def _check_replaceable(dataset_dir: Path) -> None:
 
 
 # -- temp folders beside the target ------------------------------------------------------------
-def _tmp_name(dataset_dir: Path, role: str) -> Path:
+# (shared with storage/dp3_writer.py: the same temp-folder naming, recovery and publishing)
+def temp_path_beside(dataset_dir: Path, role: str) -> Path:
+    """``<parent>/.tmp-<name>-<role>-<pid>-<hex8>``: role ``new`` (being built) or ``old`` (moved aside)."""
     return dataset_dir.parent / f"{TMP_PREFIX}{dataset_dir.name}-{role}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
 
 
-_ACTIVE: set[Path] = set()  # temp folders of exports running in this process
+ACTIVE_TEMP_PATHS: set[Path] = set()  # temp folders of exports running in this process
 
 
 def _pid_alive(pid: int) -> bool:
@@ -168,22 +170,23 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def recover_and_clean(dataset_dir: Path) -> None:
+def recover_and_clean(dataset_dir: Path, is_ours: Callable[[Path], bool] | None = None) -> None:
     """Undo what a killed export left beside ``dataset_dir``.
 
     A previous dataset renamed aside (``.tmp-<name>-old-…``) while ``dataset_dir`` is missing is
     put back; every other temp folder of a dead process is deleted. Folders of live processes
     (a concurrent export) are left alone.
     """
+    is_ours = is_ours or (lambda p: _read_marker(p) is not None)
     parent = dataset_dir.parent
     if not parent.is_dir():
         return
     pattern = re.compile(rf"{re.escape(TMP_PREFIX + dataset_dir.name)}-(new|old)-(\d+)-[0-9a-f]{{8}}")
     for p in sorted(parent.iterdir()):
         m = pattern.fullmatch(p.name)
-        if not m or p in _ACTIVE or (int(m.group(2)) != os.getpid() and _pid_alive(int(m.group(2)))):
+        if not m or p in ACTIVE_TEMP_PATHS or (int(m.group(2)) != os.getpid() and _pid_alive(int(m.group(2)))):
             continue
-        if m.group(1) == "old" and not dataset_dir.exists() and _read_marker(p) is not None:
+        if m.group(1) == "old" and not dataset_dir.exists() and is_ours(p):
             log.warning("restoring %s from %s (an export was killed while publishing)", dataset_dir, p.name)
             os.rename(p, dataset_dir)
             continue
@@ -199,11 +202,11 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def _publish(new: Path, dataset_dir: Path) -> None:
+def publish_dir(new: Path, dataset_dir: Path) -> None:
     """Rename ``new`` to ``dataset_dir``, moving an existing dataset aside and deleting it."""
     old = None
     if dataset_dir.exists():
-        old = _tmp_name(dataset_dir, "old")
+        old = temp_path_beside(dataset_dir, "old")
         os.rename(dataset_dir, old)
     os.rename(new, dataset_dir)
     _fsync_dir(dataset_dir.parent)
@@ -360,8 +363,8 @@ class LeRobotExport:
         self.dataset_dir.parent.mkdir(parents=True, exist_ok=True)
         recover_and_clean(self.dataset_dir)
         _check_replaceable(self.dataset_dir)  # a restored dataset is ours; re-check anyway
-        self._tmp = _tmp_name(self.dataset_dir, "new")
-        _ACTIVE.add(self._tmp)
+        self._tmp = temp_path_beside(self.dataset_dir, "new")
+        ACTIVE_TEMP_PATHS.add(self._tmp)
         enc = self.encoding
         self._ds = LeRobotDataset.create(
             repo_id=self.repo_id, fps=self.fps, features=self.features(), root=self._tmp,
@@ -425,8 +428,8 @@ class LeRobotExport:
                       "fps": self.fps, "vcodec": self.encoding.vcodec, "lerobot_version": _lerobot_version()}
             (self._tmp / MARKER_PATH).write_text(json.dumps(marker, indent=1, sort_keys=True), encoding="utf-8")
             _check_replaceable(self.dataset_dir)
-            _publish(self._tmp, self.dataset_dir)
-            _ACTIVE.discard(self._tmp)
+            publish_dir(self._tmp, self.dataset_dir)
+            ACTIVE_TEMP_PATHS.discard(self._tmp)
             self._tmp = None
             self._published = self.dataset_dir
             return self.dataset_dir
@@ -448,7 +451,7 @@ class LeRobotExport:
                 log.debug("lerobot finalize failed while discarding", exc_info=True)
         if self._tmp is not None:
             shutil.rmtree(self._tmp, ignore_errors=True)
-            _ACTIVE.discard(self._tmp)
+            ACTIVE_TEMP_PATHS.discard(self._tmp)
             self._tmp = None
 
     def __exit__(self, exc_type, exc, tb) -> None:
