@@ -71,7 +71,8 @@ class Trace:
     table_contact_depth_m (n,) its deepest gripper–table contact (0 none); gripper_low_m (n,)
     the lowest gripper collision point above the table plane; clearance_depth_m (n,) the deepest
     clearance point inside the gripper (0 none); max_qvel (n,) the largest |qvel| since the
-    previous control step; unstable_step: the first unstable control step (−1 none)."""
+    previous control step; gripper_low_geom (n,) the geom of that lowest point; unstable_step:
+    the first unstable control step (−1 none)."""
 
     tcp_position_m: np.ndarray
     tcp_quat_xyzw: np.ndarray
@@ -85,6 +86,7 @@ class Trace:
     gripper_low_m: np.ndarray
     clearance_depth_m: np.ndarray
     max_qvel: np.ndarray
+    gripper_low_geom: np.ndarray | None = None  # (n,) name of the gripper geom with the lowest point ("" unknown)
     unstable_step: int = -1
     unstable_message: str = ""
 
@@ -227,7 +229,8 @@ def evaluate(trace: Trace, episode: E.Episode, spans: list[Span], table_normal, 
     pen = np.maximum.reduce([-trace.gripper_low_m, trace.table_contact_depth_m, trace.clearance_depth_m])
     s = _first(valid & (pen > cfg.table_penetration_m), steps)
     if s is not None:
-        what = ("below the table plane" if -trace.gripper_low_m[s] > cfg.table_penetration_m else
+        geom = f" ({trace.gripper_low_geom[s]})" if trace.gripper_low_geom is not None else ""
+        what = (f"below the table plane{geom}" if -trace.gripper_low_m[s] > cfg.table_penetration_m else
                 "in the table (contact)" if trace.table_contact_depth_m[s] > cfg.table_penetration_m else
                 "around clearance-cloud points")
         fails.append(Failure(TABLE_COLLISION, s, int(episode.segment[s]),
@@ -266,8 +269,12 @@ def evaluate(trace: Trace, episode: E.Episode, spans: list[Span], table_normal, 
         vals = [sm[key] for sm in seg_metrics if sm[key] is not None]
         return fn(vals) if vals else float("nan")
 
+    low = np.where(valid, trace.gripper_low_m, np.nan)
     metrics = {
-        "table_clearance_min_m": _nanmin(np.where(valid, trace.gripper_low_m, np.nan)),
+        "table_clearance_min_m": _nanmin(low),
+        "table_clearance_min_geom": ("" if trace.gripper_low_geom is None or not np.isfinite(low).any()
+                                     else str(trace.gripper_low_geom[int(np.nanargmin(low))])),
+        "table_clearance_min_phase": "" if not np.isfinite(low).any() else str(phase[int(np.nanargmin(low))]),
         "table_contact_depth_max_m": _nanmax(np.where(valid, trace.table_contact_depth_m, np.nan)),
         "clearance_depth_max_m": _nanmax(np.where(valid, trace.clearance_depth_m, np.nan)),
         "table_touch_steps": int((trace.table_touch & valid).sum()),

@@ -180,6 +180,7 @@ def simulate(sc: G.GripperScene, ep: E.Episode, objects: tuple[ObjectModel, ...]
     table = m.geom(G.TABLE).id
     clear = np.asarray(inputs.clearance_points_m, float).reshape(-1, 3)
     clear = clear[np.isfinite(clear).all(axis=1)]
+    low_geom = np.full(n, -1)
     prev = 0
     for i in range(n if unstable < 0 else unstable):
         c = int(done[i])
@@ -202,9 +203,10 @@ def simulate(sc: G.GripperScene, ep: E.Episode, objects: tuple[ObjectModel, ...]
                     out["gripper_touch"][i, j] = True
                     if mine in finger_of:
                         out["finger_touch"][i, j, finger_of[mine]] = True
-        out["gripper_low_m"][i] = gg.lowest_height(d, nrm, inputs.table_height_m)
+        out["gripper_low_m"][i], low_geom[i] = gg.lowest_height(d, nrm, inputs.table_height_m)
         out["clearance_depth_m"][i] = gg.max_depth(d, clear)
-    return C.Trace(**out, unstable_step=unstable, unstable_message=why)
+    names = np.array([""] + [m.geom(g).name.removeprefix(G.PREFIX) for g in range(m.ngeom)], dtype=object)
+    return C.Trace(**out, gripper_low_geom=names[low_geom + 1], unstable_step=unstable, unstable_message=why)
 
 
 # ---- one episode ---------------------------------------------------------------------------------

@@ -4,12 +4,17 @@ for the table and clearance checks. Pure numpy (+ mujoco / scipy for the gripper
 
 Object model (design). The only shape evidence per object is scene_geometry's
 ``bound_object_cloud``: the centroid [m] of the object bound by a grasp candidate, at rest,
-and a radius — the cloud itself is a sphere of that radius around the centroid. A sphere is
+and a radius r — the cloud itself is a sphere of that radius around the centroid. A sphere is
 not a usable model (it rolls away on the table), so every manipulated object becomes an
-**upright cylinder**: axis along the table normal, radius = the cloud radius, half-height =
-the centroid's height above the table plane, so it stands on the table at its rest place
-with its centre at the centroid (body frame: the cylinder's centre, z = the table normal).
-Mass = volume × ``density_kg_m3``, friction ``object_friction``. A cloud whose centroid or
+**upright cylinder**: axis along the table normal, half-height h = the centroid's height
+above the table plane, so it stands on the table at its rest place with its centre at the
+centroid (body frame: the cylinder's centre, z = the table normal). Its radius
+(``object_radius``): ``volume`` (default) keeps the volume of the cloud's sphere,
+sqrt(2 r³ / (3 h)); ``cloud`` takes r itself. r is the radius of the disc with the object's
+mask area (howtransfer/contact/binding.radii_m), i.e. of its silhouette, which for an
+upright object is taller than wide: on the 44-demo synthetic benchmark r is a median 1.41×
+the true radius (p10–p90 1.06–1.72; wider than the 8 cm stroke for most cylinders), the
+volume fit 1.11× (0.83–1.53). Mass = volume × ``density_kg_m3``, friction ``object_friction``. A cloud whose centroid or
 radius is not finite, or whose radius or centroid height is below ``min_object_size_m``, is
 degenerate: no model (the segment then reports ``replay.no_object_model``).
 
@@ -114,11 +119,19 @@ def cloud_problem(c: BoundCloud, normal, height_m: float, cfg: ReplayConfig) -> 
     return ""
 
 
+def cylinder_radius(cloud_radius_m: float, half_height_m: float, how: str) -> float:
+    """The cylinder's radius [m] for a cloud radius r and half-height h (module docstring):
+    ``volume`` sqrt(2 r³ / (3 h)), the cylinder of the cloud sphere's volume; ``cloud`` r."""
+    if how == "cloud":
+        return float(cloud_radius_m)
+    return float(math.sqrt(2 * cloud_radius_m**3 / (3 * half_height_m)))
+
+
 def fit_cylinder(c: BoundCloud, name: str, normal, height_m: float, cfg: ReplayConfig) -> ObjectModel:
-    """The upright cylinder of a usable cloud (module docstring): radius = cloud radius,
-    half-height = the centroid's height above the table, centred at the centroid."""
+    """The upright cylinder of a usable cloud (module docstring): half-height = the centroid's
+    height above the table, centred at the centroid, radius by ``object_radius``."""
     hh = float(np.asarray(c.centroid_m) @ normal - height_m)
-    r = float(c.radius_m)
+    r = cylinder_radius(c.radius_m, hh, cfg.object_radius)
     mass = math.pi * r**2 * 2 * hh * cfg.density_kg_m3
     q = so3.quat_from_matrix(table_rotation(normal))
     return ObjectModel(name, CYLINDER, r, hh, mass, np.asarray(c.centroid_m, float).copy(), q, int(c.grasp_frame))
@@ -249,13 +262,16 @@ class GripperGeometry:
             self.facets.append(ConvexHull(v).equations)  # a·x + b <= 0 inside
             self.rbound.append(float(np.linalg.norm(v, axis=1).max()))
 
-    def lowest_height(self, data: mujoco.MjData, normal: np.ndarray, height_m: float) -> float:
-        """The lowest gripper collision point's height above the table plane [m] (negative: below)."""
-        low = np.inf
+    def lowest_height(self, data: mujoco.MjData, normal: np.ndarray, height_m: float) -> tuple[float, int]:
+        """(height [m] above the table plane of the lowest gripper collision point (negative:
+        below), the geom it belongs to)."""
+        low, which = np.inf, -1
         for g, v in zip(self.geoms, self.verts):
             R = data.geom_xmat[g].reshape(3, 3)
-            low = min(low, float(data.geom_xpos[g] @ normal + (v @ (R.T @ normal)).min()))
-        return low - height_m
+            h = float(data.geom_xpos[g] @ normal + (v @ (R.T @ normal)).min())
+            if h < low:
+                low, which = h, g
+        return low - height_m, which
 
     def max_depth(self, data: mujoco.MjData, points: np.ndarray) -> float:
         """How deep [m] the deepest of ``points`` (M, 3, world) lies inside a gripper collision geom (0: none inside)."""

@@ -108,7 +108,8 @@ def scenario(objects=((0.1, 0.0, 0.025, 0.04),), picks=None, clouds=None, demo_o
 
 
 def replay(inputs, **cfg) -> RP.EpisodeReplay:
-    res = RP.run(inputs, ReplayConfig(**cfg))
+    """The one episode replayed; the crafted clouds have the cylinders' radius (object_radius=cloud)."""
+    res = RP.run(inputs, ReplayConfig(**{"object_radius": "cloud", **cfg}))
     assert len(res.episodes) == 1
     return res.episodes[0]
 
@@ -332,3 +333,16 @@ def test_no_episodes_is_an_empty_result_and_a_missing_model_raises(tmp_path):
     with pytest.raises(G.ModelMissingError) as e:
         RP.run(replace(inputs, asset_dir=tmp_path), ReplayConfig())
     assert e.value.code == "backend.model_missing"
+
+
+def test_the_default_cylinder_keeps_the_cloud_spheres_volume():
+    """A capsule's radius is that of a disc with the object's mask area (its silhouette): for an
+    upright object, taller than wide, it is too wide. The default fit keeps the sphere's volume."""
+    from howtransfer.replay.scene import fit_cylinder
+
+    c = BoundCloud(10, np.array([0.1, 0.0, 0.08]), 0.06, np.zeros((0, 3)))
+    o = fit_cylinder(c, "obj0", UP, 0.0, ReplayConfig())
+    assert o.half_height_m == pytest.approx(0.08) and o.radius_m == pytest.approx(np.sqrt(2 * 0.06**3 / (3 * 0.08)))
+    assert o.mass_kg == pytest.approx(4 / 3 * np.pi * 0.06**3 * 1000.0)
+    assert fit_cylinder(c, "obj0", UP, 0.0, ReplayConfig(object_radius="cloud")).radius_m == 0.06
+    np.testing.assert_allclose(o.rest_position_m, c.centroid_m)
