@@ -239,3 +239,31 @@ def test_sigkill_mid_export_keeps_the_previous_dataset(tmp_path, repo_root):
     assert existing_content_key(ds) == "old" and len(tmp_folders(tmp_path)) == 1
     export(ds, "next")
     assert existing_content_key(ds) == "next" and tmp_folders(tmp_path) == []
+
+
+TRAIN_POLICIES = {
+    "act": ["--policy.type=act", "--policy.pretrained_backbone_weights=null"],  # else it downloads ResNet weights
+    "diffusion": ["--policy.type=diffusion"],
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("policy", sorted(TRAIN_POLICIES))
+def test_lerobot_train_runs_on_the_export(tmp_path, policy):
+    """lerobot-train (ACT, Diffusion Policy) trains 3 CPU steps offline on an exported dataset."""
+    import math
+    import re
+
+    ds = export(tmp_path / "ds", "k")
+    cmd = [str(Path(sys.executable).parent / "lerobot-train"), *TRAIN_POLICIES[policy],
+           "--policy.device=cpu", "--policy.push_to_hub=false", f"--dataset.repo_id={REPO}", f"--dataset.root={ds}",
+           f"--output_dir={tmp_path / 'train'}", "--steps=3", "--batch_size=2", "--num_workers=0", "--log_freq=1",
+           "--eval_freq=0", "--save_checkpoint=false", "--wandb.enable=false"]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1", "HF_HOME": str(tmp_path / "hf"),
+           "HF_LEROBOT_HOME": str(tmp_path / "lerobot")}
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
+    log = res.stdout + res.stderr
+    assert res.returncode == 0, log[-3000:]
+    assert "'video_backend': 'torchcodec'" in log  # lerobot's default decoder, no --dataset.video_backend
+    losses = [float(x) for x in re.findall(r"step:\d+ .*?loss:([-+0-9.eE]+|nan|inf)", log)]
+    assert len(losses) == 3 and all(math.isfinite(x) for x in losses), losses
