@@ -16,7 +16,7 @@ F32 = pa.float32()
 # One row per (view, frame) of the demo: the active hand of that view (detected=False: none).
 HANDS_2D_SCHEMA = artifact_schema(
     "hands_2d",
-    1,
+    2,
     [
         pa.field("view", pa.string(), nullable=False),
         pa.field("frame", pa.int32(), nullable=False),
@@ -28,14 +28,18 @@ HANDS_2D_SCHEMA = artifact_schema(
         pa.field("mano_pose", pa.list_(F32, 48), nullable=True),  # MANO theta in that camera, axis-angle
         pa.field("mano_betas", pa.list_(F32, 10), nullable=True),
         pa.field("wrist_quat_xyzw_camera", pa.list_(F32, 4), nullable=True),  # R_camera_wrist
+        # 21 x (x, y, z) metric hand-centred keypoints [m] (MediaPipe world landmarks), for the
+        # single-view (PnP) estimate of wrist_track; null where the backend gives none
+        pa.field("keypoints_3d_hand", pa.list_(F32, 63), nullable=True),
     ],
 )
 
 # One row per frame. Table metadata: "views" (JSON list, the order of the per-view lists),
-# "handedness", "articulation_kind" ("mano" | "flexion"), "orientation_source" ("palm" | "mano").
+# "handedness", "articulation_kind" ("mano" | "flexion"), "orientation_source" ("palm" | "mano"),
+# "motion_model", "mono_scale" (JSON {view: the clip's median scale of its PnP hand}).
 WRIST_TRACK_SCHEMA = artifact_schema(
     "wrist_track",
-    1,
+    2,
     [
         pa.field("frame", pa.int32(), nullable=False),
         pa.field("valid", pa.bool_(), nullable=False),  # inside [first, last measured]
@@ -48,5 +52,9 @@ WRIST_TRACK_SCHEMA = artifact_schema(
         pa.field("articulation", pa.list_(F32), nullable=True),  # closure-cue vector theta_t (D = 45 or 15)
         pa.field("reproj_err_px", pa.list_(F32), nullable=False),  # per view (metadata "views"), NaN = unused
         pa.field("view_used", pa.list_(pa.bool_()), nullable=False),  # per view
+        # what measured the frame: "stereo" (DLT), "mono:<view>" (that view's metric hand),
+        # "interpolated" (lerp/slerp); null outside the valid range
+        pa.field("source", pa.string(), nullable=True),
+        pa.field("mono_reproj_err_px", F32, nullable=True),  # PnP reprojection error of a mono frame [px]
     ],
 )

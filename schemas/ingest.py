@@ -51,4 +51,5 @@ PRECOMPUTED_HANDS_OPTIONAL = {
     "bbox": pa.list_(pa.float32(), 4),
     "mano_pose": pa.list_(pa.float32(), 48),
     "mano_betas": pa.list_(pa.float32(), 10),
+    "keypoints_3d_hand": pa.list_(pa.float32(), 63),  # 21 x (x, y, z) metric, hand-centred [m] (issue 14)
 }

@@ -87,6 +87,7 @@ def compute_hands_2d(ctx: StageContext) -> pa.Table:
             "mano_betas": _fsl(vh.mano_betas, np.isfinite(vh.mano_betas).all(1), 10),
             "wrist_quat_xyzw_camera": _fsl(vh.wrist_quat_xyzw_camera,
                                            np.isfinite(vh.wrist_quat_xyzw_camera).all(1), 4),
+            "keypoints_3d_hand": _fsl(vh.hand_3d().reshape(n, 63), d & np.isfinite(vh.hand_3d()).all(axis=(1, 2)), 63),
         }, schema=HANDS_2D_SCHEMA))
     return pa.concat_tables(parts).replace_schema_metadata({"active_hand": label, "backend": cfg.backend})
 
@@ -115,6 +116,7 @@ def view_hands_from_table(table: pa.Table) -> dict[str, ViewHands]:
             bbox=_matrix(t.column("bbox"), 4), mano_pose=_matrix(t.column("mano_pose"), 48),
             mano_betas=_matrix(t.column("mano_betas"), 10),
             wrist_quat_xyzw_camera=_matrix(t.column("wrist_quat_xyzw_camera"), 4),
+            keypoints_3d_hand=_matrix(t.column("keypoints_3d_hand"), 63).reshape(n, 21, 3),
         )
     return out
 
@@ -138,10 +140,13 @@ def compute_wrist_track(ctx: StageContext) -> pa.Table:
                                  pa.list_(pa.float32())),
         "reproj_err_px": pa.array(np.stack([wt.reproj_err_px[n] for n in names], 1).tolist(), pa.list_(pa.float32())),
         "view_used": pa.array(np.stack([wt.view_used[n] for n in names], 1).tolist(), pa.list_(pa.bool_())),
+        "source": pa.array(list(wt.source), pa.string()),
+        "mono_reproj_err_px": pa.array(wt.mono_reproj_err_px, F32, mask=~np.isfinite(wt.mono_reproj_err_px)),
     }, schema=WRIST_TRACK_SCHEMA)
     return table.replace_schema_metadata({
         "views": json.dumps(names), "handedness": wt.handedness, "articulation_kind": wt.articulation_kind,
         "orientation_source": wt.orientation_source, "motion_model": wt.motion_model,
+        "mono_scale": json.dumps({v: round(float(x), 6) for v, x in (wt.mono_scale or {}).items()}),
     })
 
 
@@ -168,7 +173,7 @@ def hands_eval_input(hands: pa.Table, track: pa.Table, annotations: dict | None)
     )
 
 
-HANDS_2D = Stage("hands_2d", "1", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
+HANDS_2D = Stage("hands_2d", "2", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
                  config_section="hands_2d", backend=hands_2d_backend)
-WRIST_TRACK = Stage("wrist_track", "2", ("calibration", "hands_2d"), WRIST_TRACK_SCHEMA, compute_wrist_track,
+WRIST_TRACK = Stage("wrist_track", "3", ("calibration", "hands_2d"), WRIST_TRACK_SCHEMA, compute_wrist_track,
                     config_section="wrist_track")

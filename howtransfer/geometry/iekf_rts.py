@@ -199,7 +199,7 @@ def iekf_rts(
 
     Z_seq: (N, 4, 4) measured poses T_world_wrist (no gaps; complete them first); Q, R: (6, 6)
     process (increment of the highest twist derivative per step) and measurement covariances in
-    the tangent space [rho (m), phi (rad)]; dt: step length in the twist's time unit (1 = per
+    the tangent space [rho (m), phi (rad)] (R may also be (N, 6, 6), one per frame, body frame); dt: step length in the twist's time unit (1 = per
     frame); motion_model: see the module docstring; r_scale: optional (N,) factor on R per frame;
     init_twist_var: prior variance of the initial twist (and its rate); anchor_var: variance that
     pins the first and last poses; innovation_gate: when set, a measurement whose squared
@@ -255,7 +255,7 @@ def iekf_rts(
         P_pred = 0.5 * (P_pred + P_pred.T)
         pR[k], pp[k], px[k], pP[k] = R_pred, p_pred, x_pred, P_pred
         # iterated update; u is the error w.r.t. the prediction (tangent at the prediction)
-        Rk = Ranchor if k == N - 1 else Rm * scale[k]
+        Rk = Ranchor if k == N - 1 else (Rm[k] if Rm.ndim == 3 else Rm) * scale[k]
         Ri, pi_, xi_ = R_pred, p_pred, x_pred
         u = np.zeros(n)
         if innovation_gate is not None and k < N - 1 and not gated:

@@ -69,5 +69,19 @@ class WristTrackConfig(BaseModel):
     # rigid palm joints; it lowers the raw position error ~17 % and the raw rotation error ~14 %
     # on the synthetic corpus (bench/hands_accuracy_bench.py)
     wrist_estimate: Literal["root_joint", "palm_fit"] = "palm_fit"
+    # single-view frames (design, issue 14): where exactly one view sees the hand, that view's
+    # metric hand (PnP of the detector's 3D hand keypoints, howtransfer/hands/mono.py) measures
+    # the frame ("mono:<view>"); False: such frames are interpolated as in the paper
+    single_view: bool = True
+    # R of a single-view frame, same units as measurement_noise: along the camera ray (depth
+    # from the hand's apparent size, ~10 % of the distance on real MediaPipe, far noisier than
+    # stereo) and across it (None: the stereo translational R); rotation: measurement_noise
+    mono_noise_depth: float = Field(0.25, gt=0.0)
+    mono_noise_lateral: float | None = Field(None, gt=0.0)
+    # the PnP hand is rescaled per view to the stereo frames (running median over +-window
+    # frames, relaxed to the clip's median with tau frames away from stereo frames); False: 1
+    mono_scale_from_stereo: bool = True
+    mono_scale_window: int = Field(15, ge=0)
+    mono_scale_tau: float = Field(30.0, gt=0.0)
     orientation: Literal["auto", "palm", "mano"] = "auto"  # auto: MANO fusion when given, else palm frame
     articulation: Literal["auto", "mano", "flexion"] = "auto"  # closure-cue vector (paper App. B.3)

@@ -17,6 +17,9 @@ Conventions:
   "Left"; and on the real two-view recording, labelled "right", the triangulated fingers curl
   toward the palm side of the right-hand palm frame. ``Hands2DConfig.mirror_handedness`` swaps
   the labels for mirrored (selfie) input.
+- World landmarks: MediaPipe's ``hand_world_landmarks`` (metric, origin at the hand's approximate
+  geometric centre) become ``keypoints_3d_hand`` [m]; a PnP solve against the 2D keypoints
+  gives the metric hand pose in the camera (howtransfer/hands/mono.py).
 - Score: the handedness classification score (the Tasks API reports no separate presence score).
 - VIDEO mode needs strictly increasing timestamps: ``round(index * 1000 / fps)`` ms, bumped by
   1 ms where two frames would collide.
@@ -66,14 +69,19 @@ def _landmarker(config: Hands2DConfig, model_asset_path: str | None, model_asset
 
 def _to_detections(result, frame: int, width: int, height: int, scale: float, mirror: bool) -> list[HandDetection]:
     out = []
-    for lms, cls in zip(result.hand_landmarks, result.handedness, strict=True):
+    world = list(result.hand_world_landmarks or [])
+    for i, (lms, cls) in enumerate(zip(result.hand_landmarks, result.handedness, strict=True)):
         xy = np.array([[lm.x, lm.y] for lm in lms], dtype=np.float64)
         uv = (xy * np.array([width, height]) - 0.5) / scale
         label = cls[0].category_name.lower()
         if mirror:
             label = _SWAP.get(label, label)
+        k3 = None
+        if i < len(world) and len(world[i]) == len(lms):
+            k3 = np.array([[w.x, w.y, w.z] for w in world[i]], dtype=np.float64)
+            k3 = k3 if np.isfinite(k3).all() else None
         out.append(HandDetection(frame=frame, score=float(cls[0].score), handedness=label,
-                                 keypoints_2d=uv, bbox=bbox_of(uv)))
+                                 keypoints_2d=uv, bbox=bbox_of(uv), keypoints_3d_hand=k3))
     return out
 
 

@@ -2,6 +2,9 @@
 
 Pure: takes the ``pa.Table`` (the task reads the file) and returns HandDetections. Every problem
 of the table is collected and reported at once as HandsError ``hands.precomputed_invalid``.
+The optional ``keypoints_3d_hand`` (63 = 21 x (x, y, z) metric hand-centred keypoints [m], as
+MediaPipe's world landmarks) feeds the single-view estimate; a null or non-finite row means "no
+metric hand in this frame", never an error.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from howtransfer.errors import HandsError
 from howtransfer.hands.types import MANO_BETAS_DIM, MANO_POSE_DIM, HandDetection
 
 REQUIRED = {"frame": 1, "score": 1, "handedness": 1, "keypoints_2d": 42}
-OPTIONAL = {"bbox": 4, "mano_pose": MANO_POSE_DIM, "mano_betas": MANO_BETAS_DIM}
+OPTIONAL = {"bbox": 4, "mano_pose": MANO_POSE_DIM, "mano_betas": MANO_BETAS_DIM, "keypoints_3d_hand": 63}
 
 
 def _matrix(table: pa.Table, name: str, width: int, problems: list[str]) -> np.ndarray | None:
@@ -70,6 +73,7 @@ def detections_from_table(table: pa.Table, n_frames: int, view: str = "") -> lis
     return [
         HandDetection(frame=int(frame[i]), score=float(score[i]), handedness=hand[i],
                       keypoints_2d=kp[i].reshape(21, 2), bbox=row("bbox", i), mano_pose=row("mano_pose", i),
-                      mano_betas=row("mano_betas", i))
+                      mano_betas=row("mano_betas", i),
+                      keypoints_3d_hand=None if (k3 := row("keypoints_3d_hand", i)) is None else k3.reshape(21, 3))
         for i in range(table.num_rows)
     ]

@@ -20,6 +20,15 @@ Steps (paper App. A):
 5. Completion by lerp/slerp inside [first, last measured]; then IEKF-RTS on SE(3) with
    Q = q I6, R = r I6 and the ``motion_model`` (default constant snap; iekf_rts.py; optionally a
    separate translational R), anchored at the first and last valid poses.
+
+Fusion by what is seen (issue 14; ``single_view``): a frame that only one view sees (the other
+has no detection) is measured by that view's metric hand (mono.py: PnP of the detector's 3D hand
+keypoints, rescaled to the stereo frames), its joints taken into the world; its wrist pose then
+comes from steps 4-5 like a stereo frame's, with its own measurement noise in the IEKF (depth
+``mono_noise_depth`` along the camera ray, ``mono_noise_lateral`` across). Per frame ``source``
+says ``stereo``, ``mono:<view>`` or ``interpolated`` (None outside the valid range). Only when no
+view sees the hand is it ``hands.none_detected``; one view alone without metric 3D keypoints
+(a precomputed file without ``keypoints_3d_hand``) is ``hands.view_missing``.
 """
 
 from __future__ import annotations
@@ -36,6 +45,7 @@ from howtransfer.geometry.camera import CameraModel
 from howtransfer.geometry.completion import complete
 from howtransfer.geometry.iekf_rts import iekf_rts
 from howtransfer.geometry.triangulation import triangulate
+from howtransfer.hands import mono
 from howtransfer.hands.articulation import flexion_angles, mano_local_pose
 from howtransfer.hands.config import WristTrackConfig
 from howtransfer.hands.types import N_KEYPOINTS, ViewHands
@@ -54,7 +64,10 @@ class WristTrack:
     joints_3d: (T, 21, 3) triangulated keypoints (NaN where not triangulated); articulation:
     (T, D) closure-cue vector (``articulation_kind`` "mano" D=45 or "flexion" D=15);
     reproj_err_px: {view: (T,) median keypoint reprojection error, NaN where not used};
-    view_used: {view: (T,) the view contributed to the frame}; handedness: "right"/"left".
+    view_used: {view: (T,) the view contributed to the frame}; handedness: "right"/"left";
+    source: (T,) object "stereo" / "mono:<view>" / "interpolated" / None (outside the valid
+    range); mono_reproj_err_px: (T,) median reprojection error of the PnP solve in single-view
+    frames [px] (NaN elsewhere); mono_scale: {view: the clip's median scale of its PnP hand}.
     """
 
     frame: np.ndarray
@@ -72,13 +85,17 @@ class WristTrack:
     handedness: str
     orientation_source: str
     motion_model: str  # the smoother's motion model actually used (see _smooth)
+    source: np.ndarray | None = None
+    mono_reproj_err_px: np.ndarray | None = None
+    mono_scale: dict[str, float] | None = None
 
     @property
     def measured(self) -> np.ndarray:
         return self.valid & ~self.interpolated
 
 
-def _check_inputs(views: Mapping[str, ViewHands], cameras: Mapping[str, CameraModel]) -> list[str]:
+def _check_inputs(views: Mapping[str, ViewHands], cameras: Mapping[str, CameraModel],
+                  single_view: bool = False) -> list[str]:
     names = list(views)
     missing = [v for v in names if v not in cameras]
     if missing:
@@ -89,11 +106,15 @@ def _check_inputs(views: Mapping[str, ViewHands], cameras: Mapping[str, CameraMo
     if not any(views[v].detected.any() for v in names):
         raise HandsError("hands.none_detected", f"no hand detected in any frame of view(s) {names}")
     empty = [v for v in names if not views[v].detected.any()]
-    if len(names) - len(empty) < 2:
+    seen = [v for v in names if v not in empty]
+    metric = [v for v in seen if np.isfinite(views[v].hand_3d()[views[v].detected]).all(axis=(1, 2)).any()]
+    if len(seen) < 2 and not (single_view and metric):
+        why = ("wrist_track.single_view is off" if not single_view else
+               f"and view(s) {seen} give no metric 3D hand keypoints (keypoints_3d_hand) for a single-view estimate")
         raise HandsError(
             "hands.view_missing",
             f"view(s) {empty} have no hand detection at all; stereo triangulation needs two views "
-            f"(detections only in {[v for v in names if v not in empty]})",
+            f"(detections only in {seen}), {why}",
         )
     return names
 
@@ -127,6 +148,24 @@ def _temporal_gate(pos: np.ndarray, measured: np.ndarray, window: int, gate_m: f
         if np.linalg.norm(P[n] - med) > gate_m:
             keep[t] = False
     return keep
+
+
+def _per_frame_noise(R: np.ndarray, Z: np.ndarray, view_idx: np.ndarray, cams, config: WristTrackConfig,
+                     r_t: float) -> np.ndarray:
+    """(N, 6, 6) measurement noise in the body tangent: R where ``view_idx`` < 0 (stereo or
+    interpolated), else the single-view R of that camera: ``mono_noise_depth`` along the ray from
+    the camera to the wrist, ``mono_noise_lateral`` (default r_t) across it, rotated into the
+    wrist frame (T = T_hat exp(n): the translational tangent is R_world_wrist^T dp)."""
+    N = len(Z)
+    out = np.repeat(R[None], N, axis=0)
+    lat = r_t if config.mono_noise_lateral is None else config.mono_noise_lateral
+    for k in np.flatnonzero(view_idx >= 0):
+        ray = Z[k, :3, 3] - cams[view_idx[k]].center_world
+        ray = ray / np.linalg.norm(ray)
+        S = lat * np.eye(3) + (config.mono_noise_depth - lat) * np.outer(ray, ray)
+        Rw = Z[k, :3, :3]
+        out[k, :3, :3] = Rw.T @ S @ Rw
+    return out
 
 
 FALLBACK_MOTION_MODEL = "constant_acceleration"
@@ -169,7 +208,7 @@ def reconstruct_wrist_track(
     handedness: the active hand's label, else the majority label of the detections.
     Raises HandsError ``hands.none_detected`` / ``hands.view_missing`` / ``hands.no_valid_frames``.
     """
-    names = _check_inputs(views, cameras)
+    names = _check_inputs(views, cameras, config.single_view)
     cams = [cameras[v] for v in names]
     T = views[names[0]].n_frames
     if handedness is None:
@@ -189,17 +228,50 @@ def reconstruct_wrist_track(
     n_ok = np.isfinite(joints).all(axis=-1).sum(axis=-1)
     palm_ok = np.isfinite(joints[:, list(_PALM_JOINTS)]).all(axis=(-1, -2))
     measured = palm_ok & (n_ok >= config.min_keypoints)
+    stereo = measured.copy()
+
+    mono_view_idx = np.full(T, -1)  # which view measures a single-view frame
+    mono_err = np.full(T, np.nan)
+    mono_scale: dict[str, float] = {}
+    if config.single_view:
+        det = np.stack([views[v].detected for v in names])  # (V, T)
+        alone = ~stereo & (det.sum(axis=0) == 1)
+        for i, v in enumerate(names):
+            want = det[i] & (alone | stereo)
+            if not want.any() or not np.isfinite(views[v].hand_3d()[want]).all(axis=(1, 2)).any():
+                continue
+            mv = mono.mono_view(cams[i], views[v], max_reproj_px=config.gross_reproj_px, frames=want)
+            take = alone & det[i] & mv.ok
+            if not take.any():
+                continue
+            if config.mono_scale_from_stereo:
+                scale, mono_scale[v] = mono.scale_from_stereo(mv, cams[i], joints, stereo,
+                                                              window=config.mono_scale_window,
+                                                              tau=config.mono_scale_tau)
+            else:
+                scale, mono_scale[v] = np.ones(T), 1.0
+            Jw = mono.joints_world(mv, cams[i], scale)
+            joints[take] = Jw[take]
+            mono_view_idx[take] = i
+            mono_err[take] = mv.reproj_err_px[take]
+            used[:, take] = False
+            used[i, take] = True
+            med[:, take] = np.nan
+        measured |= mono_view_idx >= 0
 
     R_palm, ok_palm = palm_frame(joints, handedness)
     wrist_pos = joints[:, 0].copy()
     if config.wrist_estimate == "palm_fit":
-        template = palm_template(joints, R_palm, measured & ok_palm)
+        base = measured & ok_palm
+        if (stereo & ok_palm).sum() >= 5:  # the palm's shape from stereo frames where there are enough
+            base = stereo & ok_palm
+        template = palm_template(joints, R_palm, base)
         if template is not None:
             R_fit, t_fit, ok_fit = fit_palm(joints, template)
             R_palm[ok_fit], wrist_pos[ok_fit] = R_fit[ok_fit], t_fit[ok_fit]
     quat = so3.quat_from_matrix(np.where(ok_palm[:, None, None], R_palm, np.eye(3)))
     quat[~ok_palm] = np.nan
-    source = "palm"
+    orient_source = "palm"
     q_cam = np.stack([views[v].wrist_quat_xyzw_camera for v in names])  # (V, T, 4)
     q_cam = np.where(used[..., None], q_cam, np.nan)
     if config.orientation != "palm" and np.isfinite(q_cam).all(axis=-1).any():
@@ -207,7 +279,7 @@ def reconstruct_wrist_track(
         has = np.isfinite(fused).all(axis=-1)
         quat[has] = fused[has]
         ok_palm = ok_palm | has
-        source = "mano"
+        orient_source = "mano"
     elif config.orientation == "mano":
         raise HandsError("hands.no_mano", "orientation='mano' but no view gives MANO wrist orientations")
     measured &= ok_palm
@@ -223,6 +295,9 @@ def reconstruct_wrist_track(
     dt = 1.0 if config.noise_per == "frame" else 1.0 / float(fps)
     r_t = config.measurement_noise if config.measurement_noise_translation is None else config.measurement_noise_translation
     R = np.diag([r_t] * 3 + [config.measurement_noise] * 3)
+    is_mono = (mono_view_idx >= 0) & measured
+    if is_mono[rng].any():
+        R = _per_frame_noise(R, Z, np.where(is_mono[rng], mono_view_idx[rng], -1), cams, config, r_t)
     res, model_used = _smooth(Z, R, dt, config)
     pos_s[rng], quat_s[rng] = se3.to_pos_quat(res.T_world_wrist_seq)
 
@@ -236,6 +311,13 @@ def reconstruct_wrist_track(
         art, kind = flexion_angles(joints), "flexion"
     art = np.where(measured[:, None], art, np.nan)
 
+    source = np.full(T, None, dtype=object)
+    source[comp.valid] = "interpolated"
+    source[measured & stereo] = "stereo"
+    for i, v in enumerate(names):
+        source[is_mono & (mono_view_idx == i)] = f"mono:{v}"
+    mono_err[~is_mono] = np.nan
+
     return WristTrack(
         frame=np.arange(T, dtype=np.int32), valid=comp.valid, interpolated=comp.interpolated,
         pos_raw=comp.pos, quat_xyzw_raw=so3.quat_make_continuous(comp.quat_xyzw),
@@ -243,5 +325,6 @@ def reconstruct_wrist_track(
         articulation=art, articulation_kind=kind,
         reproj_err_px={v: np.where(used[i], med[i], np.nan) for i, v in enumerate(names)},
         view_used={v: used[i] for i, v in enumerate(names)}, handedness=handedness,
-        orientation_source=source, motion_model=model_used,
+        orientation_source=orient_source, motion_model=model_used, source=source,
+        mono_reproj_err_px=mono_err, mono_scale=mono_scale,
     )

@@ -24,7 +24,10 @@ class HandDetection:
     keypoints_2d: (21, 2) raw pixels; bbox: (4,) x0, y0, x1, y1 [px] or None; mano_pose: (48,)
     MANO theta (global orient + 15 joints, axis-angle) in that camera, or None; mano_betas: (10,)
     or None; wrist_quat_xyzw_camera: (4,) orientation of the CORPUS_FORMAT wrist frame in the
-    camera frame (R_camera_wrist), or None.
+    camera frame (R_camera_wrist), or None; keypoints_3d_hand: (21, 3) metric keypoints [m] in a
+    hand-centred frame of the detector's choosing (MediaPipe's world landmarks, WiLoR's
+    root-relative joints), or None: only the shape is used (a PnP solve against the 2D keypoints
+    gives T_camera_hand, howtransfer/hands/mono.py).
     """
 
     frame: int
@@ -35,6 +38,7 @@ class HandDetection:
     mano_pose: np.ndarray | None = None
     mano_betas: np.ndarray | None = None
     wrist_quat_xyzw_camera: np.ndarray | None = None
+    keypoints_3d_hand: np.ndarray | None = None
 
 
 def bbox_of(keypoints_2d: np.ndarray) -> np.ndarray:
@@ -49,7 +53,8 @@ class ViewHands:
 
     detected: (T,) bool; score: (T,); handedness: (T,) object array of "right"/"left"/None;
     keypoints_2d: (T, 21, 2) raw pixels; bbox: (T, 4) [px]; mano_pose: (T, 48);
-    mano_betas: (T, 10); wrist_quat_xyzw_camera: (T, 4) R_camera_wrist.
+    mano_betas: (T, 10); wrist_quat_xyzw_camera: (T, 4) R_camera_wrist; keypoints_3d_hand:
+    (T, 21, 3) metric hand-centred keypoints [m] (None: the detector gives none).
     """
 
     view: str
@@ -61,10 +66,17 @@ class ViewHands:
     mano_pose: np.ndarray
     mano_betas: np.ndarray
     wrist_quat_xyzw_camera: np.ndarray
+    keypoints_3d_hand: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
         return len(self.detected)
+
+    def hand_3d(self) -> np.ndarray:
+        """(T, 21, 3) metric hand-centred keypoints [m], NaN where absent."""
+        if self.keypoints_3d_hand is None:
+            return np.full((self.n_frames, N_KEYPOINTS, 3), np.nan)
+        return np.asarray(self.keypoints_3d_hand, dtype=np.float64).reshape(self.n_frames, N_KEYPOINTS, 3)
 
     @classmethod
     def from_detections(cls, view: str, n_frames: int, detections: Sequence[HandDetection]) -> ViewHands:
@@ -78,6 +90,7 @@ class ViewHands:
         pose = np.full((T, MANO_POSE_DIM), np.nan)
         betas = np.full((T, MANO_BETAS_DIM), np.nan)
         quat = np.full((T, 4), np.nan)
+        k3 = np.full((T, N_KEYPOINTS, 3), np.nan)
         for d in detections:
             f = int(d.frame)
             if not 0 <= f < T:
@@ -95,4 +108,6 @@ class ViewHands:
                 betas[f] = np.asarray(d.mano_betas, dtype=np.float64).reshape(MANO_BETAS_DIM)
             if d.wrist_quat_xyzw_camera is not None:
                 quat[f] = np.asarray(d.wrist_quat_xyzw_camera, dtype=np.float64).reshape(4)
-        return cls(view, detected, score, handed, kp, bbox, pose, betas, quat)
+            if d.keypoints_3d_hand is not None:
+                k3[f] = np.asarray(d.keypoints_3d_hand, dtype=np.float64).reshape(N_KEYPOINTS, 3)
+        return cls(view, detected, score, handed, kp, bbox, pose, betas, quat, k3)

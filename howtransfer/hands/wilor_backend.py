@@ -18,7 +18,8 @@ mirrored back (x -> -x) and every rotation R -> M R M with M = diag(-1, 1, 1) (a
 keypoints are the 3D joints plus WiLoR's full-image camera translation, projected with WiLoR's
 virtual pinhole (its scaled focal length, principal point at the image centre), minus 0.5 px
 for the pixel-centre convention. ``mano_pose`` = [global orient, 15 joints] as axis-angle in that
-camera; ``wrist_quat_xyzw_camera`` = the CORPUS_FORMAT palm frame of the camera-frame joints.
+camera; ``wrist_quat_xyzw_camera`` = the CORPUS_FORMAT palm frame of the camera-frame joints;
+``keypoints_3d_hand`` = the un-mirrored root-relative joints (the single-view PnP input).
 """
 
 from __future__ import annotations
@@ -85,6 +86,7 @@ def wilor_to_detection(raw: WilorRawHand, frame: int) -> HandDetection:
         frame=int(frame), score=float(raw.score), handedness=handedness, keypoints_2d=uv,
         bbox=np.asarray(raw.bbox, dtype=np.float64).reshape(4), mano_pose=pose,
         mano_betas=np.asarray(raw.betas, dtype=np.float64).reshape(10), wrist_quat_xyzw_camera=quat,
+        keypoints_3d_hand=joints,  # root-relative, camera axes [m]: the single-view PnP re-solves the pose
     )
 
 

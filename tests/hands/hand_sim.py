@@ -98,10 +98,16 @@ def trajectory(n_frames: int = 300, fps: float = 30.0, seed: int = 0, handedness
 
 
 def simulate_detections(scene: Scene, sigma_px: float = 2.5, dropout: float = 0.05, n_gross: int = 4,
-                        seed: int = 1, handedness: str = "right") -> dict[str, list[HandDetection]]:
+                        seed: int = 1, handedness: str = "right", hand_3d_noise_m: float | None = None,
+                        hand_3d_scale: float = 1.0) -> dict[str, list[HandDetection]]:
     """Per-view detections: Gaussian pixel noise, random dropout, ``n_gross`` frames per view with
-    all keypoints shifted by 40-120 px."""
+    all keypoints shifted by 40-120 px. With ``hand_3d_noise_m``, each detection also carries
+    metric hand-centred keypoints (the true hand in its wrist frame, times ``hand_3d_scale``,
+    plus that Gaussian noise [m] per coordinate), as MediaPipe's world landmarks."""
     rng = np.random.default_rng(seed)
+    rng3 = np.random.default_rng(seed + 1000)
+    T_w = scene.T_world_wrist_seq
+    local = np.einsum("tji,tkj->tki", T_w[:, :3, :3], scene.keypoints_world - T_w[:, None, :3, 3])
     out = {}
     T = len(scene.keypoints_world)
     for cam in scene.cameras:
@@ -116,19 +122,28 @@ def simulate_detections(scene: Scene, sigma_px: float = 2.5, dropout: float = 0.
             if f in gross:
                 ang = rng.uniform(0, 2 * np.pi)
                 k += rng.uniform(40, 120) * np.array([np.cos(ang), np.sin(ang)])
-            dets.append(HandDetection(frame=f, score=0.9, handedness=handedness, keypoints_2d=k))
+            k3 = None
+            if hand_3d_noise_m is not None:
+                k3 = hand_3d_scale * local[f] + rng3.normal(0.0, hand_3d_noise_m, (21, 3))
+            dets.append(HandDetection(frame=f, score=0.9, handedness=handedness, keypoints_2d=k, keypoints_3d_hand=k3))
         out[cam.name] = dets
     return out
 
 
 def write_hands_parquet(detections: list[HandDetection], path) -> None:
-    """Write one view's detections as a CORPUS_FORMAT ``hands_<view>.parquet``."""
+    """Write one view's detections as a CORPUS_FORMAT ``hands_<view>.parquet`` (with the optional
+    ``keypoints_3d_hand`` column when the detections carry metric 3D keypoints)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    pq.write_table(pa.table({
+    cols = {
         "frame": pa.array([x.frame for x in detections], pa.int32()),
         "score": pa.array([x.score for x in detections], pa.float32()),
         "handedness": pa.array([x.handedness for x in detections]),
         "keypoints_2d": pa.array([x.keypoints_2d.reshape(-1).tolist() for x in detections], pa.list_(pa.float32(), 42)),
-    }), path)
+    }
+    if any(x.keypoints_3d_hand is not None for x in detections):
+        cols["keypoints_3d_hand"] = pa.array(
+            [None if x.keypoints_3d_hand is None else x.keypoints_3d_hand.reshape(-1).tolist() for x in detections],
+            pa.list_(pa.float32(), 63))
+    pq.write_table(pa.table(cols), path)

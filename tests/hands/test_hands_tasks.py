@@ -82,6 +82,31 @@ def test_hands_2d_and_wrist_track_tables(demo):
     assert "position_rmse_mm" not in evaluate_hands({"sim": hands_eval_input(hands, track, None)})["demos"]["sim"]
 
 
+def test_single_view_frames_reach_the_contact_stages_hand_stream(tmp_path):
+    from tasks.inputs import hand_stream
+
+    scene = trajectory(150, seed=41)
+    dets = simulate_detections(scene, seed=42, hand_3d_noise_m=0.003)
+    dets["right"] = [d for d in dets["right"] if not 50 <= d.frame < 90]
+    for view, ds in dets.items():
+        write_hands_parquet(ds, tmp_path / f"hands_{view}.parquet")
+    cams = {c.name: c for c in scene.cameras}
+    hands = check_table(compute_hands_2d(FakeContext(tmp_path, Hands2DConfig(backend="precomputed"), cams, 150)),
+                        HANDS_2D_SCHEMA, what="hands_2d")
+    left = view_hands_from_table(hands)["left"]
+    assert np.isfinite(left.hand_3d()[left.detected]).all() and left.detected.sum() > 130  # round trip
+    ctx = FakeContext(tmp_path, WristTrackConfig(), cams, 150, {"hands_2d": hands})
+    track = check_table(compute_wrist_track(ctx), WRIST_TRACK_SCHEMA, what="wrist_track")
+    src = track.column("source").to_pylist()
+    assert src[50:90].count("mono:left") >= 30 and src.count("stereo") > 90
+    assert json.loads(track.schema.metadata[b"mono_scale"])["left"] == pytest.approx(1.0, abs=0.02)
+    valid, joints, art, wrist = hand_stream(FakeContext(tmp_path, None, cams, 150, {"wrist_track": track}))
+    mono = np.array([s == "mono:left" for s in src])
+    assert valid[mono].all() and np.isfinite(art[mono]).all()  # a hand seen by one view still counts as a hand
+    gt = scene.T_world_wrist_seq[mono, :3, 3]
+    assert 1000 * np.median(np.linalg.norm(wrist[mono] - gt, axis=1)) < 10.0
+
+
 def test_precomputed_file_missing(tmp_path, demo):
     _, scene = demo
     ctx = FakeContext(tmp_path, Hands2DConfig(backend="precomputed"), {c.name: c for c in scene.cameras}, 150)

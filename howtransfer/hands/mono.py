@@ -1,0 +1,169 @@
+"""Per-view metric 3D hands: T_camera_hand from a view's 2D keypoints and the detector's metric
+hand-centred 3D keypoints (the paper's per-view reconstruction; WiLoR gives it as MANO + camera
+translation, MediaPipe as world landmarks).
+
+The 3D keypoints ``X`` (21, 3) [m] give the hand's shape in metres in a frame of the detector's
+choosing (MediaPipe: origin near the hand's centre); only the shape is used. A PnP solve against
+the 2D keypoints (undistorted normalised coordinates, so any OpenCV distortion is handled;
+cv2 SQPnP, then Levenberg-Marquardt refinement) gives ``T_camera_hand`` with
+``J_camera = R X + t``: depth follows from the hand's apparent size. A detector hand model that
+is s times too large puts the hand s times too far, so per view a ``scale`` measured on frames
+both views see (triangulated distance / PnP distance from the camera, median) multiplies the
+camera-frame joints: ``J_camera = scale (R X + t)``; the scale drifts on real video, so it is
+tracked per frame (:func:`scale_from_stereo`).
+
+A solve is rejected (that frame of that view has no metric hand) when the input is degenerate
+(fewer than ``min_points`` finite keypoints, a hand smaller than 1 cm), when OpenCV fails, when
+a keypoint lands behind the camera, or when the median keypoint reprojection error exceeds
+``max_reproj_px``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from howtransfer.geometry.camera import CameraModel
+from howtransfer.hands.types import N_KEYPOINTS, ViewHands
+
+MIN_HAND_SIZE_M = 0.01  # a metric hand model smaller than this is degenerate
+SCALE_RANGE = (0.1, 10.0)  # a stereo-measured scale outside this is not trusted (-> 1): it also absorbs calibration units
+
+
+@dataclass(frozen=True)
+class MonoView:
+    """One view's metric hand per frame (T frames).
+
+    ok: (T,) a solve was accepted; T_camera_hand: (T, 4, 4) (NaN where not ok);
+    joints_camera: (T, 21, 3) R X + t [m] in the camera frame, before ``scale``;
+    reproj_err_px: (T,) median keypoint reprojection error of the solve [px] (NaN where not ok).
+    """
+
+    view: str
+    ok: np.ndarray
+    T_camera_hand: np.ndarray
+    joints_camera: np.ndarray
+    reproj_err_px: np.ndarray
+
+
+def solve_hand_pose(cam: CameraModel, uv: np.ndarray, X_hand: np.ndarray, *, max_reproj_px: float = 20.0,
+                    min_points: int = 8) -> tuple[np.ndarray | None, float]:
+    """(T_camera_hand (4, 4) or None, median reprojection error [px]) of one detection.
+
+    uv: (21, 2) raw pixels; X_hand: (21, 3) metric hand-centred keypoints [m]. Never raises.
+    """
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    X = np.asarray(X_hand, dtype=np.float64).reshape(-1, 3)
+    ok = np.isfinite(uv).all(axis=1) & np.isfinite(X).all(axis=1)
+    if ok.sum() < max(4, min_points):
+        return None, np.nan
+    X, uv = X[ok], uv[ok]
+    if np.ptp(X, axis=0).max() < MIN_HAND_SIZE_M:
+        return None, np.nan
+    try:
+        xn = cam.undistort_normalized(uv)
+        if not np.isfinite(xn).all():
+            return None, np.nan
+        obj = np.ascontiguousarray(X.reshape(-1, 1, 3))
+        img = np.ascontiguousarray(xn.reshape(-1, 1, 2))
+        I3 = np.eye(3)
+        found, rvec, tvec = cv2.solvePnP(obj, img, I3, None, flags=cv2.SOLVEPNP_SQPNP)
+        if not found:
+            return None, np.nan
+        rvec, tvec = cv2.solvePnPRefineLM(obj, img, I3, None, rvec, tvec)
+        R, _ = cv2.Rodrigues(rvec)
+        t = tvec.reshape(3)
+        if not (np.isfinite(R).all() and np.isfinite(t).all()):
+            return None, np.nan
+        Jc = X @ R.T + t
+        if not (Jc[:, 2] > 1e-3).all():
+            return None, np.nan
+        proj, _ = cv2.projectPoints(obj, rvec, tvec, cam.K, cam.dist)
+        err = float(np.median(np.linalg.norm(proj.reshape(-1, 2) - uv, axis=1)))
+    except cv2.error:
+        return None, np.nan
+    if not np.isfinite(err) or err > max_reproj_px:
+        return None, err
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T, err
+
+
+def mono_view(cam: CameraModel, hands: ViewHands, *, max_reproj_px: float = 20.0, min_points: int = 8,
+              frames: np.ndarray | None = None) -> MonoView:
+    """Solve every detected frame of one view that has metric 3D keypoints (or only ``frames``, a
+    (T,) bool mask)."""
+    T = hands.n_frames
+    X = hands.hand_3d()
+    todo = hands.detected & np.isfinite(X).all(axis=(1, 2))
+    if frames is not None:
+        todo &= np.asarray(frames, dtype=bool)
+    ok = np.zeros(T, dtype=bool)
+    Ts = np.full((T, 4, 4), np.nan)
+    J = np.full((T, N_KEYPOINTS, 3), np.nan)
+    err = np.full(T, np.nan)
+    for f in np.flatnonzero(todo):
+        pose, e = solve_hand_pose(cam, hands.keypoints_2d[f], X[f], max_reproj_px=max_reproj_px,
+                                  min_points=min_points)
+        err[f] = e
+        if pose is not None:
+            ok[f], Ts[f] = True, pose
+            J[f] = X[f] @ pose[:3, :3].T + pose[:3, 3]
+    err[~ok] = np.nan
+    return MonoView(hands.view, ok, Ts, J, err)
+
+
+def _ratios(mono: MonoView, cam: CameraModel, joints_world: np.ndarray, use: np.ndarray) -> np.ndarray:
+    """(T,) triangulated / PnP distance of the hand's centroid from the camera (NaN where not ``use``)."""
+    out = np.full(len(use), np.nan)
+    for f in np.flatnonzero(use):
+        tri = cam.to_camera(joints_world[f])
+        pnp = mono.joints_camera[f]
+        both = np.isfinite(tri).all(axis=1) & np.isfinite(pnp).all(axis=1)
+        if both.sum() >= 4:
+            out[f] = np.linalg.norm(tri[both].mean(axis=0)) / np.linalg.norm(pnp[both].mean(axis=0))
+    return out
+
+
+def scale_from_stereo(mono: MonoView, cam: CameraModel, joints_world: np.ndarray, stereo: np.ndarray, *,
+                      window: int = 15, tau: float = 30.0, min_frames: int = 5) -> tuple[np.ndarray, float]:
+    """Per-frame scale of the view's metric hand, measured where both views see the hand.
+
+    joints_world: (T, 21, 3) triangulated [m]; stereo: (T,) frames measured in stereo; window,
+    tau [frames]. The ratio r_t (triangulated / PnP distance of the hand's centroid from the
+    camera) is the detector's hand-size error times any scale error of the calibration; on real
+    MediaPipe it drifts slowly (log-ratio sd 0.15 over a clip, lag-10 autocorrelation 0.3-0.5 on
+    the handpose3d recording), so the scale of a frame is the running median of r over
+    +-``window`` stereo frames, interpolated (in log) across single-view gaps, and relaxed towards
+    the clip's median with ``exp(-d / tau)`` at d frames from the nearest stereo frame.
+    Returns ((T,) scale, the clip's median); ones and 1.0 with fewer than ``min_frames``
+    stereo frames or a median outside SCALE_RANGE.
+    """
+    T = len(stereo)
+    use = np.asarray(stereo, dtype=bool) & mono.ok
+    r = _ratios(mono, cam, np.asarray(joints_world, dtype=np.float64), use)
+    idx = np.flatnonzero(np.isfinite(r) & (r > 0))
+    if len(idx) < min_frames:
+        return np.ones(T), 1.0
+    lr = np.log(r[idx])
+    g = float(np.median(lr))
+    if not SCALE_RANGE[0] <= np.exp(g) <= SCALE_RANGE[1]:
+        return np.ones(T), 1.0
+    local = np.array([np.median(lr[max(0, i - window): i + window + 1]) for i in range(len(idx))])
+    t = np.arange(T)
+    inter = np.interp(t, idx, local)
+    d = np.abs(t[:, None] - idx[None, :]).min(axis=1) if T * len(idx) <= 4_000_000 else np.minimum(
+        np.abs(t - idx[np.clip(np.searchsorted(idx, t), 0, len(idx) - 1)]),
+        np.abs(t - idx[np.clip(np.searchsorted(idx, t) - 1, 0, len(idx) - 1)]))
+    w = np.exp(-d / float(tau))
+    return np.exp(w * inter + (1.0 - w) * g), float(np.exp(g))
+
+
+def joints_world(mono: MonoView, cam: CameraModel, scale: float | np.ndarray = 1.0) -> np.ndarray:
+    """(T, 21, 3) the view's metric hand in the world [m]: T_world_camera (scale J_camera);
+    scale: a number or (T,) per frame."""
+    J = np.asarray(scale, dtype=np.float64).reshape(-1, 1, 1) * mono.joints_camera
+    R, t = cam.T_world_camera[:3, :3], cam.T_world_camera[:3, 3]
+    return J @ R.T + t

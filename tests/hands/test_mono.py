@@ -1,0 +1,121 @@
+"""Per-view metric hands (PnP of the 3D hand keypoints) and fusion by what is seen (issue 14)."""
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from hands.hand_sim import hand_keypoints, simulate_detections, stereo_cameras, trajectory
+
+from howtransfer.errors import HandsError
+from howtransfer.geometry import se3, so3
+from howtransfer.geometry.camera import CameraModel
+from howtransfer.hands import mono
+from howtransfer.hands.active_hand import select_active_hand
+from howtransfer.hands.config import WristTrackConfig
+from howtransfer.hands.precomputed import detections_from_table
+from howtransfer.hands.reconstruct import reconstruct_wrist_track
+
+
+def _run(scene, dets, config=None):
+    _, views = select_active_hand(dets, len(scene.keypoints_world), "right", 150.0)
+    return reconstruct_wrist_track(views, {c.name: c for c in scene.cameras}, 30.0, config or WristTrackConfig())
+
+
+def _err_mm(wt, scene, label):
+    sel = np.array([s == label for s in wt.source])
+    return 1000 * np.linalg.norm(wt.pos[sel] - scene.T_world_wrist_seq[sel, :3, 3], axis=1), sel
+
+
+def test_pnp_recovers_the_hand_pose_through_distortion():
+    cam = stereo_cameras()[0]  # k1 = 0.05, k2 = -0.1
+    X = hand_keypoints(0.4) - np.array([0.05, 0.0, 0.0])  # any hand-centred origin
+    T_ch = se3.make(so3.exp(np.array([2.5, 0.3, -0.2])), np.array([0.03, -0.02, 0.7]))
+    uv = cam.project((X @ T_ch[:3, :3].T + T_ch[:3, 3]) @ cam.T_world_camera[:3, :3].T + cam.T_world_camera[:3, 3])
+    T, err = mono.solve_hand_pose(cam, uv, X)
+    assert T is not None and err < 1e-3
+    np.testing.assert_allclose(T, T_ch, atol=1e-6)
+
+
+def test_pnp_degenerate_input_is_no_solve_not_a_crash():
+    cam = stereo_cameras()[0]
+    X = hand_keypoints(0.2)
+    uv = np.tile([320.0, 240.0], (21, 1)) + np.arange(21)[:, None]
+    assert mono.solve_hand_pose(cam, uv, np.zeros((21, 3)))[0] is None  # a hand of zero size
+    assert mono.solve_hand_pose(cam, np.full((21, 2), np.nan), X)[0] is None  # no keypoints
+    assert mono.solve_hand_pose(cam, uv, np.where(np.arange(21)[:, None] < 16, np.nan, X))[0] is None  # 5 points
+    # intrinsics that cannot undistort (extreme distortion) or a non-invertible K: no solve
+    wild = CameraModel("w", cam.K, np.array([50.0, -900.0, 0.0, 0.0, 4000.0]), cam.T_world_camera, (640, 480))
+    flat = CameraModel("f", np.diag([1e-9, 1e-9, 1.0]), np.zeros(5), cam.T_world_camera, (640, 480))
+    for c in (wild, flat):
+        T, _ = mono.solve_hand_pose(c, uv * 3, X)
+        assert T is None or np.isfinite(T).all()
+
+
+def test_one_view_hidden_for_two_seconds_is_measured_by_the_other():
+    scene = trajectory(300, seed=2)
+    dets = simulate_detections(scene, seed=12, hand_3d_noise_m=0.003, hand_3d_scale=1.08)
+    dets["right"] = [d for d in dets["right"] if not 100 <= d.frame < 160]  # a 2 s occlusion
+    wt = _run(scene, dets)
+    e_mono, sel = _err_mm(wt, scene, "mono:left")
+    assert sel[100:160].mean() > 0.8 and sel[:100].mean() < 0.15  # elsewhere only the right view's dropouts
+    assert np.isfinite(wt.joints_3d[sel]).all()  # every joint, for the contact stages' hand stream
+    assert wt.view_used["left"][sel].all() and not wt.view_used["right"][sel].any()
+    any_mono = np.array([str(s).startswith("mono:") for s in wt.source])
+    assert np.isfinite(wt.mono_reproj_err_px[any_mono]).all() and np.isnan(wt.mono_reproj_err_px[~any_mono]).all()
+    e_st, _ = _err_mm(wt, scene, "stereo")
+    assert np.median(e_mono) < 10.0 and np.median(e_st) < 3.0, (np.median(e_mono), np.median(e_st))
+    # the 8 % too large hand model is measured on the stereo frames
+    assert wt.mono_scale["left"] == pytest.approx(1 / 1.08, rel=0.02)
+    assert set(wt.source[wt.valid]) <= {"stereo", "mono:left", "mono:right", "interpolated"}
+    assert (wt.source[~wt.valid] == None).all()  # noqa: E711
+    off = _run(scene, dets, WristTrackConfig(single_view=False))
+    assert set(off.source[off.valid]) == {"stereo", "interpolated"} and off.interpolated[110:150].all()
+
+
+def test_without_the_stereo_scale_the_mono_depth_is_off_by_the_hand_size():
+    scene = trajectory(200, seed=4)
+    dets = simulate_detections(scene, seed=14, hand_3d_noise_m=0.002, hand_3d_scale=1.15)
+    dets["right"] = [d for d in dets["right"] if not 60 <= d.frame < 120]
+    good, _ = _err_mm(_run(scene, dets), scene, "mono:left")
+    bad, _ = _err_mm(_run(scene, dets, WristTrackConfig(mono_scale_from_stereo=False)), scene, "mono:left")
+    assert np.median(good) < 10.0 < 50.0 < np.median(bad)
+
+
+def test_a_view_that_never_sees_the_hand_does_not_fail_the_demo():
+    scene = trajectory(120, seed=6)
+    dets = simulate_detections(scene, seed=16, hand_3d_noise_m=0.002)
+    dets["right"] = []
+    wt = _run(scene, dets)
+    assert set(wt.source[wt.valid]) <= {"mono:left", "interpolated"} and wt.valid.mean() > 0.9
+    assert wt.mono_scale == {"left": 1.0}  # nothing to calibrate against
+    e, _ = _err_mm(wt, scene, "mono:left")
+    assert np.median(e) < 15.0
+    # without metric keypoints one view cannot measure anything: the old reason code
+    flat = {"left": [d.__class__(d.frame, d.score, d.handedness, d.keypoints_2d) for d in dets["left"]], "right": []}
+    with pytest.raises(HandsError, match=r"keypoints_3d_hand.*\[hands\.view_missing\]"):
+        _run(scene, flat)
+    with pytest.raises(HandsError, match=r"single_view is off.*\[hands\.view_missing\]"):
+        _run(scene, dets, WristTrackConfig(single_view=False))
+    with pytest.raises(HandsError, match=r"\[hands\.none_detected\]"):
+        _run(scene, {"left": [], "right": []})
+
+
+def test_without_3d_keypoints_the_track_is_the_stereo_one():
+    scene = trajectory(150, seed=8)
+    dets = simulate_detections(scene, seed=18)
+    a = _run(scene, dets)
+    b = _run(scene, dets, WristTrackConfig(single_view=False))
+    np.testing.assert_array_equal(a.pos, b.pos)
+    assert "mono:left" not in set(a.source)
+
+
+def test_precomputed_keypoints_3d_hand_column():
+    kp = pa.array([list(np.arange(42.0))] * 3, pa.list_(pa.float32(), 42))
+    k3 = pa.array([list(np.linspace(0, 0.1, 63)), None, [float("nan")] * 63], pa.list_(pa.float32(), 63))
+    t = pa.table({"frame": pa.array([0, 1, 2], pa.int32()), "score": pa.array([0.9] * 3, pa.float32()),
+                  "handedness": pa.array(["right"] * 3), "keypoints_2d": kp, "keypoints_3d_hand": k3})
+    dets = detections_from_table(t, 3, "left")
+    assert dets[0].keypoints_3d_hand.shape == (21, 3) and dets[1].keypoints_3d_hand is None
+    assert dets[2].keypoints_3d_hand is None
+    bad = t.set_column(4, "keypoints_3d_hand", pa.array([[0.0] * 60] * 3, pa.list_(pa.float32())))
+    with pytest.raises(HandsError, match=r"keypoints_3d_hand.*60 values.*\[hands\.precomputed_invalid\]"):
+        detections_from_table(bad, 3, "left")
