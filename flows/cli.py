@@ -83,11 +83,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2)
 
     p = sub.add_parser("evaluate", help="score the latest run against the corpus annotations")
-    p.add_argument("what", choices=["hands", "contacts"])
+    p.add_argument("what", choices=["hands", "contacts", "replay"])
     p.add_argument("out")
     p.add_argument("--corpus", type=Path, help="default: the corpus of the latest run")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plots", type=Path, help="contacts: write a diagnostic PNG per demo here")
+    p.add_argument("--no-clips", action="store_true", help="replay: do not render diagnostics/<demo>/replay_<episode>.mp4")
+
+    p = sub.add_parser("export", help="export the replay-verified episodes as a LeRobot dataset or a DP3 zarr")
+    p.add_argument("format", choices=["lerobot", "dp3"])
+    p.add_argument("out", help="the output folder of a convert (its latest run)")
+    p.add_argument("--dataset", type=Path, help="lerobot: the dataset folder to write")
+    p.add_argument("--zarr", type=Path, help="dp3: the zarr store to write")
+    p.add_argument("--repo-id", default="local/howtransfer", help="lerobot: the dataset's repo id")
+    p.add_argument("--demos", help="comma-separated demo ids (default: all)")
+    p.add_argument("--image-size", default="256x192", help="lerobot: WIDTHxHEIGHT of the rendered camera images")
 
     p = sub.add_parser("serve", help="serve a Prefect deployment that converts CORPUS on a cron schedule")
     p.add_argument("corpus", type=Path)
@@ -246,6 +256,10 @@ def cmd_evaluate(args) -> int:
         from flows.evaluate_hands import evaluate_hands
 
         report = evaluate_hands(args.out, corpus)
+    elif args.what == "replay":
+        from flows.evaluate_replay import evaluate_replay
+
+        report = evaluate_replay(args.out, corpus, clips=not args.no_clips)
     else:
         from flows.evaluate_contacts import evaluate_contacts
 
@@ -299,6 +313,20 @@ def cmd_serve(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    """Exit 0: written or unchanged; 1: no verified episode (nothing written); 2: usage."""
+    from flows import export as X
+
+    if args.format == "lerobot" and not args.dataset:
+        raise ConfigError("config.missing_option", "export lerobot needs --dataset DIR")
+    if args.format == "dp3" and not args.zarr:
+        raise ConfigError("config.missing_option", "export dp3 needs --zarr PATH")
+    if not (Path(args.out) / "runs").is_dir():
+        raise ConfigError("config.no_previous_run", f"{args.out} holds no run: convert a corpus into it first")
+    return X.export(args.format, args.out, dataset=args.dataset, zarr_path=args.zarr, repo_id=args.repo_id,
+                    demos=_csv(args.demos), image_size=X.parse_size(args.image_size))
+
+
 def cmd_demo(args) -> int:
     from flows.sample_corpus import default_corpus
     from schemas.config import load_config
@@ -307,14 +335,20 @@ def cmd_demo(args) -> int:
                                                                             file=sys.stderr))
     config = load_config(args.config, args.overrides)
     rc = _run(args, config, corpus, until=args.until, force_stage=None, command="convert")
-    print(f"artifacts in {args.out}; try: howtransfer status {args.out}; "
+    if args.until is None:  # the product: the verified episodes as a LeRobot dataset and a DP3 store
+        from flows import export as X
+
+        out = Path(args.out)
+        X.export("lerobot", args.out, dataset=out / "dataset", repo_id="local/howtransfer_demo")
+        X.export("dp3", args.out, zarr_path=out / "dp3.zarr")
+    print(f"artifacts in {args.out}; try: howtransfer status {args.out}; howtransfer evaluate replay {args.out}; "
           f"howtransfer evaluate contacts {args.out}", file=sys.stderr)
     return rc
 
 
 COMMANDS = {"convert": cmd_convert, "rerun": cmd_rerun, "status": cmd_status, "stages": cmd_stages, "config": cmd_config,
             "sample-corpus": cmd_sample_corpus, "evaluate": cmd_evaluate, "demo": cmd_demo,
-            "serve": cmd_serve}
+            "serve": cmd_serve, "export": cmd_export}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -96,6 +96,10 @@ class EpisodeRenderer:
         self._mocap = [int(self.model.body_mocapid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, o.name)])
                        for o in objects]
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._option = mujoco.MjvOption()  # the robot and the scene only: no camera frustums, lights or sites
+        for flag in (mujoco.mjtVisFlag.mjVIS_CAMERA, mujoco.mjtVisFlag.mjVIS_LIGHT):
+            self._option.flags[flag] = 0
+        self._option.sitegroup[:] = 0
 
     def __enter__(self) -> EpisodeRenderer:
         return self
@@ -129,7 +133,7 @@ class EpisodeRenderer:
         r = self._renderer(cam.image_size)
         if depth:
             r.enable_depth_rendering()
-        r.update_scene(self.data, camera=view)
+        r.update_scene(self.data, camera=view, scene_option=self._option)
         img = r.render()
         if depth:
             r.disable_depth_rendering()
