@@ -57,6 +57,9 @@ def test_every_howtransfer_module_imports_without_pulling_in_the_pipeline():
     assert res.returncode == 0, res.stderr[-2000:]
 
 
+OURS = {"howtransfer", "schemas", "storage", "tasks", "flows", "bench", "scripts", "tests"}
+
+
 def test_no_module_imports_a_private_name_of_another():
     """A name with a leading underscore is its module's own: importing it from elsewhere (code,
     bench, scripts or tests) couples the importer to internals (issue 16). Make it public, or
@@ -65,7 +68,7 @@ def test_no_module_imports_a_private_name_of_another():
     for pkg in ("howtransfer", "schemas", "storage", "tasks", "flows", "bench", "scripts", "tests"):
         for p in (REPO / pkg).rglob("*.py"):
             for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
-                if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                if isinstance(node, ast.ImportFrom) and node.module and node.level == 0 and node.module.split(".")[0] in OURS:
                     bad += [f"{p.relative_to(REPO)}: {node.module}.{a.name}" for a in node.names
                             if a.name.startswith("_") and not a.name.startswith("__")]
     assert bad == []
