@@ -96,6 +96,12 @@ class ReplayResult:
     gripper: dict = field(default_factory=dict)  # model, TCP offset, timestep, grip force: what re-rendering needs
 
 
+def _xyzw(wxyz: np.ndarray) -> np.ndarray:
+    """MuJoCo's wxyz -> quat_xyzw with w >= 0 (as gripper.GripperScene's readings)."""
+    q = wxyz[[1, 2, 3, 0]]
+    return -q if q[3] < 0 else q
+
+
 # ---- commands ----------------------------------------------------------------------------------
 def physics_commands(time_s: np.ndarray, position_m: np.ndarray, quat_xyzw: np.ndarray, gripper_m: np.ndarray,
                      dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -181,14 +187,15 @@ def simulate(sc: G.GripperScene, ep: E.Episode, objects: tuple[ObjectModel, ...]
     clear = np.asarray(inputs.clearance_points_m, float).reshape(-1, 3)
     clear = clear[np.isfinite(clear).all(axis=1)]
     low_geom = np.full(n, -1)
+    tcp, wxyz = m.site(G.TCP_SITE).id, np.empty(4)
     prev = 0
     for i in range(n if unstable < 0 else unstable):
         c = int(done[i])
         sc.set_state(state0 if c == 0 else states[c - 1])
         out["max_qvel"][i] = float(speed[prev:c].max()) if c > prev else (out["max_qvel"][i - 1] if i else 0.0)
         prev = c
-        p, q = sc.tcp_pose()
-        out["tcp_position_m"][i], out["tcp_quat_xyzw"][i], out["opening_m"][i] = p, q, sc.opening_m()
+        mujoco.mju_mat2Quat(wxyz, d.site_xmat[tcp])
+        out["tcp_position_m"][i], out["tcp_quat_xyzw"][i], out["opening_m"][i] = d.site_xpos[tcp], _xyzw(wxyz), sc.opening_m()
         for j, o in enumerate(objects):
             out["object_position_m"][i, j], out["object_quat_xyzw"][i, j] = sc.object_pose(o.name)
         for g1, g2, dist in zip(d.contact.geom[: d.ncon, 0], d.contact.geom[: d.ncon, 1], d.contact.dist[: d.ncon]):
@@ -227,7 +234,7 @@ def episode_objects(ep: E.Episode, inputs: ReplayInputs, cfg: ReplayConfig
         segs.setdefault(k, (0, -1))
     n = np.asarray(inputs.table_normal, float)
     return match_objects(first, segs, inputs.bound_clouds, inputs.T_world_wrist_seq, n / np.linalg.norm(n),
-                         inputs.table_height_m, cfg)
+                         inputs.table_height_m, cfg, inputs.fps)
 
 
 def replay_episode(ep: E.Episode, inputs: ReplayInputs, cfg: ReplayConfig) -> EpisodeReplay:

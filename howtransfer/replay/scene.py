@@ -18,11 +18,15 @@ volume fit 1.11× (0.83–1.53). Mass = volume × ``density_kg_m3``, friction ``
 radius is not finite, or whose radius or centroid height is below ``min_object_size_m``, is
 degenerate: no model (the segment then reports ``replay.no_object_model``).
 
-Which object (design). Per episode, the segments in time order; a segment's object is the
-candidate nearest the episode's first ``contact`` TCP of that segment, within
-``object_match_m``: an unclaimed usable bound cloud at its rest centroid, or an object an
-earlier segment of this episode already uses, at the pose where the demo left it (its
-demonstrated release pose, set back onto the table). A cloud whose centroid lies inside an
+Which object (design). Per episode, the segments in time order; a segment's object is,
+among the candidates within ``object_match_m`` of the episode's first ``contact`` TCP of that
+segment, an unclaimed usable bound cloud whose grasp candidate bound it within
+``object_match_s`` of the segment's onset (the nearest such), else the nearest candidate:
+such a cloud, another unclaimed one, or an object an earlier segment of this episode already
+uses, at the pose where the demo left it (its demonstrated release pose, set back onto the
+table). The time comes first because the onset grasp can be several cm off its object (on
+the 44-demo benchmark a top grasp lies a median 6–7 cm past the object's centre along the
+approach axis), nearer a cloud of the same object at its next rest place. A cloud whose centroid lies inside an
 existing object's footprint there is that object seen again (a regrasp binds the same object
 at its new place), not a second body. Every object matched by any segment of the episode is
 in the scene, so a multi-segment episode moves several objects and the other segments'
@@ -169,10 +173,10 @@ def _on_table(T: np.ndarray, half_height_m: float, normal, height_m: float) -> n
 
 def match_objects(first_tcp: list[tuple[int, np.ndarray]], segments: dict[int, tuple[int, int]],
                   clouds: tuple[BoundCloud, ...], T_world_wrist_seq: np.ndarray, normal, height_m: float,
-                  cfg: ReplayConfig) -> tuple[tuple[ObjectModel, ...], tuple[SegmentObject, ...]]:
+                  cfg: ReplayConfig, fps: float = 30.0) -> tuple[tuple[ObjectModel, ...], tuple[SegmentObject, ...]]:
     """The episode's objects and each segment's object (module docstring). ``first_tcp``: per
     segment of the episode in time order, its first contact-phase TCP position [m];
-    ``segments``: segment -> (onset, release) frames."""
+    ``segments``: segment -> (onset, release) frames at ``fps`` [Hz]."""
     normal = np.asarray(normal, float)
     problems = [cloud_problem(c, normal, height_m, cfg) for c in clouds]
     models: list[ObjectModel] = []
@@ -185,14 +189,18 @@ def match_objects(first_tcp: list[tuple[int, np.ndarray]], segments: dict[int, t
         if not np.isfinite(p).all():
             out.append(SegmentObject(k, onset, release, -1, "the episode has no finite contact TCP for the segment"))
             continue
-        cands = [(float(np.linalg.norm(T[:3, 3] - p)), 0, j) for j, T in enumerate(current)]
-        cands += [(float(np.linalg.norm(c.centroid_m - p)), 1, i) for i, c in enumerate(clouds)
+        # (tier, distance, kind, index): tier 0 a cloud bound at the onset; kind 0 an object, 1 a cloud
+        cands = [(1, float(np.linalg.norm(T[:3, 3] - p)), 0, j) for j, T in enumerate(current)]
+        cands += [(0 if abs(c.grasp_frame - onset) <= cfg.object_match_s * fps else 1,
+                   float(np.linalg.norm(c.centroid_m - p)), 1, i) for i, c in enumerate(clouds)
                   if i not in claimed and not problems[i]]
-        best = min(cands) if cands else None
-        if best is None or best[0] > cfg.object_match_m:
-            out.append(SegmentObject(k, onset, release, -1, _no_match_message(p, clouds, problems, best, cfg)))
+        cands = [c for c in cands if c[1] <= cfg.object_match_m]
+        if not cands:
+            near = min((float(np.linalg.norm(c.centroid_m - p)) for i, c in enumerate(clouds)
+                        if i not in claimed and not problems[i]), default=None)
+            out.append(SegmentObject(k, onset, release, -1, _no_match_message(p, clouds, problems, near, cfg)))
             continue
-        d, kind, idx = best
+        _, d, kind, idx = min(cands)
         if kind == 1:
             c = clouds[idx]
             claimed.add(idx)
@@ -232,7 +240,7 @@ def _no_match_message(p, clouds, problems, best, cfg: ReplayConfig) -> str:
     if best is None:
         return "every bound object cloud is degenerate or used by another object"
     return (f"no object within {cfg.object_match_m * 100:.0f} cm of the first contact TCP "
-            f"(nearest {best[0] * 100:.1f} cm)")
+            f"(nearest cloud {best * 100:.1f} cm)")
 
 
 # ---- the gripper's collision geometry --------------------------------------------------------
@@ -261,6 +269,8 @@ class GripperGeometry:
             self.verts.append(v)
             self.facets.append(ConvexHull(v).equations)  # a·x + b <= 0 inside
             self.rbound.append(float(np.linalg.norm(v, axis=1).max()))
+        self._points: np.ndarray | None = None  # the last points given to max_depth and their bounding box
+        self._box = (np.zeros(3), np.zeros(3))
 
     def lowest_height(self, data: mujoco.MjData, normal: np.ndarray, height_m: float) -> tuple[float, int]:
         """(height [m] above the table plane of the lowest gripper collision point (negative:
@@ -277,9 +287,14 @@ class GripperGeometry:
         """How deep [m] the deepest of ``points`` (M, 3, world) lies inside a gripper collision geom (0: none inside)."""
         if not len(points):
             return 0.0
+        if self._points is not points:
+            self._points, self._box = points, (points.min(axis=0), points.max(axis=0))
+        lo, hi = self._box
         deepest = 0.0
         for g, eq, rb in zip(self.geoms, self.facets, self.rbound):
             p = data.geom_xpos[g]
+            if (p + rb < lo).any() or (p - rb > hi).any():  # the geom's bounding sphere misses the points' box
+                continue
             near = points[np.sum((points - p) ** 2, axis=1) <= rb**2]
             if not len(near):
                 continue

@@ -346,3 +346,17 @@ def test_the_default_cylinder_keeps_the_cloud_spheres_volume():
     assert o.mass_kg == pytest.approx(4 / 3 * np.pi * 0.06**3 * 1000.0)
     assert fit_cylinder(c, "obj0", UP, 0.0, ReplayConfig(object_radius="cloud")).radius_m == 0.06
     np.testing.assert_allclose(o.rest_position_m, c.centroid_m)
+
+
+def test_the_cloud_bound_at_the_onset_is_the_segments_object_before_a_nearer_one():
+    """The onset grasp 6 cm off its object (as top grasps of the benchmark are), another cloud
+    2 cm from it but bound 5 s later: the object is the one bound at the onset."""
+    at_onset = np.array([0.1, 0.0, 0.04])
+    later = np.array([0.1 - 0.06, 0.02, 0.04])
+    clouds = (BoundCloud(300, later, 0.02, sphere_points(later, 0.02, 64)),
+              BoundCloud(31, at_onset, 0.025, sphere_points(at_onset, 0.025, 64)))
+    inputs = scenario(picks=[dict(obj=0, grasp="side", grasp_offset=(-0.06, 0, 0))], clouds=clouds)
+    objects, seg = RP.episode_objects(inputs.episodes[0], inputs, ReplayConfig())
+    assert [o.cloud_grasp_frame for o in objects] == [31] and seg[0].object == 0
+    objects, _ = RP.episode_objects(inputs.episodes[0], inputs, ReplayConfig(object_match_s=0.0))
+    assert [o.cloud_grasp_frame for o in objects] == [300]  # by distance alone: the wrong one
