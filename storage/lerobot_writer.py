@@ -26,6 +26,11 @@ Two lerobot 0.4.4 facts shape this module (measured, see ``bench/export_bench.py
   lerobot's value).
 - Its streaming encoder drops frames when its queue is full; we pass an unbounded queue
   (``encoder_queue_maxsize=0``) and check every video's duration against its episode length.
+- Its per-frame image statistics, not the encoder, set the export speed: every pixel of every
+  frame goes through a 5000-bin histogram (8.5 ms CPU per 256x192 frame; SVT-AV1 encodes one in
+  ~2.7 ms). lerobot subsamples only images of 300 px and more (to ~150 px); with
+  ``VideoEncoding.subsample_stats`` (default) images between 150 and 300 px are subsampled by 2
+  as well, during our export only (3.2 ms per frame; mean and quantiles agree to ~1e-3).
 """
 
 from __future__ import annotations
@@ -36,8 +41,10 @@ import math
 import os
 import re
 import shutil
+import threading
 import uuid
 from collections.abc import Callable, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -74,16 +81,21 @@ class ExportError(HowTransferError):
 class VideoEncoding:
     """How lerobot encodes the image streams (options of ``LeRobotDataset.create``).
 
-    ``vcodec``: ``libsvtav1`` (lerobot's default; preset 12, which SVT-AV1 3.0 maps to 10),
-    ``h264`` (libx264, default preset) or ``hevc``; GOP 2 and CRF 30 are fixed by lerobot.
+    ``vcodec``: ``h264`` (libx264, its default preset; ours: at lerobot's fixed GOP 2 and CRF 30
+    it gave the same PSNR as SVT-AV1 with 2/3 of the bytes and the same CPU per frame in
+    ``bench/export_bench.py``; both decode in < 0.5 ms per frame), ``libsvtav1`` (lerobot's
+    default; preset 12, which SVT-AV1 3.0 maps to 10) or ``hevc``.
     ``streaming``: frames go straight to one encoder thread per view instead of PNG files that
     are encoded at ``save_episode`` (lerobot's ``streaming_encoding``).
     ``encoder_threads``: threads per encoder; None lets the codec decide.
+    ``subsample_stats``: lerobot's image statistics read every 2nd row and column of images
+    whose longer side is 150-299 px (lerobot itself does so from 300 px on); 1.6x faster export.
     """
 
-    vcodec: str = "libsvtav1"
+    vcodec: str = "h264"
     streaming: bool = True
     encoder_threads: int | None = None
+    subsample_stats: bool = True
 
 
 @dataclass(frozen=True)
@@ -117,6 +129,45 @@ class EpisodeFrames:
 def _as_float32(a: np.ndarray) -> np.ndarray:
     a = np.asarray(a)
     return a.astype(np.float32, copy=False) if np.issubdtype(a.dtype, np.floating) else a
+
+
+# -- lerobot's image statistics on fewer pixels ------------------------------------------------
+_STATS_PATCH_LOCK = threading.Lock()
+_STATS_PATCH_DEPTH = 0
+
+
+@contextmanager
+def _subsampled_image_stats(enabled: bool):
+    """While active, lerobot's ``auto_downsample_height_width`` also halves 150-299 px images.
+
+    lerobot looks the function up at call time (``sample_images``) and at each encoder thread's
+    start, so replacing the module attribute reaches both encoding paths. Re-entrant.
+    """
+    global _STATS_PATCH_DEPTH
+    if not enabled:
+        yield
+        return
+    from lerobot.datasets import compute_stats
+
+    with _STATS_PATCH_LOCK:
+        if _STATS_PATCH_DEPTH == 0:
+            original = compute_stats.auto_downsample_height_width
+
+            def downsample(img, target_size=150, max_size_threshold=300):
+                if target_size < max(img.shape[1:]) < max_size_threshold:
+                    return img[:, ::2, ::2]
+                return original(img, target_size, max_size_threshold)
+
+            downsample.original = original
+            compute_stats.auto_downsample_height_width = downsample
+        _STATS_PATCH_DEPTH += 1
+    try:
+        yield
+    finally:
+        with _STATS_PATCH_LOCK:
+            _STATS_PATCH_DEPTH -= 1
+            if _STATS_PATCH_DEPTH == 0:
+                compute_stats.auto_downsample_height_width = compute_stats.auto_downsample_height_width.original
 
 
 # -- the marker: what makes a folder "ours" ----------------------------------------------------
@@ -384,14 +435,15 @@ class LeRobotExport:
         index = len(self._lengths)
         ds = self._ds
         images = {IMAGE_KEY.format(view=v): np.asarray(frames.images[v]) for v in self.image_views}
-        for i in range(frames.num_frames):
-            frame = {STATE_KEY: frames.state[i], ACTION_KEY: frames.action[i], "task": frames.task}
-            for k in self.extra_state:
-                frame[k] = frames.extra_state[k][i]
-            for k, img in images.items():
-                frame[k] = img[i]
-            ds.add_frame(frame)
-        ds.save_episode()
+        with _subsampled_image_stats(self.encoding.subsample_stats):
+            for i in range(frames.num_frames):
+                frame = {STATE_KEY: frames.state[i], ACTION_KEY: frames.action[i], "task": frames.task}
+                for k in self.extra_state:
+                    frame[k] = frames.extra_state[k][i]
+                for k, img in images.items():
+                    frame[k] = img[i]
+                ds.add_frame(frame)
+            ds.save_episode()
         self._accumulate_image_stats(frames)
         self._lengths.append(frames.num_frames)
         self._lineage.append({"episode_index": index, **lineage})

@@ -123,6 +123,21 @@ def test_marker_lineage_and_image_stats(written):
         np.testing.assert_allclose(mean, px.mean(0), atol=1e-3)
 
 
+def test_image_stats_subsampling_is_scoped_to_the_export():
+    from lerobot.datasets import compute_stats
+
+    from storage.lerobot_writer import _subsampled_image_stats
+
+    original = compute_stats.auto_downsample_height_width
+    shape = lambda h, w: compute_stats.auto_downsample_height_width(np.zeros((3, h, w), np.uint8)).shape  # noqa: E731
+    with _subsampled_image_stats(True):
+        with _subsampled_image_stats(True):  # re-entrant
+            assert shape(192, 256) == (3, 96, 128)
+        assert shape(192, 256) == (3, 96, 128)
+        assert shape(480, 640) == (3, 120, 160) and shape(48, 64) == (3, 48, 64)  # lerobot's own rule
+    assert compute_stats.auto_downsample_height_width is original and shape(192, 256) == (3, 192, 256)
+
+
 def test_idempotent_replace_and_killed_export(tmp_path):
     ds = export(tmp_path / "ds", "key-a")
     assert existing_content_key(ds) == "key-a"
