@@ -137,7 +137,7 @@ _STATS_PATCH_DEPTH = 0
 
 
 @contextmanager
-def _subsampled_image_stats(enabled: bool):
+def subsampled_image_stats(enabled: bool):
     """While active, lerobot's ``auto_downsample_height_width`` also halves 150-299 px images.
 
     lerobot looks the function up at call time (``sample_images``) and at each encoder thread's
@@ -435,7 +435,7 @@ class LeRobotExport:
         index = len(self._lengths)
         ds = self._ds
         images = {IMAGE_KEY.format(view=v): np.asarray(frames.images[v]) for v in self.image_views}
-        with _subsampled_image_stats(self.encoding.subsample_stats):
+        with subsampled_image_stats(self.encoding.subsample_stats):
             for i in range(frames.num_frames):
                 frame = {STATE_KEY: frames.state[i], ACTION_KEY: frames.action[i], "task": frames.task}
                 for k in self.extra_state:

@@ -126,12 +126,12 @@ def test_marker_lineage_and_image_stats(written):
 def test_image_stats_subsampling_is_scoped_to_the_export():
     from lerobot.datasets import compute_stats
 
-    from storage.lerobot_writer import _subsampled_image_stats
+    from storage.lerobot_writer import subsampled_image_stats
 
     original = compute_stats.auto_downsample_height_width
     shape = lambda h, w: compute_stats.auto_downsample_height_width(np.zeros((3, h, w), np.uint8)).shape  # noqa: E731
-    with _subsampled_image_stats(True):
-        with _subsampled_image_stats(True):  # re-entrant
+    with subsampled_image_stats(True):
+        with subsampled_image_stats(True):  # re-entrant
             assert shape(192, 256) == (3, 96, 128)
         assert shape(192, 256) == (3, 96, 128)
         assert shape(480, 640) == (3, 120, 160) and shape(48, 64) == (3, 48, 64)  # lerobot's own rule
