@@ -10,14 +10,14 @@ Layout written (lerobot's own, plus two howtransfer files in ``meta/``)::
       meta/howtransfer_lineage.parquet                 episode_index + the caller's lineage keys, one row per episode
 
 Everything goes through ``LeRobotDataset.create / add_frame / save_episode / finalize``. The
-dataset is built in ``<parent>/.tmp-<name>-<pid>-<hex>`` beside ``dataset_dir`` and published
+dataset is built in ``<parent>/.tmp-<name>-new-<pid>-<hex8>`` beside ``dataset_dir`` and published
 only after ``finalize``: the old dataset is renamed aside, the new one renamed in, the old one
 deleted. A killed export therefore leaves the previous dataset at ``dataset_dir`` (or, killed
 between the two renames, aside, where the next export puts it back) and a temp folder that the
 next export removes. A folder at ``dataset_dir`` that we did not write is never touched
 (``export.not_our_dataset``).
 
-Two lerobot 0.4.4 facts shape this module (measured, see ``bench/export_bench.py``):
+Three lerobot 0.4.4 facts shape this module (measured, see ``bench/export_bench.py``):
 
 - Its image statistics have std 0: the running stats square uint8 pixels in uint8 (overflow),
   so ``meta/stats.json`` would normalise images by ~1e-8 for anyone training with
@@ -30,7 +30,8 @@ Two lerobot 0.4.4 facts shape this module (measured, see ``bench/export_bench.py
   frame goes through a 5000-bin histogram (8.5 ms CPU per 256x192 frame; SVT-AV1 encodes one in
   ~2.7 ms). lerobot subsamples only images of 300 px and more (to ~150 px); with
   ``VideoEncoding.subsample_stats`` (default) images between 150 and 300 px are subsampled by 2
-  as well, during our export only (3.2 ms per frame; mean and quantiles agree to ~1e-3).
+  as well, during our export only (3.2 ms per frame; on the bench images mean and quantiles
+  move by < 4e-3 of the range, about one grey level, min and max by two).
 """
 
 from __future__ import annotations
