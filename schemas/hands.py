@@ -36,7 +36,8 @@ HANDS_2D_SCHEMA = artifact_schema(
 
 # One row per frame. Table metadata: "views" (JSON list, the order of the per-view lists),
 # "handedness", "articulation_kind" ("mano" | "flexion"), "orientation_source" ("palm" | "mano"),
-# "motion_model", "mono_scale" (JSON {view: the clip's median scale of its PnP hand}).
+# "motion_model", "mono_scale" (JSON {view: the clip's median scale of its PnP hand}), "mono_metric"
+# ("palm_template" | "detector_hand" | "": what made the single-view frames metric).
 WRIST_TRACK_SCHEMA = artifact_schema(
     "wrist_track",
     2,

@@ -147,6 +147,7 @@ def compute_wrist_track(ctx: StageContext) -> pa.Table:
         "views": json.dumps(names), "handedness": wt.handedness, "articulation_kind": wt.articulation_kind,
         "orientation_source": wt.orientation_source, "motion_model": wt.motion_model,
         "mono_scale": json.dumps({v: round(float(x), 6) for v, x in (wt.mono_scale or {}).items()}),
+        "mono_metric": wt.mono_metric or "",
     })
 
 

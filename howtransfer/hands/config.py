@@ -76,9 +76,19 @@ class WristTrackConfig(BaseModel):
     # R of a single-view frame, same units as measurement_noise: along the camera ray (depth
     # from the hand's apparent size, ~10 % of the distance on real MediaPipe, far noisier than
     # stereo) and across it (None: the stereo translational R); rotation: measurement_noise
-    mono_noise_depth: float = Field(0.25, gt=0.0)
+    mono_noise_depth: float = Field(1.0, gt=0.0)
     mono_noise_lateral: float | None = Field(None, gt=0.0)
-    # the PnP hand is rescaled per view to the stereo frames (running median over +-window
+    # "palm": the single-view pose is refined by PnP of the demo's rigid palm (wrist + 4 knuckles)
+    # measured in stereo frames, the detector's hand placed on it (handpose3d with 1 s single-view
+    # gaps: smoothed wrist 5.3 / 6.0 vs 11.3 / 13.1 for "hand", in its calibration units; the
+    # detector's hand size drifts with the fingers' pose, the palm does not); "hand": the
+    # detector's hand model alone, rescaled as below. Without 5 stereo frames "palm" is "hand".
+    mono_pose: Literal["palm", "hand"] = "palm"
+    # the temporal gate (outlier_gate_m) for single-view frames, whose depth is noisier [m]
+    mono_outlier_gate_m: float = Field(0.06, gt=0.0)
+    # ... and on the wrist orientation: a PnP of a near-planar palm can flip it [rad]
+    mono_outlier_gate_rad: float = Field(0.6, gt=0.0)
+    # the detector's PnP hand is rescaled per view to the stereo frames (running median over +-window
     # frames, relaxed to the clip's median with tau frames away from stereo frames); False: 1
     mono_scale_from_stereo: bool = True
     mono_scale_window: int = Field(15, ge=0)

@@ -10,7 +10,12 @@ cv2 SQPnP, then Levenberg-Marquardt refinement) gives ``T_camera_hand`` with
 is s times too large puts the hand s times too far, so per view a ``scale`` measured on frames
 both views see (triangulated distance / PnP distance from the camera, median) multiplies the
 camera-frame joints: ``J_camera = scale (R X + t)``; the scale drifts on real video, so it is
-tracked per frame (:func:`scale_from_stereo`).
+tracked per frame (:func:`scale_from_stereo`). Better, where the demo has stereo frames: the
+palm (wrist and four knuckles) is rigid, and its shape measured in stereo (wrist.palm_template)
+has the right size, so the pose is refined by PnP of that template against the view's 2D palm
+keypoints and the detector's hand placed on it (:func:`solve_palm_pose`); on the handpose3d
+recording with 1 s single-view gaps this lowers the wrist error from 18-20 to 4.6-5.2 (median,
+in the recording's calibration units, about 0.16 from the cameras) against the stereo track.
 
 A solve is rejected (that frame of that view has no metric hand) when the input is degenerate
 (fewer than ``min_points`` finite keypoints, a hand smaller than 1 cm), when OpenCV fails, when
@@ -27,6 +32,7 @@ import numpy as np
 
 from howtransfer.geometry.camera import CameraModel
 from howtransfer.hands.types import N_KEYPOINTS, ViewHands
+from howtransfer.hands.wrist import PALM_JOINTS
 
 MIN_HAND_SIZE_M = 0.01  # a metric hand model smaller than this is degenerate
 SCALE_RANGE = (0.1, 10.0)  # a stereo-measured scale outside this is not trusted (-> 1): it also absorbs calibration units
@@ -91,10 +97,81 @@ def solve_hand_pose(cam: CameraModel, uv: np.ndarray, X_hand: np.ndarray, *, max
     return T, err
 
 
+def palm_size(palm: np.ndarray) -> float:
+    """Mean distance [m] of the five palm joints (5, 3) from their centroid."""
+    p = np.asarray(palm, dtype=np.float64)
+    return float(np.linalg.norm(p - p.mean(axis=0), axis=1).mean())
+
+
+def _rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    return float(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def _similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """(s, R, t) minimising |s R src + t - dst|^2 (Umeyama); src, dst: (N, 3)."""
+    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    a, b = src - cs, dst - cd
+    U, S, Vt = np.linalg.svd(b.T @ a)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    var = float((a * a).sum())
+    s = float(np.trace(np.diag(S) @ D)) / var if var > 0 else 1.0
+    return s, R, cd - s * R @ cs
+
+
+def solve_palm_pose(cam: CameraModel, uv_palm: np.ndarray, template: np.ndarray, joints_camera_rough: np.ndarray,
+                    *, max_reproj_px: float = 20.0, max_turn_rad: float = 1.0) -> tuple[np.ndarray | None, float]:
+    """(T_camera_wrist (4, 4) or None, median reprojection error [px]) from the demo's rigid palm.
+
+    uv_palm: (5, 2) raw pixels of keypoints 0, 5, 9, 13, 17; template: (5, 3) the same joints in
+    the wrist frame [m], measured in stereo frames (wrist.palm_template); joints_camera_rough:
+    (21, 3) the detector's PnP hand in the camera, whose palm (aligned up to scale) starts the
+    Levenberg-Marquardt refinement and picks the side of the near-planar palm's two-fold
+    ambiguity; a refined rotation more than ``max_turn_rad`` from it is rejected. The palm is
+    rigid, so unlike the detector's hand model its size does not drift with the fingers' pose.
+    """
+    uv = np.asarray(uv_palm, dtype=np.float64).reshape(-1, 2)
+    tpl = np.asarray(template, dtype=np.float64).reshape(-1, 3)
+    rough = np.asarray(joints_camera_rough, dtype=np.float64)[list(PALM_JOINTS)]
+    if not (np.isfinite(uv).all() and np.isfinite(tpl).all() and np.isfinite(rough).all()):
+        return None, np.nan
+    k, R0, _ = _similarity(tpl, rough)
+    if not np.isfinite(k) or k <= 0:
+        return None, np.nan
+    t0 = rough.mean(axis=0) / k - R0 @ tpl.mean(axis=0)  # the rough palm's direction, the template's size
+    try:
+        xn = cam.undistort_normalized(uv)
+        if not np.isfinite(xn).all():
+            return None, np.nan
+        obj = np.ascontiguousarray(tpl.reshape(-1, 1, 3))
+        img = np.ascontiguousarray(xn.reshape(-1, 1, 2))
+        rvec, _ = cv2.Rodrigues(R0)
+        rvec, tvec = cv2.solvePnPRefineLM(obj, img, np.eye(3), None, rvec.copy(), t0.reshape(3, 1).copy())
+        R, _ = cv2.Rodrigues(rvec)
+        t = tvec.reshape(3)
+        if not (np.isfinite(R).all() and np.isfinite(t).all()) or not ((tpl @ R.T + t)[:, 2] > 1e-3).all():
+            return None, np.nan
+        proj, _ = cv2.projectPoints(obj, rvec, tvec, cam.K, cam.dist)
+        err = float(np.median(np.linalg.norm(proj.reshape(-1, 2) - uv, axis=1)))
+    except cv2.error:
+        return None, np.nan
+    if not np.isfinite(err) or err > max_reproj_px or _rotation_angle(R, R0) > max_turn_rad:
+        return None, err
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T, err
+
+
 def mono_view(cam: CameraModel, hands: ViewHands, *, max_reproj_px: float = 20.0, min_points: int = 8,
-              frames: np.ndarray | None = None) -> MonoView:
+              frames: np.ndarray | None = None, palm_template: np.ndarray | None = None) -> MonoView:
     """Solve every detected frame of one view that has metric 3D keypoints (or only ``frames``, a
-    (T,) bool mask)."""
+    (T,) bool mask).
+
+    With ``palm_template`` ((5, 3) wrist-frame palm joints [m] from stereo frames) the pose is
+    refined on the rigid palm (:func:`solve_palm_pose`) and the detector's hand is placed on it by
+    a similarity transform of its palm: joints_camera are then metric in the calibration's units
+    (no stereo scale needed) and ``T_camera_hand`` is T_camera_wrist of the template's frame.
+    """
     T = hands.n_frames
     X = hands.hand_3d()
     todo = hands.detected & np.isfinite(X).all(axis=(1, 2))
@@ -104,13 +181,27 @@ def mono_view(cam: CameraModel, hands: ViewHands, *, max_reproj_px: float = 20.0
     Ts = np.full((T, 4, 4), np.nan)
     J = np.full((T, N_KEYPOINTS, 3), np.nan)
     err = np.full(T, np.nan)
+    P = list(PALM_JOINTS)
+    tpl_size = None if palm_template is None else palm_size(palm_template)
     for f in np.flatnonzero(todo):
-        pose, e = solve_hand_pose(cam, hands.keypoints_2d[f], X[f], max_reproj_px=max_reproj_px,
+        Xf = X[f]
+        if tpl_size is not None:  # the detector's hand at the size of the demo's palm (a better start)
+            Xf = Xf * (tpl_size / palm_size(Xf[P]))
+        pose, e = solve_hand_pose(cam, hands.keypoints_2d[f], Xf, max_reproj_px=max_reproj_px,
                                   min_points=min_points)
         err[f] = e
-        if pose is not None:
-            ok[f], Ts[f] = True, pose
-            J[f] = X[f] @ pose[:3, :3].T + pose[:3, 3]
+        if pose is None:
+            continue
+        Jc = Xf @ pose[:3, :3].T + pose[:3, 3]
+        if palm_template is not None:
+            pose, e = solve_palm_pose(cam, hands.keypoints_2d[f][P], palm_template, Jc,
+                                      max_reproj_px=max_reproj_px)
+            err[f] = e
+            if pose is None:
+                continue
+            s, R, t = _similarity(Xf[P], palm_template @ pose[:3, :3].T + pose[:3, 3])
+            Jc = s * Xf @ R.T + t
+        ok[f], Ts[f], J[f] = True, pose, Jc
     err[~ok] = np.nan
     return MonoView(hands.view, ok, Ts, J, err)
 

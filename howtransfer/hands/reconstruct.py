@@ -23,7 +23,8 @@ Steps (paper App. A):
 
 Fusion by what is seen (issue 14; ``single_view``): a frame that only one view sees (the other
 has no detection) is measured by that view's metric hand (mono.py: PnP of the detector's 3D hand
-keypoints, rescaled to the stereo frames), its joints taken into the world; its wrist pose then
+keypoints, its pose refined on the demo's rigid palm measured in stereo, ``mono_pose="palm"``, or
+the detector's hand rescaled to the stereo frames), its joints taken into the world; its wrist pose then
 comes from steps 4-5 like a stereo frame's, with its own measurement noise in the IEKF (depth
 ``mono_noise_depth`` along the camera ray, ``mono_noise_lateral`` across). Per frame ``source``
 says ``stereo``, ``mono:<view>`` or ``interpolated`` (None outside the valid range). Only when no
@@ -67,7 +68,9 @@ class WristTrack:
     view_used: {view: (T,) the view contributed to the frame}; handedness: "right"/"left";
     source: (T,) object "stereo" / "mono:<view>" / "interpolated" / None (outside the valid
     range); mono_reproj_err_px: (T,) median reprojection error of the PnP solve in single-view
-    frames [px] (NaN elsewhere); mono_scale: {view: the clip's median scale of its PnP hand}.
+    frames [px] (NaN elsewhere); mono_scale: {view: the clip's median scale of its PnP hand};
+    mono_metric: what made single-view frames metric ("palm_template": the stereo palm's PnP,
+    "detector_hand": the detector's hand model rescaled to the stereo frames).
     """
 
     frame: np.ndarray
@@ -88,6 +91,7 @@ class WristTrack:
     source: np.ndarray | None = None
     mono_reproj_err_px: np.ndarray | None = None
     mono_scale: dict[str, float] | None = None
+    mono_metric: str | None = None  # "palm_template" | "detector_hand" | None (no single-view step)
 
     @property
     def measured(self) -> np.ndarray:
@@ -134,8 +138,10 @@ def _triangulate_frames(cams, uv, T, keypoint_gate_px):
     return joints, med
 
 
-def _temporal_gate(pos: np.ndarray, measured: np.ndarray, window: int, gate_m: float) -> np.ndarray:
-    """Drop measured frames whose position is > gate_m from the median of its measured neighbours."""
+def _temporal_gate(pos: np.ndarray, measured: np.ndarray, window: int, gate_m: float | np.ndarray) -> np.ndarray:
+    """Drop measured frames whose position is > gate_m (a number or (T,) per frame) from the
+    median of its measured neighbours."""
+    gate = np.broadcast_to(np.asarray(gate_m, dtype=np.float64), measured.shape)
     idx = np.flatnonzero(measured)
     keep = measured.copy()
     if len(idx) < 3:
@@ -145,9 +151,28 @@ def _temporal_gate(pos: np.ndarray, measured: np.ndarray, window: int, gate_m: f
     for n, t in enumerate(idx):
         lo, hi = max(0, n - half), min(len(idx), n + half + 1)
         med = np.median(P[lo:hi], axis=0)
-        if np.linalg.norm(P[n] - med) > gate_m:
+        if np.linalg.norm(P[n] - med) > gate[t]:
             keep[t] = False
     return keep
+
+
+def _rotation_outliers(quat: np.ndarray, measured: np.ndarray, check: np.ndarray, window: int,
+                       gate_rad: float) -> np.ndarray:
+    """(T,) frames of ``check`` whose orientation is more than ``gate_rad`` from most of its
+    measured neighbours (the median angle to the ``window`` nearest measured frames)."""
+    idx = np.flatnonzero(measured)
+    out = np.zeros(len(measured), dtype=bool)
+    if len(idx) < 3:
+        return out
+    half = window // 2
+    q = quat[idx]
+    for n, t in enumerate(idx):
+        if not check[t]:
+            continue
+        nb = np.r_[max(0, n - half):n, n + 1:min(len(idx), n + half + 1)]
+        ang = so3.quat_angle(np.repeat(q[n:n + 1], len(nb), axis=0), q[nb])
+        out[t] = bool(np.median(ang) > gate_rad)
+    return out
 
 
 def _per_frame_noise(R: np.ndarray, Z: np.ndarray, view_idx: np.ndarray, cams, config: WristTrackConfig,
@@ -169,14 +194,16 @@ def _per_frame_noise(R: np.ndarray, Z: np.ndarray, view_idx: np.ndarray, cams, c
 
 
 FALLBACK_MOTION_MODEL = "constant_acceleration"
+RUNAWAY_M = 0.25  # a smoothed pose this far from its (completed) measurement: the smoother ran away
 
 
 def _smooth(Z: np.ndarray, R: np.ndarray, dt: float, config: WristTrackConfig):
     """IEKF-RTS with the configured motion model; returns (result, model used).
 
     The jerk/snap models are numerically fragile: on a noisy sequence their covariance can lose
-    definiteness and the filter diverges (seen on a 320x240 demo). Then the smoother is rerun
-    with the constant-acceleration model, which is stable, and the artifact says so.
+    definiteness and the filter diverges (seen on a 320x240 demo), or it runs away without a
+    non-finite value (seen with a flipped single-view pose: metres off). Then the smoother is
+    rerun with the constant-acceleration model, which is stable, and the artifact says so.
     """
     models = [config.motion_model]
     if config.motion_model != FALLBACK_MOTION_MODEL:
@@ -190,7 +217,9 @@ def _smooth(Z: np.ndarray, R: np.ndarray, dt: float, config: WristTrackConfig):
             if i + 1 == len(models):
                 raise
             continue
-        if np.isfinite(res.T_world_wrist_seq).all() or i + 1 == len(models):
+        S = res.T_world_wrist_seq
+        ok = np.isfinite(S).all() and np.linalg.norm(S[:, :3, 3] - Z[:, :3, 3], axis=1).max() <= RUNAWAY_M
+        if ok or i + 1 == len(models):
             return res, model
     raise AssertionError("unreachable")
 
@@ -233,18 +262,27 @@ def reconstruct_wrist_track(
     mono_view_idx = np.full(T, -1)  # which view measures a single-view frame
     mono_err = np.full(T, np.nan)
     mono_scale: dict[str, float] = {}
+    mono_metric = None
     if config.single_view:
         det = np.stack([views[v].detected for v in names])  # (V, T)
         alone = ~stereo & (det.sum(axis=0) == 1)
+        tpl = None
+        if config.mono_pose == "palm" and alone.any():
+            R_st, ok_st = palm_frame(joints, handedness)
+            tpl = palm_template(joints, R_st, stereo & ok_st)
+        mono_metric = "palm_template" if tpl is not None else "detector_hand"
         for i, v in enumerate(names):
-            want = det[i] & (alone | stereo)
+            want = det[i] & (alone | (stereo if tpl is None else False))
             if not want.any() or not np.isfinite(views[v].hand_3d()[want]).all(axis=(1, 2)).any():
                 continue
-            mv = mono.mono_view(cams[i], views[v], max_reproj_px=config.gross_reproj_px, frames=want)
+            mv = mono.mono_view(cams[i], views[v], max_reproj_px=config.gross_reproj_px, frames=want,
+                                palm_template=tpl)
             take = alone & det[i] & mv.ok
             if not take.any():
                 continue
-            if config.mono_scale_from_stereo:
+            if tpl is not None:  # metric already: the template was measured in stereo
+                scale, mono_scale[v] = np.ones(T), 1.0
+            elif config.mono_scale_from_stereo:
                 scale, mono_scale[v] = mono.scale_from_stereo(mv, cams[i], joints, stereo,
                                                               window=config.mono_scale_window,
                                                               tau=config.mono_scale_tau)
@@ -283,7 +321,11 @@ def reconstruct_wrist_track(
     elif config.orientation == "mano":
         raise HandsError("hands.no_mano", "orientation='mano' but no view gives MANO wrist orientations")
     measured &= ok_palm
-    measured = _temporal_gate(wrist_pos, measured, config.outlier_window, config.outlier_gate_m)
+    gate = np.where(mono_view_idx >= 0, config.mono_outlier_gate_m, config.outlier_gate_m)
+    measured = _temporal_gate(wrist_pos, measured, config.outlier_window, gate)
+    if (mono_view_idx >= 0).any():  # a single-view PnP can flip the hand: its orientation is gated too
+        measured &= ~_rotation_outliers(quat, measured, mono_view_idx >= 0, config.outlier_window,
+                                        config.mono_outlier_gate_rad)
     if not measured.any():
         raise HandsError("hands.no_valid_frames", "hand detected, but no frame triangulated consistently")
 
@@ -326,5 +368,5 @@ def reconstruct_wrist_track(
         reproj_err_px={v: np.where(used[i], med[i], np.nan) for i, v in enumerate(names)},
         view_used={v: used[i] for i, v in enumerate(names)}, handedness=handedness,
         orientation_source=orient_source, motion_model=model_used, source=source,
-        mono_reproj_err_px=mono_err, mono_scale=mono_scale,
+        mono_reproj_err_px=mono_err, mono_scale=mono_scale, mono_metric=mono_metric,
     )

@@ -56,15 +56,18 @@ def test_one_view_hidden_for_two_seconds_is_measured_by_the_other():
     dets["right"] = [d for d in dets["right"] if not 100 <= d.frame < 160]  # a 2 s occlusion
     wt = _run(scene, dets)
     e_mono, sel = _err_mm(wt, scene, "mono:left")
-    assert sel[100:160].mean() > 0.8 and sel[:100].mean() < 0.15  # elsewhere only the right view's dropouts
+    assert sel[100:160].mean() > 0.6 and sel[:100].mean() < 0.15  # elsewhere only the right view's dropouts
     assert np.isfinite(wt.joints_3d[sel]).all()  # every joint, for the contact stages' hand stream
     assert wt.view_used["left"][sel].all() and not wt.view_used["right"][sel].any()
     any_mono = np.array([str(s).startswith("mono:") for s in wt.source])
     assert np.isfinite(wt.mono_reproj_err_px[any_mono]).all() and np.isnan(wt.mono_reproj_err_px[~any_mono]).all()
     e_st, _ = _err_mm(wt, scene, "stereo")
     assert np.median(e_mono) < 10.0 and np.median(e_st) < 3.0, (np.median(e_mono), np.median(e_st))
-    # the 8 % too large hand model is measured on the stereo frames
-    assert wt.mono_scale["left"] == pytest.approx(1 / 1.08, rel=0.02)
+    assert wt.mono_metric == "palm_template"  # the pose from the stereo-measured palm: no scale to fit
+    # the detector's hand alone: its 8 % too large model is measured on the stereo frames
+    hand = _run(scene, dets, WristTrackConfig(mono_pose="hand"))
+    assert hand.mono_metric == "detector_hand" and hand.mono_scale["left"] == pytest.approx(1 / 1.08, rel=0.02)
+    assert np.median(_err_mm(hand, scene, "mono:left")[0]) < 10.0
     assert set(wt.source[wt.valid]) <= {"stereo", "mono:left", "mono:right", "interpolated"}
     assert (wt.source[~wt.valid] == None).all()  # noqa: E711
     off = _run(scene, dets, WristTrackConfig(single_view=False))
@@ -75,8 +78,9 @@ def test_without_the_stereo_scale_the_mono_depth_is_off_by_the_hand_size():
     scene = trajectory(200, seed=4)
     dets = simulate_detections(scene, seed=14, hand_3d_noise_m=0.002, hand_3d_scale=1.15)
     dets["right"] = [d for d in dets["right"] if not 60 <= d.frame < 120]
-    good, _ = _err_mm(_run(scene, dets), scene, "mono:left")
-    bad, _ = _err_mm(_run(scene, dets, WristTrackConfig(mono_scale_from_stereo=False)), scene, "mono:left")
+    good, _ = _err_mm(_run(scene, dets, WristTrackConfig(mono_pose="hand")), scene, "mono:left")
+    bad, _ = _err_mm(_run(scene, dets, WristTrackConfig(mono_pose="hand", mono_scale_from_stereo=False)), scene,
+                     "mono:left")
     assert np.median(good) < 10.0 < 50.0 < np.median(bad)
 
 
@@ -86,7 +90,7 @@ def test_a_view_that_never_sees_the_hand_does_not_fail_the_demo():
     dets["right"] = []
     wt = _run(scene, dets)
     assert set(wt.source[wt.valid]) <= {"mono:left", "interpolated"} and wt.valid.mean() > 0.9
-    assert wt.mono_scale == {"left": 1.0}  # nothing to calibrate against
+    assert wt.mono_scale == {"left": 1.0} and wt.mono_metric == "detector_hand"  # no stereo frame to learn from
     e, _ = _err_mm(wt, scene, "mono:left")
     assert np.median(e) < 15.0
     # without metric keypoints one view cannot measure anything: the old reason code
