@@ -81,6 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dropout", type=float, default=0.05, help="per-frame detection dropout probability")
     p.add_argument("--depth", action="store_true", help="also write depth_<view>/ (uint16 mm)")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--camera-distance", help="MIN,MAX camera to workspace distance [m] (default 0.65,1.05)")
+    p.add_argument("--occluder-s", type=float, default=0.0,
+                   help="a panel hides the hand from one view for this long [s] while it holds an object")
 
     p = sub.add_parser("evaluate", help="score the latest run against the corpus annotations")
     p.add_argument("what", choices=["hands", "contacts", "replay"])
@@ -234,13 +237,26 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _floats(text: str | None, what: str, n: int) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    try:
+        vals = tuple(float(x) for x in text.split(","))
+    except ValueError as exc:
+        raise ConfigError("config.invalid", f"{what} {text!r}: expected {n} comma-separated numbers") from exc
+    if len(vals) != n:
+        raise ConfigError("config.invalid", f"{what} {text!r}: expected {n} comma-separated numbers")
+    return vals
+
+
 def cmd_sample_corpus(args) -> int:
     from flows.sample_corpus import sample_corpus
 
     try:
         ids = sample_corpus(args.dir, demos=args.demos, seed=args.seed, tasks=_csv(args.tasks), size=_size(args.size),
                             detector_noise_px=args.detector_noise, dropout=args.dropout, depth=args.depth,
-                            workers=args.workers,
+                            workers=args.workers, occluder_s=args.occluder_s,
+                            camera_distance_m=_floats(args.camera_distance, "--camera-distance", 2),
                             progress=lambda done, total, demo: print(f"[{done}/{total}] {demo}", file=sys.stderr))
     except ValueError as exc:
         raise ConfigError("config.invalid", str(exc)) from exc
@@ -323,8 +339,15 @@ def cmd_export(args) -> int:
         raise ConfigError("config.missing_option", "export dp3 needs --zarr PATH")
     if not (Path(args.out) / "runs").is_dir():
         raise ConfigError("config.no_previous_run", f"{args.out} holds no run: convert a corpus into it first")
-    return X.export(args.format, args.out, dataset=args.dataset, zarr_path=args.zarr, repo_id=args.repo_id,
-                    demos=_csv(args.demos), image_size=X.parse_size(args.image_size))
+    from storage.lerobot_writer import ExportError
+
+    try:
+        return X.export(args.format, args.out, dataset=args.dataset, zarr_path=args.zarr, repo_id=args.repo_id,
+                        demos=_csv(args.demos), image_size=X.parse_size(args.image_size))
+    except ExportError as exc:
+        if exc.code == "export.not_our_dataset":  # a usage error: the user pointed at someone else's folder
+            raise ConfigError(exc.code, exc.reason, file=exc.file) from exc
+        raise
 
 
 def cmd_demo(args) -> int:

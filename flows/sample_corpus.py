@@ -46,20 +46,26 @@ def sample_corpus(
     depth: bool = False,
     progress: Callable[[int, int, str], None] | None = None,
     workers: int = 2,
+    camera_distance_m: tuple[float, float] | None = None,
+    occluder_s: float = 0.0,
 ) -> list[str]:
     """Generate ``demos`` demos into ``out_dir``; returns their ids in index order.
 
     tasks: task families to cycle through (default all, TASK_FAMILIES order); size (width,
     height) [px]; detector_noise_px: keypoint noise sigma [px]; dropout: per-frame detection
     dropout probability; depth: also write depth_<view>/; progress(done, total, demo_id) after
-    each demo; workers: processes (1 = in this process).
+    each demo; workers: processes (1 = in this process); camera_distance_m: (min, max) camera to
+    workspace distance [m] (default SynthConfig's); occluder_s: a panel hides the hand from one
+    view for this long [s] while it holds an object (0 = none; issue 14 stress corpus).
     """
     fams = tuple(tasks) if tasks else TASK_FAMILIES
     unknown = [t for t in fams if t not in TASK_FAMILIES]
     if unknown:
         raise ValueError(f"unknown task families {unknown}; valid: {', '.join(TASK_FAMILIES)}")
+    extra = {"camera_distance_m": tuple(camera_distance_m)} if camera_distance_m else {}
     cfg = SynthConfig(
-        image_size=tuple(size), detector_noise_px=detector_noise_px, dropout=dropout, depth=depth
+        image_size=tuple(size), detector_noise_px=detector_noise_px, dropout=dropout, depth=depth,
+        occluder_s=occluder_s, **extra,
     )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -6,7 +6,7 @@ Layout written (paths relative to the corpus)::
       demo.json              fps, task, views (K, dist, T_world_camera, image_size), units, table
       left.mp4  right.mp4    H.264 (libx264, yuv420p), one frame per demo frame
       depth_left/ ...        optional: 000000.png ... uint16 millimetres, 0 = no reading
-      hands_left.parquet     simulated detections, exactly the CORPUS_FORMAT columns
+      hands_left.parquet     simulated detections, CORPUS_FORMAT columns (+ optional keypoints_3d_hand)
       hands_right.parquet
       annotations.json       ground truth (contacts, wrist, keypoints_3d, objects, manipulated, ...)
 
@@ -25,6 +25,7 @@ from pathlib import Path
 
 import av
 import cv2
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -36,6 +37,7 @@ VIDEO_FILE = "{view}.mp4"
 DEPTH_DIR = "depth_{view}"
 DEPTH_FILE = "{index:06d}.png"
 HANDS_SCHEMA = pa.schema([*PRECOMPUTED_HANDS_REQUIRED.items(), ("bbox", PRECOMPUTED_HANDS_OPTIONAL["bbox"])])
+HANDS_SCHEMA_3D = HANDS_SCHEMA.append(pa.field("keypoints_3d_hand", PRECOMPUTED_HANDS_OPTIONAL["keypoints_3d_hand"]))
 VIDEO_OPTIONS = {"preset": "ultrafast", "crf": "16"}  # near-lossless, fast (DESIGN §10: ~170 fps)
 
 
@@ -66,21 +68,22 @@ class _VideoWriter:
 
 
 def hands_table(demo: SyntheticDemo, view: str) -> pa.Table:
-    """The hands_<view>.parquet table of one view (HANDS_SCHEMA)."""
+    """The hands_<view>.parquet table of one view (HANDS_SCHEMA, or HANDS_SCHEMA_3D when the
+    simulated detector gives metric 3D hand keypoints)."""
     d = demo.detections[view]
     n = len(d.frame)
-    return pa.table(
-        {
-            "frame": pa.array(d.frame, pa.int32()),
-            "score": pa.array(d.score, pa.float32()),
-            "handedness": pa.array([d.handedness] * n, pa.string()),
-            "keypoints_2d": pa.FixedSizeListArray.from_arrays(
-                pa.array(d.keypoints_2d.reshape(-1), pa.float32()), 42
-            ),
-            "bbox": pa.FixedSizeListArray.from_arrays(pa.array(d.bbox.reshape(-1), pa.float32()), 4),
-        },
-        schema=HANDS_SCHEMA,
-    )
+    cols = {
+        "frame": pa.array(d.frame, pa.int32()),
+        "score": pa.array(d.score, pa.float32()),
+        "handedness": pa.array([d.handedness] * n, pa.string()),
+        "keypoints_2d": pa.FixedSizeListArray.from_arrays(pa.array(d.keypoints_2d.reshape(-1), pa.float32()), 42),
+        "bbox": pa.FixedSizeListArray.from_arrays(pa.array(d.bbox.reshape(-1), pa.float32()), 4),
+    }
+    if d.keypoints_3d_hand is None:
+        return pa.table(cols, schema=HANDS_SCHEMA)
+    cols["keypoints_3d_hand"] = pa.FixedSizeListArray.from_arrays(
+        pa.array(np.asarray(d.keypoints_3d_hand, np.float32).reshape(-1), pa.float32()), 63)
+    return pa.table(cols, schema=HANDS_SCHEMA_3D)
 
 
 def _write_json(path: Path, obj: dict) -> None:

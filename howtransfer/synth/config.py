@@ -53,6 +53,14 @@ class SynthConfig(BaseModel):
     min_visible_fraction: float = 0.35  # a new detection needs this visible fraction
     min_tracked_fraction: float = 0.2  # a hand tracked in the previous frame is kept down to this
     min_in_image: int = 10  # fewer keypoints inside the image: dropped
+    # metric 3D hand keypoints of the detector (keypoints_3d_hand, MediaPipe-like world landmarks,
+    # detector.py): per-coordinate noise [m], per-view hand-size error (sd of log scale), slow
+    # size drift (sd of log scale, correlation time [s]); False: not written
+    detector_hand_3d: bool = True
+    detector_noise_3d_m: float = Field(0.005, ge=0.0)
+    detector_scale_sd: float = Field(0.08, ge=0.0)
+    detector_scale_drift: float = Field(0.1, ge=0.0)
+    detector_scale_tau_s: float = Field(0.35, gt=0.0)
     depth: bool = False  # render depth_<view>/ (uint16 mm)
     distortion_prob: float = Field(0.5, ge=0.0, le=1.0)  # chance a view has lens distortion
     n_distractors: tuple[int, int] = (0, 2)
@@ -66,6 +74,9 @@ class SynthConfig(BaseModel):
     max_occluded_s: float = Field(0.5, ge=0.0)
     camera_attempts: int = Field(20, ge=1)
     table_clearance_m: float = 0.0  # wrist and knuckle keypoints stay at or above z = this [m]
+    # stress test (issue 14): a panel hides the hand from one (random) view for this long [s], placed
+    # inside the longest contact (while the hand holds the object) when it fits; 0 = none
+    occluder_s: float = Field(0.0, ge=0.0)
     max_attempts: int = 20  # resample a script whose held object would enter the table
 
     @field_validator("image_size")

@@ -21,7 +21,14 @@ from howtransfer.synth.config import TASK_FAMILIES, SynthConfig
 
 GRAVITY = 9.81  # [m/s^2]
 PALM_KEYPOINTS = (0, 1, 5, 9, 13, 17)  # wrist, thumb CMC, finger MCPs: never below the table top
-GENERATOR_VERSION = "3"  # 2: cameras frame the hand path, palm never below the table; 3: rig sees the hand (occlusions <= 0.5 s), detector tracks partly occluded hands
+GENERATOR_VERSION = "4"  # 2: cameras frame the hand path, palm never below the table; 3: rig sees the hand (occlusions <= 0.5 s), detector tracks partly occluded hands; 4: metric 3D hand keypoints in hands_<view>.parquet, occluder option (2D detections, videos unchanged)
+# extra random streams (issue 14), seeded apart so the scene, script, camera and 2D detector streams stay as before
+_HAND_3D_STREAM, _OCCLUDER_STREAM = 3, 4
+OCCLUDER_RGBA = (0.55, 0.45, 0.33, 1.0)  # a cardboard panel
+# the occluder's pose outside its window: inside the torso box (render.py), unseen; not far away,
+# which would grow the model's extent and with it MuJoCo's near clipping plane (znear is relative)
+PARKED_POSE = np.eye(4)
+PARKED_POSE[:3, 3] = (0.05, -0.78, 0.05)
 
 
 @dataclass(frozen=True)
@@ -47,6 +54,8 @@ class SyntheticDemo:
     keypoints_2d_clean: dict[str, np.ndarray]  # {view: (T, 21, 2)} noise-free projections [px]
     visible: dict[str, np.ndarray]  # {view: (T, 21) bool}
     detections: dict[str, detector.Detections] = field(default_factory=dict)
+    T_world_occluder: np.ndarray | None = None  # (T, 4, 4) the occluder panel (parked in the torso outside its window)
+    occluder: dict | None = None  # {"view": hidden view, "frames": [first, last]} (inclusive)
 
     @property
     def n_frames(self) -> int:
@@ -89,6 +98,7 @@ class SyntheticDemo:
             "free_motion": self.free_motion,
             "closure": _round(self.kappa, 4),
             "object_kinds": {o.object_id: o.kind for o in self.scene.objects},
+            **({"occluder": self.occluder} if self.occluder else {}),
             "generator": {
                 "name": "howtransfer.synth",
                 "version": GENERATOR_VERSION,
@@ -104,12 +114,10 @@ class SyntheticDemo:
 
     def _states(self):
         for i in range(self.n_frames):
-            yield (
-                i,
-                self.T_world_hand[i],
-                self.keypoints_3d[i],
-                {k: v[i] for k, v in self.T_world_objects.items()},
-            )
+            objs = {k: v[i] for k, v in self.T_world_objects.items()}
+            if self.T_world_occluder is not None:
+                objs["occluder"] = self.T_world_occluder[i]
+            yield i, self.T_world_hand[i], self.keypoints_3d[i], objs
 
 
 def _pose7(T: np.ndarray) -> np.ndarray:
@@ -229,8 +237,16 @@ def generate_demo(
     else:
         raise ValueError(f"no valid {family} script for seed {seed} index {index}: {err}")
     uv = {v: detector.project_keypoints(c, kp) for v, c in sc.cameras.items()}
+    T_occ, occ_info = None, None
+    if cfg.occluder_s > 0:
+        occ_rng = np.random.default_rng(np.random.SeedSequence([seed, index, _OCCLUDER_STREAM]))
+        sc, T_occ, occ_info = _place_occluder(sc, kp, events, cfg, occ_rng)
+        vis = _visibility(sc, T_wh, kp, tracks, uv, T_occ)
     det_rng = np.random.default_rng(ss_det)
     dets = {v: detector.simulate(uv[v], vis[v], sc.cameras[v], cfg, det_rng) for v in sc.cameras}
+    if cfg.detector_hand_3d:
+        rng3 = np.random.default_rng(np.random.SeedSequence([seed, index, _HAND_3D_STREAM]))
+        dets = {v: detector.hand_3d(d, sc.cameras[v], kp, cfg.fps, cfg, rng3) for v, d in dets.items()}
     return SyntheticDemo(
         demo_id=demo_id_for(index, family),
         task_family=family,
@@ -251,6 +267,8 @@ def generate_demo(
         keypoints_2d_clean=uv,
         visible=vis,
         detections=dets,
+        T_world_occluder=T_occ,
+        occluder=occ_info,
     )
 
 
@@ -270,15 +288,76 @@ def _workspace(sc: scene.Scene, kp: np.ndarray, tracks: dict[str, np.ndarray]) -
     return np.concatenate([kp.reshape(-1, 3), *objs], axis=0)
 
 
-def _visibility(sc, T_wh, kp, tracks, uv) -> dict[str, np.ndarray]:
-    """(T, 21) per view: inside the image and not hidden behind an object, the table or the body."""
+def _visibility(sc, T_wh, kp, tracks, uv, T_occluder=None) -> dict[str, np.ndarray]:
+    """(T, 21) per view: inside the image and not hidden behind an object, the table, the body
+    or the occluder (T_occluder (T, 4, 4), when the scene has one)."""
     vis = {v: detector.in_image(c, uv[v]) for v, c in sc.cameras.items()}
     sm = render.SceneModel(sc)
     for i in range(len(kp)):
         if not any(vis[v][i].any() for v in vis):
             continue
-        sm.set_state(T_wh[i], kp[i], {k: v[i] for k, v in tracks.items()})
+        objs = {k: v[i] for k, v in tracks.items()}
+        if T_occluder is not None:
+            objs["occluder"] = T_occluder[i]
+        sm.set_state(T_wh[i], kp[i], objs)
         for v, c in sc.cameras.items():
             if vis[v][i].any():
                 vis[v][i] &= sm.unoccluded(c, kp[i])
     return vis
+
+
+def _segments_hit_box(c: np.ndarray, points: np.ndarray, T_world_box: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """(N,) bool: the segment from c (3,) to each point (N, 3) [m] passes through the box (slab test)."""
+    T_bw = np.linalg.inv(T_world_box)
+    o = T_bw[:3, :3] @ c + T_bw[:3, 3]
+    d = points @ T_bw[:3, :3].T + T_bw[:3, 3] - o
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (-half - o) / d, (half - o) / d
+    lo = np.nanmax(np.minimum(t1, t2), axis=1)
+    hi = np.nanmin(np.maximum(t1, t2), axis=1)
+    return (lo <= hi) & (hi >= 0) & (lo <= 1)
+
+
+def _place_occluder(sc: scene.Scene, kp: np.ndarray, events: list, cfg: SynthConfig, rng: np.random.Generator):
+    """A panel facing one view, between it and the hand, covering the hand's path for
+    ``cfg.occluder_s`` inside the longest contact (centred on it when it is shorter; the demo's
+    middle without contacts), placed so the other view still sees the hand.
+    Returns (scene with extra["occluder"], (T, 4, 4) track, {"view", "frames": [a, b]})."""
+    T = len(kp)
+    n = int(min(max(2, np.ceil(cfg.occluder_s * cfg.fps)), T - 2))
+    on, rel = (0, T - 1)
+    if events:
+        on, rel = max(((e[0], e[1]) for e in events), key=lambda e: e[1] - e[0])
+    if rel - on + 1 >= n:
+        a = int(rng.integers(on, rel - n + 2))
+    else:
+        a = int(np.clip((on + rel) // 2 - n // 2, 0, T - n))
+    b = a + n - 1
+    names = list(sc.cameras)
+    best = None
+    for vi in rng.permutation(len(names)):
+        view, other = names[vi], names[1 - vi]
+        cam = sc.cameras[view]
+        pts = kp[a : b + 1].reshape(-1, 3)
+        pc = cam.to_camera(pts)
+        xn = pc[:, :2] / pc[:, 2:3]
+        for frac in (0.5, 0.35, 0.25, 0.15):
+            dist = frac * float(pc[:, 2].min())
+            lo, hi = xn.min(axis=0), xn.max(axis=0)
+            half = np.array([*((hi - lo) / 2 * dist + 0.015), 0.004])
+            T_co = np.eye(4)
+            T_co[:3, 3] = [*((lo + hi) / 2 * dist), dist]
+            T_wo = cam.T_world_camera @ T_co
+            blocked = _segments_hit_box(sc.cameras[other].center_world, pts, T_wo, half).reshape(n, 21).mean(axis=1)
+            score = float(blocked.max())
+            if best is None or score < best[0]:
+                best = (score, view, T_wo, half)
+            if score == 0.0:
+                break
+        if best[0] == 0.0:
+            break
+    _, view, T_wo, half = best
+    track = np.tile(PARKED_POSE, (T, 1, 1))
+    track[a : b + 1] = T_wo
+    extra = {**sc.extra, "occluder": {"half_size": [float(x) for x in half], "rgba": list(OCCLUDER_RGBA)}}
+    return replace(sc, extra=extra), track, {"view": view, "frames": [a, b]}

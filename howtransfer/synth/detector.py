@@ -5,11 +5,18 @@ then: Gaussian pixel noise (larger on occluded keypoints), random frame dropouts
 when the hand is mostly out of view or occluded (a tracked hand is kept down to a lower visible
 fraction than a new one needs, like MediaPipe's detect-then-track VIDEO mode), rare gross outliers, and a score that falls
 with occlusion. Pixels are raw (distorted) image pixels, (0, 0) the centre of the top-left one.
+
+Metric 3D hand keypoints (``keypoints_3d_hand``, as MediaPipe's world landmarks, issue 14): the
+true keypoints in camera-aligned axes around the palm's centroid, scaled by a per-view hand-model
+size error (log-normal, ``detector_scale_sd``) times a slow drift (AR(1) in log, sd
+``detector_scale_drift``, correlation time ``detector_scale_tau_s``; MediaPipe's measured on the
+handpose3d recording: sd 0.15, lag-10-frame autocorrelation 0.3-0.5), plus Gaussian noise
+``detector_noise_3d_m`` per coordinate.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -20,13 +27,15 @@ from howtransfer.synth.config import SynthConfig
 @dataclass(frozen=True)
 class Detections:
     """One view's detections: M rows; frame (M,) int32, score (M,) float32,
-    keypoints_2d (M, 42) float32 [px], bbox (M, 4) float32 (x0, y0, x1, y1) [px]."""
+    keypoints_2d (M, 42) float32 [px], bbox (M, 4) float32 (x0, y0, x1, y1) [px];
+    keypoints_3d_hand (M, 63) float32 metric hand-centred keypoints [m] or None."""
 
     frame: np.ndarray
     score: np.ndarray
     keypoints_2d: np.ndarray
     bbox: np.ndarray
     handedness: str = "right"
+    keypoints_3d_hand: np.ndarray | None = None
 
 
 def project_keypoints(cam: CameraModel, keypoints_world: np.ndarray) -> np.ndarray:
@@ -83,3 +92,24 @@ def simulate(
         keypoints_2d=kp.reshape(len(idx), 42),
         bbox=np.concatenate([lo, hi], axis=1).astype(np.float32),
     )
+
+
+PALM = (0, 5, 9, 13, 17)
+
+
+def hand_3d(det: Detections, cam: CameraModel, keypoints_world: np.ndarray, fps: float, cfg: SynthConfig,
+            rng: np.random.Generator) -> Detections:
+    """``det`` with ``keypoints_3d_hand`` (module docstring) from the true keypoints (T, 21, 3) [m]."""
+    T = len(keypoints_world)
+    R_cw = cam.T_camera_world[:3, :3]
+    centred = keypoints_world - keypoints_world[:, list(PALM)].mean(axis=1, keepdims=True)
+    local = centred @ R_cw.T  # camera-aligned axes, like MediaPipe's world landmarks
+    a = float(np.exp(-1.0 / (max(cfg.detector_scale_tau_s, 1e-9) * fps)))
+    drift = np.empty(T)
+    x = rng.normal(0.0, cfg.detector_scale_drift)
+    for t in range(T):
+        drift[t] = x
+        x = a * x + np.sqrt(1.0 - a * a) * rng.normal(0.0, cfg.detector_scale_drift)
+    log_s = rng.normal(0.0, cfg.detector_scale_sd) + drift
+    X = np.exp(log_s)[:, None, None] * local + rng.normal(0.0, cfg.detector_noise_3d_m, local.shape)
+    return replace(det, keypoints_3d_hand=X[det.frame].reshape(len(det.frame), 63).astype(np.float32))

@@ -88,6 +88,10 @@ def build_mjcf(scene: Scene) -> str:
             for p in o.prims
         )
         objs.append(f'<body name="o_{o.object_id}" mocap="true">{geoms}</body>')
+    occ = scene.extra.get("occluder")
+    if occ is not None:  # a panel that hides the hand from one view for a while (parked in the torso otherwise)
+        objs.append(f'<body name="occluder" mocap="true" pos="0.05 -0.78 0.05"><geom type="box" size="{_f(occ["half_size"])}" '
+                    f'rgba="{_f(occ["rgba"])}"/></body>')
     lights = "".join(
         f'<light pos="{_f(p)}" dir="{_f(-np.asarray(p))}" diffuse="{_f([i] * 3)}" specular="0.1 0.1 0.1" directional="false"/>'
         for p, i in ap.lights
@@ -144,6 +148,7 @@ class SceneModel:
         m = self.model
         names = (
             ["hand"] + [f"bone{i}" for i in range(len(BONES))] + [f"o_{o.object_id}" for o in scene.objects]
+            + (["occluder"] if "occluder" in scene.extra else [])
         )
         ids = {n: m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)] for n in names}
         self._mocap = {n.removeprefix("o_"): i for n, i in ids.items()}
@@ -152,7 +157,8 @@ class SceneModel:
     def set_state(
         self, T_world_hand: np.ndarray, keypoints: np.ndarray, objects: dict[str, np.ndarray]
     ) -> None:
-        """Pose hand (4, 4), bones from keypoints (21, 3) and objects {id: (4, 4)} [m], world frame."""
+        """Pose hand (4, 4), bones from keypoints (21, 3) and objects {id: (4, 4)} [m], world frame
+        (the occluder, when the scene has one, is the object "occluder")."""
         d = self.data
         _set_mocap(d, self._mocap["hand"], T_world_hand)
         c, q, _ = bone_poses(keypoints)

@@ -11,7 +11,7 @@ import pytest
 from flows.sample_corpus import default_corpus, sample_corpus
 from howtransfer.synth import TASK_FAMILIES, SynthConfig, generate_demo
 from storage.corpus import check_media, list_demos, scan_demo
-from storage.corpus_writer import HANDS_SCHEMA, write_demo
+from storage.corpus_writer import HANDS_SCHEMA_3D, write_demo
 
 
 def test_written_demo_passes_ingest(tmp_path, small_config):
@@ -23,7 +23,7 @@ def test_written_demo_passes_ingest(tmp_path, small_config):
     assert check_media(src) == d.n_frames
     for v in ("left", "right"):
         t = pq.read_table(folder / f"hands_{v}.parquet")
-        assert t.schema.equals(HANDS_SCHEMA)
+        assert t.schema.equals(HANDS_SCHEMA_3D)  # with the metric 3D hand keypoints (issue 14)
         np.testing.assert_array_equal(t.column("frame").to_numpy(), d.detections[v].frame)
         depth = sorted((folder / f"depth_{v}").iterdir())
         assert len(depth) == d.n_frames
@@ -86,3 +86,23 @@ def test_hands_parquet_reads_with_the_precomputed_backend(tmp_path, family_demos
         assert len(dets) == len(d.detections[v].frame) > 0
         assert all(x.handedness == "right" and x.bbox is not None for x in dets)
         np.testing.assert_allclose(dets[0].keypoints_2d, d.detections[v].keypoints_2d[0].reshape(21, 2), atol=1e-4)
+
+
+def test_sample_corpus_stress_options(tmp_path):
+    """--camera-distance and --occluder-s (issue 14): far cameras, one view hidden while holding."""
+    from flows.cli import main
+
+    out = tmp_path / "stress"
+    assert main(["sample-corpus", str(out), "--demos", "1", "--tasks", "pick_place", "--size", "160x120",
+                 "--camera-distance", "1.6,1.8", "--occluder-s", "1.0", "--workers", "1"]) == 0
+    demo = out / "s0000_pick_place"
+    ann = json.loads((demo / "annotations.json").read_text())
+    a, b = ann["occluder"]["frames"]
+    assert b - a + 1 >= 30 and ann["occluder"]["view"] in ("left", "right")
+    views = json.loads((demo / "demo.json").read_text())["views"]
+    for v in views.values():
+        centre = np.asarray(v["T_world_camera"])[:3, 3]
+        assert 1.4 < np.linalg.norm(centre - np.array([0.0, 0.0, 0.1])) < 2.1
+    hidden = pq.read_table(demo / f"hands_{ann['occluder']['view']}.parquet").column("frame").to_numpy()
+    assert not ((hidden >= a) & (hidden <= b)).any()
+    assert main(["sample-corpus", str(out), "--camera-distance", "1.6"]) == 2  # usage error

@@ -56,3 +56,58 @@ def test_detector_options_are_honoured():
         np.testing.assert_allclose(
             det.keypoints_2d.reshape(-1, 21, 2), d.keypoints_2d_clean[v][det.frame], atol=1e-3
         )
+
+
+def test_metric_3d_hand_keypoints_have_the_hands_shape_with_noise(family_demos):
+    """keypoints_3d_hand (issue 14): the true hand around its palm centroid in camera-aligned axes,
+    a per-view size error and slow drift, a few mm of noise; 2D detections are as before."""
+    from howtransfer.synth.detector import PALM
+
+    for d in list(family_demos.values())[:4]:
+        for v, det in d.detections.items():
+            X = det.keypoints_3d_hand.reshape(-1, 21, 3).astype(float)
+            assert X.shape[0] == len(det.frame) and np.isfinite(X).all()
+            true = d.keypoints_3d[det.frame]
+            true = (true - true[:, list(PALM)].mean(axis=1, keepdims=True)) @ d.cameras[v].T_camera_world[:3, :3].T
+            scale = np.linalg.norm(X, axis=-1).sum(1) / np.linalg.norm(true, axis=-1).sum(1)
+            assert 0.6 < np.median(scale) < 1.4 and 0.01 < np.std(np.log(scale)) < 0.3
+            resid = X / scale[:, None, None] - true
+            assert 0.003 < np.median(np.abs(resid)) / 0.6745 < 0.008  # ~5 mm per coordinate
+
+
+def test_occluder_hides_the_hand_from_one_view_while_it_holds_the_object():
+    d = generate_demo(0, 0, "pick_place", SynthConfig(occluder_s=1.2))
+    a, b = d.occluder["frames"]
+    view = d.occluder["view"]
+    other = next(v for v in d.cameras if v != view)
+    assert b - a + 1 >= 36  # >= 1.2 s at 30 fps
+    (on, rel), = d.contacts
+    assert on <= a and b <= rel  # inside the grasp
+    assert not d.visible[view][a : b + 1].any() and d.visible[other][a : b + 1].mean() > 0.8
+    assert not np.isin(np.arange(a, b + 1), d.detections[view].frame).any()
+    assert np.isin(np.arange(a, b + 1), d.detections[other].frame).mean() > 0.8
+    assert d.annotations()["occluder"] == {"view": view, "frames": [a, b]}
+    assert "occluder" not in d.annotations()["objects"]
+    plain = generate_demo(0, 0, "pick_place")  # same demo without the panel: the other streams are unchanged
+    np.testing.assert_array_equal(plain.detections[other].keypoints_2d[:10], d.detections[other].keypoints_2d[:10])
+    assert plain.annotations()["contacts"] == d.annotations()["contacts"] and "occluder" not in plain.annotations()
+
+
+def test_occluder_is_rendered_in_its_window_only(small_config):
+    from howtransfer.synth import render
+    from howtransfer.synth.demo import PARKED_POSE
+
+    d = generate_demo(0, 0, "pick_place", small_config.model_copy(update={"occluder_s": 1.0}))
+    a, _ = d.occluder["frames"]
+    view = d.occluder["view"]
+    with render.SceneRenderer(d.scene) as r:
+        changed = []
+        for f in (a - 5, a + 5):
+            uv = np.round(d.keypoints_2d_clean[view][f]).astype(int)
+            px = []
+            for T_occ in (d.T_world_occluder[f], PARKED_POSE):
+                r.set_state(d.T_world_hand[f], d.keypoints_3d[f],
+                            {k: v[f] for k, v in d.T_world_objects.items()} | {"occluder": T_occ})
+                px.append(r.colour(view)[np.clip(uv[:, 1], 0, 119), np.clip(uv[:, 0], 0, 159)].astype(int))
+            changed.append(np.mean(np.abs(px[0] - px[1]).max(axis=1) > 0))
+    assert changed[0] == 0.0 and changed[1] > 0.8, changed  # parked unseen before, over the hand inside
