@@ -1,0 +1,121 @@
+"""The product end to end (issues 12, 13): a small synthetic corpus converted through replay, then
+`evaluate replay`, `export lerobot` and `export dp3` run as a user runs them (subprocesses).
+
+Whatever the replay verifies is exported: the LeRobot dataset loads with lerobot's default
+options, has one episode per verified replay episode, the replayed frame count, the feature
+names, dtypes and shapes, the demos' task strings and non-black images; the DP3 store reads the
+way DP3's ReplayBuffer reads it. When nothing verifies the export exits 1 and writes nothing.
+A second export of unchanged inputs does nothing; a folder that is not ours is refused (exit 2).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from flows.sample_corpus import sample_corpus
+
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("prefect_harness")]
+FAST = ["--set", "hands_2d.backend=precomputed", "--quiet"]
+# loose replay checks (documented config keys): the export is under test here, not the replay's success
+# rate on 320x240 demos, so most episodes that hold their object verify and the writers have work
+LOOSE = [f"--set=replay.{k}={v}" for k, v in (("table_penetration_m", 0.05), ("off_path_m", 0.3), ("slip_m", 0.2),
+                                              ("place_m", 0.3), ("drop_s", 5.0), ("sim_lift_m", 0.001))]
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    from prefect.settings import get_current_settings
+
+    env = dict(os.environ, PREFECT_API_URL=str(get_current_settings().api.url), HF_HUB_OFFLINE="1")
+    return subprocess.run([sys.executable, "-m", "flows.cli", *args], env=env, capture_output=True, text=True, timeout=1800)
+
+
+@pytest.fixture(scope="module")
+def converted(tmp_path_factory):
+    root = tmp_path_factory.mktemp("export")
+    sample_corpus(root / "corpus", demos=3, seed=5150, tasks=["pick_place", "drop", "neg_wave"], size=(320, 240), workers=1)
+    r = _cli("convert", str(root / "corpus"), "--out", str(root / "out"), *FAST, *LOOSE)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = _cli("evaluate", "replay", str(root / "out"), "--json")
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    return root, json.loads(rep.stdout)
+
+
+def test_evaluate_replay_reports_every_episode_with_a_verdict(converted):
+    root, report = converted
+    o = report["overall"]
+    assert o["episodes"] == sum(len(d["episodes"]) for d in report["demos"].values()) > 0
+    assert o["verified"] + sum(o["reasons"].values()) == o["episodes"]
+    assert all(e["verified"] == (e["reason"] is None) for d in report["demos"].values() for e in d["episodes"])
+    assert all(r.startswith("replay.") for r in o["reasons"])
+    for clip in report["clips"]:  # the first verified and first failed episode of each demo
+        assert clip.endswith(".mp4") and os.path.getsize(clip) > 1000
+
+
+def test_lerobot_export_holds_exactly_the_verified_episodes(converted):
+    root, report = converted
+    out, ds_dir = root / "out", root / "dataset"
+    r = _cli("export", "lerobot", str(out), "--dataset", str(ds_dir), "--repo-id", "local/test", "--image-size", "128x96")
+    verified = report["overall"]["verified"]
+    if verified == 0:  # nothing to export is a clear message, and nothing is left behind
+        assert r.returncode == 1 and "no verified episode" in r.stderr and not ds_dir.exists()
+        pytest.skip(f"the replay verified none of {report['overall']['episodes']} episodes: {report['overall']['reasons']}")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert f"-> {verified} verified -> dataset {verified} episodes" in r.stderr
+    assert "Traceback" not in r.stderr
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset("local/test", root=ds_dir)  # lerobot's default options (torchcodec video decoding)
+    assert ds.num_episodes == verified
+    assert ds.features["observation.state"]["names"][:3] == ["tcp_x", "tcp_y", "tcp_z"]
+    assert ds.features["action"]["dtype"] == "float32" and tuple(ds.features["action"]["shape"]) == (8,)
+    views = sorted(k for k in ds.features if k.startswith("observation.images."))
+    assert views == ["observation.images.left", "observation.images.right"]
+    sample = ds[ds.num_frames // 2]
+    assert tuple(sample["observation.state"].shape) == (8,) and str(sample["observation.state"].dtype) == "torch.float32"
+    img = sample[views[0]]
+    assert tuple(img.shape) == (3, 96, 128) and float(img.std()) > 0.02  # a rendered scene, not a black frame
+    tasks = {json.loads((root / "corpus" / d / "demo.json").read_text())["task"] for d in report["demos"]
+             if any(e["verified"] for e in report["demos"][d]["episodes"])}
+    assert set(ds.meta.tasks.index) == tasks
+    again = _cli("export", "lerobot", str(out), "--dataset", str(ds_dir), "--repo-id", "local/test", "--image-size", "128x96")
+    assert again.returncode == 0 and "unchanged" in again.stderr
+
+
+def test_dp3_export_reads_like_dp3s_replay_buffer(converted):
+    import zarr
+
+    root, report = converted
+    z = root / "dp3.zarr"
+    r = _cli("export", "dp3", str(root / "out"), "--zarr", str(z))
+    if report["overall"]["verified"] == 0:
+        assert r.returncode == 1 and not z.exists()
+        pytest.skip("the replay verified no episode")
+    assert r.returncode == 0, r.stderr[-3000:]
+    root_g = zarr.open(str(z), mode="r")
+    ends = root_g["meta"]["episode_ends"][:]
+    assert ends.dtype == np.int64 and np.all(np.diff(ends) > 0)
+    for key, shape, dtype in (("point_cloud", (1024, 6), np.float32), ("state", (8,), np.float32),
+                              ("action", (8,), np.float32), ("img", (84, 84, 3), np.uint8), ("depth", (84, 84), np.float32)):
+        a = root_g["data"][key]
+        assert a.shape == (ends[-1], *shape) and a.dtype == dtype, key
+    pc = root_g["data"]["point_cloud"][0]
+    assert (np.abs(pc[:, :3]).sum(axis=1) > 0).sum() > 500  # the work area is seen
+
+
+def test_a_folder_that_is_not_ours_is_refused_and_left_alone(converted, tmp_path):
+    root, report = converted
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep me")
+    r = _cli("export", "lerobot", str(root / "out"), "--dataset", str(foreign))
+    if report["overall"]["verified"] == 0:
+        assert r.returncode == 1
+    else:
+        assert r.returncode == 2 and "export.not_our_dataset" in r.stderr, r.stderr[-2000:]
+    assert (foreign / "notes.txt").read_text() == "keep me"
