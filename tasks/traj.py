@@ -35,7 +35,8 @@ def load_trajectories_inputs(ctx: StageContext) -> TR.TrajectoriesInputs:
     grasps = I.grasp_tracks(ctx)
     segs = tuple(TR.SegmentGrasps(k, s, e, tuple(grasps.get(k, ()))) for k, (s, e) in enumerate(I.contact_segments(ctx)))
     _, clear = I.point_clouds(ctx)
-    return TR.TrajectoriesInputs(segs, I.object_clouds(ctx), clear)
+    normal, height = I.table_plane(ctx)
+    return TR.TrajectoriesInputs(segs, I.object_clouds(ctx), clear, normal, height)
 
 
 def trajectories_table(res: TR.TrajectoriesResult) -> pa.Table:
@@ -109,8 +110,8 @@ def compute_episodes(ctx: StageContext) -> pa.Table:
     return tab
 
 
-TRAJECTORIES = Stage("trajectories", "3", ("calibration", "contacts", "grasps", "scene_geometry"), TRAJECTORIES_SCHEMA,
+TRAJECTORIES = Stage("trajectories", "4", ("calibration", "contacts", "grasps", "scene_geometry"), TRAJECTORIES_SCHEMA,
                      compute_trajectories, config_section="trajectories")
-EPISODES = Stage("episodes", "1", ("calibration", "wrist_track", "contacts", "trajectories", "scene_geometry"),
+EPISODES = Stage("episodes", "2", ("calibration", "wrist_track", "contacts", "trajectories", "scene_geometry"),
                  EPISODES_SCHEMA, compute_episodes, config_section="episodes")
 TRAJECTORY_STAGES = (TRAJECTORIES, EPISODES)

@@ -19,6 +19,9 @@ class TrajectoriesConfig(BaseModel):
     jaw_radial_m: float = Field(lte.JAW_RADIAL_M, gt=0)  # design: cloud points this close to the jaw axis are between the jaws
     jaw_half_opening_m: float = Field(lte.JAW_HALF_OPENING_M, gt=0)  # design: ... and this far along it (half a 10 cm stroke)
     object_match_m: float = Field(0.1, gt=0)  # design: a segment's object cloud is the nearest one whose centre is this close to the onset grasp
+    level_closing_axis: bool = True  # design: turn each mode about its approach axis so the jaws close parallel to the table (replay: 39 % of closing axes were near vertical)
+    approach_correction: bool = True  # design: also move the onset along the approach axis to the object's centre depth (replay: TCPs 2.9 cm past the object centre)
+    approach_max_m: float = Field(0.05, ge=0)  # design: at most this far along the approach axis
     min_cloud_points: int = Field(3, ge=1)  # design: fewer object points between the jaws is no usable cloud
     augment: bool = True  # paper App. D: collision-aware augmentation of each refined trajectory
     aug_r_min: float = Field(lte.AUG_R_MIN, gt=0)  # paper App. D: r ~ U(0.15 D, 0.25 D)
@@ -48,6 +51,9 @@ class EpisodesConfig(BaseModel):
     open_s: float = Field(0.5, gt=0)  # design: gripper opening time at the release pose
     gripper_clearance_m: float = Field(0.02, ge=0)  # design: open width = object extent along the closing axis + this
     gripper_stroke_m: float = Field(0.08, gt=0)  # Franka hand: 2 × 40 mm finger travel
-    min_tcp_height_m: float = Field(0.005, ge=0)  # design: TCP steps are kept at least this far above the table plane
+    min_tcp_height_m: float = Field(0.005, ge=0)  # design: TCP steps are kept at least this far above the table plane ...
+    gripper_half_extent_m: tuple[float, float] = (0.03, 0.105)  # Franka hand: half its depth (x) and width (y, the closing axis) [m]
+    gripper_z_range_m: tuple[float, float] = (-0.115, 0.012)  # Franka hand: from its back (−z) to the fingertips past the pads (+z), TCP frame [m]
+    min_gripper_height_m: float = Field(0.003, ge=0)  # design: ... and so is every corner of that box (replay: the hand body hit the table in 68 % of episodes)
     seed: int = 0  # design: order in which candidate combinations become episodes
     qa_picture: bool = True  # design: write diagnostics/<demo>/trajectories.png when the stage computes

@@ -13,7 +13,10 @@ where the person's hand did).
 
 Frames and units: T_world_tcp as position [m] and quat_xyzw; time [s]; the gripper command
 is the opening width [m] (object extent along the closing axis + clearance, clipped to the
-stroke). Every TCP step is kept at least ``min_tcp_height_m`` above the table plane.
+stroke). Every TCP step is kept at least ``min_tcp_height_m`` above the table plane, and the
+gripper's bounding box (the Franka hand: 21 cm wide along the closing axis, 13 cm from its back
+to the fingertips) at least ``min_gripper_height_m``: a step that would put it lower is lifted
+along the table normal.
 
 Which candidates (design): per segment, each mode's refined trajectory (its base when it
 could not be refined) followed by its augmented variants, modes in support order. The first
@@ -173,6 +176,18 @@ def _carried_tcp(T_world_wrist_seq: np.ndarray, frame: int, c: Candidate, at: in
     return se3.to_pos_quat(T)
 
 
+def lowest_corner_height(pos: np.ndarray, quat_xyzw: np.ndarray, normal: np.ndarray, height_m: float,
+                         cfg: EpisodesConfig) -> np.ndarray:
+    """(n,) height [m] over the table of the lowest corner of the gripper's bounding box (TCP
+    frame: ±x, ±y half extents, z over gripper_z_range_m) at each TCP pose (n, 3) / (n, 4)."""
+    hx, hy = cfg.gripper_half_extent_m
+    z0, z1 = cfg.gripper_z_range_m
+    corners = np.array([[sx * hx, sy * hy, z] for sx in (-1, 1) for sy in (-1, 1) for z in (z0, z1)])  # (8, 3)
+    R = quat_to_matrix(quat_xyzw)  # (n, 3, 3)
+    off = np.einsum("nij,cj->nci", R, corners) @ normal  # (n, 8) along the normal
+    return pos @ normal - height_m + off.min(axis=1)
+
+
 def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cfg: EpisodesConfig) -> Episode:
     """The steps of one episode through the chosen candidates (one per segment, time order)."""
     rate = cfg.control_hz or inputs.fps
@@ -209,15 +224,17 @@ def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cf
     add(TRANSIT, None, *min_jerk_move(p, q, ep, quat_normalize(eq), *free), open_width(last, cfg))
 
     pos = np.concatenate([x[4] for x in parts])
+    quats = quat_normalize(np.concatenate([x[5] for x in parts]))
     n = np.asarray(inputs.table_normal, float)
     n = n / np.linalg.norm(n)
-    h = pos @ n - inputs.table_height_m
-    low = h < cfg.min_tcp_height_m
-    pos = pos + np.where(low, cfg.min_tcp_height_m - h, 0.0)[:, None] * n
+    lift = np.maximum(cfg.min_tcp_height_m - (pos @ n - inputs.table_height_m),
+                      cfg.min_gripper_height_m - lowest_corner_height(pos, quats, n, inputs.table_height_m, cfg))
+    low = lift > 0
+    pos = pos + np.where(low, lift, 0.0)[:, None] * n
     counts = [len(x[4]) for x in parts]
     rep = lambda k: np.repeat([x[k] for x in parts], counts)  # noqa: E731
     return Episode(index, rate, tuple(rep(0)), rep(1).astype(np.int32), rep(2).astype(np.int32), rep(3).astype(np.int32),
-                   pos, quat_normalize(np.concatenate([x[5] for x in parts])), np.concatenate([x[6] for x in parts]),
+                   pos, quats, np.concatenate([x[6] for x in parts]),
                    tuple((c.segment, c.mode, c.variant, c.kind) for c in chosen), int(low.sum()))
 
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from howtransfer.geometry.so3 import quat_normalize, quat_to_matrix
+from howtransfer.geometry.so3 import quat_from_matrix, quat_normalize, quat_to_matrix
 from howtransfer.traj import lte
 from howtransfer.traj.config import TrajectoriesConfig
 
@@ -69,6 +69,8 @@ class TrajectoriesInputs:
     segments: tuple[SegmentGrasps, ...]
     object_clouds: tuple[ObjectCloud, ...]
     clearance_cloud_m: np.ndarray
+    table_normal: np.ndarray  # (3,) unit normal of the table plane n·x = table_height_m (world)
+    table_height_m: float
 
 
 @dataclass(frozen=True)
@@ -116,6 +118,29 @@ class TrajectoriesResult:
     segments: tuple[SegmentReport, ...] = field(default_factory=tuple)
 
 
+def level_closing_axis(g: GraspTrack, table_normal: np.ndarray, min_tilt: float = 0.2) -> GraspTrack:
+    """The mode turned about its own approach axis (+z) so that its closing axis (+y) lies in
+    the table plane (design): a human pinch may close top-to-bottom, a parallel-jaw gripper on
+    an object resting on the table cannot (its 20 cm wide hand would sweep the table). The
+    same rotation in the gripper frame at every frame keeps the grasp rigid with the wrist and
+    the TCP where it is. A near-vertical approach (|n × z| < min_tilt) is left as it is: every
+    closing axis is already nearly level."""
+    n = np.asarray(table_normal, float) / np.linalg.norm(table_normal)
+    R0 = quat_to_matrix(g.quat_xyzw[0])
+    y, z = R0[:, 1], R0[:, 2]
+    yl = np.cross(n, z)
+    if np.linalg.norm(yl) < min_tilt:
+        return g
+    yl /= np.linalg.norm(yl)
+    if yl @ y < 0:
+        yl = -yl
+    th = float(np.arctan2(np.cross(y, yl) @ z, y @ yl))
+    c, s_ = np.cos(th), np.sin(th)
+    Rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    R = quat_to_matrix(g.quat_xyzw) @ Rz
+    return GraspTrack(g.mode, g.support, g.frames, g.position_m, quat_normalize(quat_from_matrix(R)))
+
+
 def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesConfig
                      ) -> tuple[np.ndarray, float, str] | None:
     """(δ (3,) [m], object width on the closing axis [m], how) for mode g at its onset, or None.
@@ -132,13 +157,16 @@ def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesCo
     y = quat_to_matrix(g.quat_xyzw[0])[:, 1]
     x = g.position_m[0]
     span = lte.jaw_span(obj.points_m, x, y, cfg.jaw_radial_m, cfg.jaw_half_opening_m)
+    z = quat_to_matrix(g.quat_xyzw[0])[:, 2]
+    depth = float(np.clip((obj.centroid_m - x) @ z, -cfg.approach_max_m, cfg.approach_max_m)) * z if cfg.approach_correction \
+        else np.zeros(3)  # design: the pads close at the object's centre depth, not at the fingertips' (which wrap past it)
     if span is not None and span[2] >= cfg.min_cloud_points:
-        return 0.5 * (span[0] + span[1]) * y, float(span[1] - span[0]), "jaws"
+        return 0.5 * (span[0] + span[1]) * y + depth, float(span[1] - span[0]), "jaws"
     s_c = float((obj.centroid_m - x) @ y)
     if abs(s_c) > cfg.jaw_half_opening_m:
         return None
     ext = (obj.points_m - obj.centroid_m) @ y
-    return s_c * y, float(ext.max() - ext.min()), "centre"
+    return s_c * y + depth, float(ext.max() - ext.min()), "centre"
 
 
 def segment_cloud(seg: SegmentGrasps, clouds: tuple[ObjectCloud, ...], cfg: TrajectoriesConfig) -> ObjectCloud | None:
@@ -157,6 +185,9 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
     """Base, refined and augmented candidates of one segment, and its report."""
     if not seg.modes:
         return [], SegmentReport(seg.segment, seg.onset, seg.release, 0, None, NO_GRASP)
+    if cfg.level_closing_axis:
+        seg = SegmentGrasps(seg.segment, seg.onset, seg.release,
+                            tuple(level_closing_axis(g, inputs.table_normal) for g in seg.modes))
     obj = segment_cloud(seg, inputs.object_clouds, cfg)
     corr = [onset_correction(g, obj, cfg) for g in seg.modes]
     deltas = [c[0] for c in corr if c is not None]

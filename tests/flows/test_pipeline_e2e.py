@@ -140,11 +140,12 @@ def test_robot_stages_plan_the_grasp_demo_and_say_why_the_negative_has_none(synt
     assert neg["episodes"]["note"]["code"] == "episodes.no_segments"
 
 
-def test_rerun_of_trajectories_recomputes_exactly_trajectories_and_episodes(synth):
+def test_rerun_of_trajectories_recomputes_exactly_it_and_what_reads_it(synth):
     corpus, out = synth
     before = latest_run(out)["demos"]
     assert main(["rerun", "trajectories", "--out", str(out), "--quiet"]) == 0
+    assert downstream_of("trajectories") == {"trajectories", "episodes", "replay"}
     for demo, stages in _status(out).items():
         for name, st in stages.items():
             if before[demo][name]["status"] in ("computed", "cached"):
-                assert st == ("computed" if name in ("trajectories", "episodes") else "cached"), (demo, name, st)
+                assert st == ("computed" if name in downstream_of("trajectories") else "cached"), (demo, name, st)

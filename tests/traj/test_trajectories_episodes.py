@@ -15,6 +15,7 @@ from howtransfer.traj import trajectories as TR
 from howtransfer.traj.config import EpisodesConfig, TrajectoriesConfig
 
 FPS = 30.0
+UP = np.array([0.0, 0.0, 1.0])  # the table plane z = 0
 
 
 def _grasp_track(rng, onset=20, n=60, lift=0.15, mode=0):
@@ -38,7 +39,7 @@ def _inputs(rng, offset=(0.012, 0.0, 0.0), clearance=None, modes=1):
     cloud = TR.ObjectCloud(20, centre, _box_cloud(centre, [0.02, 0.015, 0.02]))
     elsewhere = TR.ObjectCloud(-1, centre + [0.0, 0.3, 0.0], _box_cloud(centre + [0.0, 0.3, 0.0], 0.02))
     seg = TR.SegmentGrasps(0, 20, 79, tuple(g))
-    return TR.TrajectoriesInputs((seg,), (elsewhere, cloud), np.zeros((0, 3)) if clearance is None else clearance)
+    return TR.TrajectoriesInputs((seg,), (elsewhere, cloud), np.zeros((0, 3)) if clearance is None else clearance, UP, 0.0)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -99,11 +100,11 @@ def test_incomplete_segments_get_reasons_and_the_others_go_on():
     rng = np.random.default_rng(6)
     ok = _inputs(rng)
     no_grasp = TR.SegmentGrasps(1, 100, 140, ())
-    res = TR.run(TR.TrajectoriesInputs((ok.segments[0], no_grasp), ok.object_clouds, ok.clearance_cloud_m), TrajectoriesConfig())
+    res = TR.run(TR.TrajectoriesInputs((ok.segments[0], no_grasp), ok.object_clouds, ok.clearance_cloud_m, UP, 0.0), TrajectoriesConfig())
     assert [s.reason for s in res.segments] == ["", TR.NO_GRASP]
     assert res.segments[0].object_grasp_frame == 20  # the cloud at the grasp, not the one 30 cm away
     for clouds in ((), ok.object_clouds[:1]):  # no cloud at all; only a cloud of another object, far away
-        empty = TR.run(TR.TrajectoriesInputs(ok.segments, clouds, np.zeros((0, 3))), TrajectoriesConfig())
+        empty = TR.run(TR.TrajectoriesInputs(ok.segments, clouds, np.zeros((0, 3)), UP, 0.0), TrajectoriesConfig())
         assert empty.segments[0].reason == TR.NO_OBJECT_CLOUD and empty.segments[0].delta_bar_m is None
         kinds = {c.kind for c in empty.candidates}
         assert TR.BASE in kinds and TR.REFINED not in kinds  # the base trajectory is kept
@@ -117,7 +118,7 @@ def _episodes(rng, n_segments=2, cfg=None, modes=2, moving_wrist=False):
         centre = _grasp_track(rng, onset=onset).position_m[0]
         tr = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(k, onset, onset + 59, tuple(
             _grasp_track(rng, onset=onset, mode=m) for m in range(modes))),),
-            (TR.ObjectCloud(onset, centre, _box_cloud(centre, 0.015)),), np.zeros((0, 3))), TrajectoriesConfig())
+            (TR.ObjectCloud(onset, centre, _box_cloud(centre, 0.015)),), np.zeros((0, 3)), UP, 0.0), TrajectoriesConfig())
         cands += [TR.Candidate(k, c.mode, c.variant, c.kind, c.frames, c.position_m + [0.4 * k, 0, 0], c.quat_xyzw,
                                c.object_width_m) for c in tr.candidates]
         segs.append((k, onset, onset + 59))
@@ -157,6 +158,19 @@ def test_no_step_below_the_table_and_free_space_moves_respect_the_speed_limit():
         np.testing.assert_allclose(np.linalg.norm(ep.quat_xyzw, axis=1), 1.0, atol=1e-9)
 
 
+def test_the_gripper_body_is_kept_over_the_table_not_only_its_tcp():
+    """A side grasp whose TCP is 2 cm over the table with the closing axis vertical would sweep
+    the 21 cm wide hand through the table: the step is lifted until the box clears it."""
+    cfg = EpisodesConfig()
+    R = np.stack([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]], axis=1)  # closing axis = world z
+    q = quat_from_matrix(R)
+    h = E.lowest_corner_height(np.array([[0.0, 0.0, 0.02]]), q[None], np.array([0.0, 0.0, 1.0]), 0.0, cfg)
+    assert h[0] == pytest.approx(0.02 - cfg.gripper_half_extent_m[1])
+    top = quat_from_matrix(np.stack([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]], axis=1))
+    h2 = E.lowest_corner_height(np.array([[0.0, 0.0, 0.02]]), top[None], np.array([0.0, 0.0, 1.0]), 0.0, cfg)
+    assert h2[0] == pytest.approx(0.02 - cfg.gripper_z_range_m[1])  # top-down: the fingertips are lowest
+
+
 def test_a_tcp_below_the_table_is_lifted_to_the_minimum_height():
     rng = np.random.default_rng(9)
     inputs, _ = _episodes(rng, n_segments=1)
@@ -166,6 +180,9 @@ def test_a_tcp_below_the_table_is_lifted_to_the_minimum_height():
                 EpisodesConfig())
     assert res.episodes[0].clamped_steps > 0
     assert res.episodes[0].position_m[:, 2].min() >= EpisodesConfig().min_tcp_height_m - 1e-9
+    ep = res.episodes[0]
+    low = E.lowest_corner_height(ep.position_m, ep.quat_xyzw, np.array([0.0, 0.0, 1.0]), 0.0, EpisodesConfig())
+    assert low.min() >= EpisodesConfig().min_gripper_height_m - 1e-9
 
 
 def test_episodes_enumerate_distinct_combinations_spread_over_segments():
@@ -220,8 +237,9 @@ def test_start_and_end_follow_the_demonstrated_wrist():
     Tw = inputs.T_world_wrist_seq
     start = Tw[0] @ se3.inverse(Tw[c.frames[0]]) @ se3.from_pos_quat(c.position_m[0], c.quat_xyzw[0])
     end = Tw[-1] @ se3.inverse(Tw[c.frames[-1]]) @ se3.from_pos_quat(c.position_m[-1], c.quat_xyzw[-1])
-    np.testing.assert_allclose(ep.position_m[0], start[:3, 3], atol=1e-9)
-    np.testing.assert_allclose(ep.position_m[-1], end[:3, 3], atol=1e-9)
+    for got, want in ((ep.position_m[0], start[:3, 3]), (ep.position_m[-1], end[:3, 3])):
+        np.testing.assert_allclose(got[:2], want[:2], atol=1e-9)  # where the hand was, on the table plane ...
+        assert want[2] - 1e-9 <= got[2] <= max(want[2], 0.02)  # ... lifted at most to keep the gripper over the table
     assert np.linalg.norm(ep.position_m[0] - c.position_m[0]) > 0.05  # the start is where the hand was, not the grasp
 
 
@@ -232,7 +250,27 @@ def test_a_coarse_cloud_off_the_jaws_still_corrects_along_the_closing_axis():
     centre = g.position_m[0] + [0.01, 0.0, -0.05]
     sphere = centre + 0.03 * np.random.default_rng(0).normal(size=(500, 3)) / np.sqrt(3)
     res = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 79, (g,)),), (TR.ObjectCloud(20, centre, sphere),),
-                                       np.zeros((0, 3))), TrajectoriesConfig(jaw_radial_m=0.005))
+                                       np.zeros((0, 3)), UP, 0.0), TrajectoriesConfig(jaw_radial_m=0.005))
     rep = res.segments[0]
     assert rep.correction == ("centre",) and rep.reason == ""
-    np.testing.assert_allclose(rep.delta_bar_m, [0.01, 0.0, 0.0], atol=1e-9)
+    # 1 cm along the closing axis, and 5 cm down the approach axis (the top grasp's −z) to the centre's depth
+    np.testing.assert_allclose(rep.delta_bar_m, [0.01, 0.0, -0.05], atol=1e-9)
+
+
+def test_a_side_pinch_closing_top_to_bottom_is_turned_level_about_its_approach_axis():
+    """A hand approaching sideways (+x) and pinching top-to-bottom (closing axis world z): the
+    gripper is turned about x so the jaws close horizontally; the TCP stays, the turn is the
+    same at every frame (still rigid with the wrist)."""
+    n = 40
+    R = np.stack([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]], axis=1)  # x, y = world z (closing), z = world x
+    yaw = np.linspace(0, 0.5, n)  # the wrist turns about world z while carrying
+    Rt = np.stack([np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]) @ R for a in yaw])
+    g = TR.GraspTrack(0, 4, np.arange(n), np.tile([0.3, 0.0, 0.05], (n, 1)), quat_from_matrix(Rt))
+    lev = TR.level_closing_axis(g, UP)
+    R0, R1 = quat_to_matrix(lev.quat_xyzw[0]), quat_to_matrix(lev.quat_xyzw[-1])
+    assert abs(R0[:, 1] @ UP) < 1e-9 and abs(R1[:, 1] @ UP) < 1e-9  # closing axis level, first and last frame
+    np.testing.assert_allclose(R0[:, 2], R[:, 2], atol=1e-9)  # the approach is kept
+    rel0 = quat_to_matrix(g.quat_xyzw[0]).T @ R0
+    rel1 = quat_to_matrix(g.quat_xyzw[-1]).T @ R1
+    np.testing.assert_allclose(rel0, rel1, atol=1e-9)  # one turn in the gripper frame for every frame
+    np.testing.assert_array_equal(lev.position_m, g.position_m)
