@@ -74,7 +74,7 @@ def compute_hands_2d(ctx: StageContext) -> pa.Table:
     n, fps = int(info["n_frames"]), float(info["fps"])
     predictor = load_wilor_predictor(cfg) if cfg.backend == "wilor" else None
     dets = {view: _detect(ctx, view, fps, n, cfg, predictor) for view in info["views"]}
-    label, views = select_active_hand(dets, n, cfg.hand, cfg.track_gate_px)
+    label, views = select_active_hand(dets, n, cfg.hand, cfg.track_gate_px, cfg.relabel_tracks)
     parts = []
     for view, vh in views.items():
         d = vh.detected
@@ -174,7 +174,7 @@ def hands_eval_input(hands: pa.Table, track: pa.Table, annotations: dict | None)
     )
 
 
-HANDS_2D = Stage("hands_2d", "2", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
+HANDS_2D = Stage("hands_2d", "3", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
                  config_section="hands_2d", backend=hands_2d_backend)
-WRIST_TRACK = Stage("wrist_track", "3", ("calibration", "hands_2d"), WRIST_TRACK_SCHEMA, compute_wrist_track,
+WRIST_TRACK = Stage("wrist_track", "4", ("calibration", "hands_2d"), WRIST_TRACK_SCHEMA, compute_wrist_track,
                     config_section="wrist_track")

@@ -1,5 +1,12 @@
 """Choose one active hand per view, consistently over time (paper App. B: one active hand).
 
+Labels are first made consistent along tracks (``relabel_tracks``, design, issue 14): within one
+view, a detection continues the track whose last wrist keypoint (at most ``MAX_GAP`` frames back)
+is nearest, within ``gate_px`` or the previous hand box's diagonal; every detection of a track
+takes the track's score-weighted majority label. MediaPipe flips the label of a hand seen edge-on
+or from the back for a few frames (the caliscope recording: 7 frames of the left hand called
+"right" in one view), which would otherwise drop those frames or mix the hands.
+
 Rule: the active hand's label is the configured ``hand`` ("right"/"left"); with ``auto`` it is the
 label with the larger total detector score over all views and frames (ties: "right"). In each
 frame only detections with that label are candidates; among several (a detector may label both
@@ -11,6 +18,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -51,14 +59,49 @@ def select_view(detections: Sequence[HandDetection], label: str, gate_px: float)
     return chosen
 
 
+MAX_GAP = 3  # frames a track may miss and still be continued
+
+
+def relabel_by_track(detections: Sequence[HandDetection], gate_px: float) -> list[HandDetection]:
+    """One view's detections with each track's majority label (module docstring), same order."""
+    order = sorted(range(len(detections)), key=lambda i: (int(detections[i].frame), -float(detections[i].score)))
+    tracks: list[dict] = []  # {"uv": last wrist, "frame": last frame, "diag": last box diagonal, "votes": {label: score}}
+    member = [0] * len(detections)
+    for i in order:
+        d = detections[i]
+        f = int(d.frame)
+        kp = np.asarray(d.keypoints_2d, dtype=np.float64)
+        best, best_dist = None, np.inf
+        for k, tr in enumerate(tracks):
+            if tr["frame"] >= f or f - tr["frame"] > MAX_GAP:  # one detection per track and frame
+                continue
+            dist = float(np.linalg.norm(kp[0] - tr["uv"]))
+            if dist <= max(gate_px, tr["diag"]) and dist < best_dist:
+                best, best_dist = k, dist
+        if best is None:
+            tracks.append({"votes": defaultdict(float)})
+            best = len(tracks) - 1
+        tr = tracks[best]
+        tr.update(uv=kp[0], frame=f, diag=float(np.hypot(*(kp.max(axis=0) - kp.min(axis=0)))))
+        tr["votes"][d.handedness] += float(d.score)
+        member[i] = best
+    labels = [max(sorted(tr["votes"]), key=lambda lab: tr["votes"][lab]) for tr in tracks]
+    return [d if d.handedness == labels[member[i]] else replace(d, handedness=labels[member[i]])
+            for i, d in enumerate(detections)]
+
+
 def select_active_hand(
-    detections_per_view: Mapping[str, Sequence[HandDetection]], n_frames: int, hand: str, gate_px: float
+    detections_per_view: Mapping[str, Sequence[HandDetection]], n_frames: int, hand: str, gate_px: float,
+    relabel_tracks: bool = False,
 ) -> tuple[str, dict[str, ViewHands]]:
     """Returns (label, {view: dense ViewHands of the active hand}).
 
     Raises HandsError ``hands.none_detected`` when the configured hand is never detected but the
-    other one is (with the hint to set ``hands_2d.hand``).
+    other one is (with the hint to set ``hands_2d.hand``). relabel_tracks: make labels consistent
+    along each view's tracks first.
     """
+    if relabel_tracks:
+        detections_per_view = {v: relabel_by_track(ds, gate_px) for v, ds in detections_per_view.items()}
     label = choose_label(detections_per_view, hand)
     counts = {lab: sum(d.handedness == lab for ds in detections_per_view.values() for d in ds)
               for lab in ("right", "left")}

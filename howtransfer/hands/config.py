@@ -30,6 +30,9 @@ class Hands2DConfig(BaseModel):
     wilor_device: str = "cpu"
     # active-hand tracking: a detection farther than this from the previous choice starts a new track
     track_gate_px: float = Field(150.0, gt=0.0)
+    # design (issue 14): labels made consistent along each view's tracks before choosing the hand
+    # (MediaPipe flips the label of a hand seen edge-on for a few frames); False: per detection
+    relabel_tracks: bool = True
 
 
 class WristTrackConfig(BaseModel):
@@ -58,9 +61,15 @@ class WristTrackConfig(BaseModel):
     gross_reproj_px: float = Field(20.0, gt=0.0)
     # a single keypoint whose reprojection error exceeds this in any view is dropped in that frame
     gross_keypoint_px: float = Field(10.0, gt=0.0)
+    # ... or this fraction of the hand's size in that view [px], when larger (design, issue 14:
+    # MediaPipe's keypoint error grows with the hand's size: on the 1280x720 caliscope recording,
+    # hands 110-270 px wide, the middle knuckle misses 10 px in half the frames and the palm
+    # never triangulates; synthetic 640x480 hands stay under 125 px, so 10 px rules there)
+    gross_keypoint_frac: float = Field(0.08, ge=0.0)
     min_keypoints: int = Field(8, ge=3, le=21)  # triangulated keypoints needed for a valid frame
     # robust temporal gate on the raw wrist position: a frame deviating from the running median of
     # its neighbours by more than this [m] (and by more than gate_mads MADs) counts as missing
+    # (at 30 fps; scaled by 30 / fps below 30 fps: the caliscope recording's 6 fps hand moves 3 cm a frame)
     outlier_gate_m: float = Field(0.03, gt=0.0)
     outlier_window: int = Field(7, ge=3)
     # wrist pose per frame: "root_joint" = triangulated keypoint 0 + 3-point palm frame (paper);
@@ -69,6 +78,10 @@ class WristTrackConfig(BaseModel):
     # rigid palm joints; it lowers the raw position error ~17 % and the raw rotation error ~14 %
     # on the synthetic corpus (bench/hands_accuracy_bench.py)
     wrist_estimate: Literal["root_joint", "palm_fit"] = "palm_fit"
+    # palm_fit: a frame whose wrist and this many of the five palm joints triangulate is measured
+    # (fitted on those); 5 = all, as before. Design (issue 14): on the caliscope recording the
+    # index knuckle at the board's edge disagrees between the views in 10 frames
+    min_palm_joints: int = Field(4, ge=3, le=5)
     # single-view frames (design, issue 14): where exactly one view sees the hand, that view's
     # metric hand (PnP of the detector's 3D hand keypoints, howtransfer/hands/mono.py) measures
     # the frame ("mono:<view>"); False: such frames are interpolated as in the paper

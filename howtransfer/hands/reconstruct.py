@@ -10,7 +10,8 @@ Steps (paper App. A):
    and points behind a camera, are dropped.
 3. A frame is *measured* when the wrist, keypoints 5, 9, 17 and at least ``min_keypoints`` joints
    are triangulated. A robust temporal gate (running median over ``outlier_window`` measured
-   frames) drops frames whose wrist jumps more than ``outlier_gate_m`` (e.g. a wrong detection
+   frames) drops frames whose wrist jumps more than ``outlier_gate_m`` (at 30 fps; x 30 / fps for
+   slower videos, whose hand moves further between frames) (e.g. a wrong detection
    along the epipolar line, which triangulates without reprojection error but at a wrong depth).
 4. Wrist pose (``root_joint``, the paper): position = triangulated root joint; orientation =
    the 3D palm frame (wrist.py), or with per-view MANO orientations the sign-aligned normalised
@@ -50,7 +51,7 @@ from howtransfer.hands import mono
 from howtransfer.hands.articulation import flexion_angles, mano_local_pose
 from howtransfer.hands.config import WristTrackConfig
 from howtransfer.hands.types import N_KEYPOINTS, ViewHands
-from howtransfer.hands.wrist import fit_palm, fuse_view_orientations, palm_frame, palm_template
+from howtransfer.hands.wrist import PALM_JOINTS, fit_palm, fuse_view_orientations, palm_frame, palm_template
 
 _PALM_JOINTS = (0, 5, 9, 17)
 
@@ -123,14 +124,25 @@ def _check_inputs(views: Mapping[str, ViewHands], cameras: Mapping[str, CameraMo
     return names
 
 
-def _triangulate_frames(cams, uv, T, keypoint_gate_px):
+def _keypoint_gate(uv: np.ndarray, gate_px: float, gate_frac: float) -> np.ndarray:
+    """(T, 1, 1) per frame: max(gate_px, gate_frac x the hand's size [px]: the larger side of its
+    keypoints' box, in the view where it is largest) for uv (V, T, 21, 2). The residual of a
+    triangulated point is shared between the views, so one gate serves all of them."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        size = np.nanmax(np.nanmax(uv, axis=2) - np.nanmin(uv, axis=2), axis=(0, -1))  # (T,)
+    gate = np.fmax(gate_px, gate_frac * size)
+    return np.where(np.isfinite(gate), gate, gate_px)[:, None, None]
+
+
+def _triangulate_frames(cams, uv, T, keypoint_gate_px, keypoint_gate_frac=0.0):
     """uv: (V, T, 21, 2) -> joints (T, 21, 3), per-view median error (V, T); a keypoint with a
-    reprojection error above ``keypoint_gate_px`` in any view is dropped (NaN)."""
+    reprojection error above the keypoint gate (:func:`_keypoint_gate`) in any view is dropped (NaN)."""
     tri = triangulate(cams, uv.reshape(len(cams), T * N_KEYPOINTS, 2))
     joints = tri.points_world.reshape(T, N_KEYPOINTS, 3)
     err = tri.reproj_err_px.reshape(T, N_KEYPOINTS, len(cams))
     with np.errstate(invalid="ignore"):
-        bad = (err > keypoint_gate_px).any(axis=-1)
+        bad = (err > _keypoint_gate(uv, keypoint_gate_px, keypoint_gate_frac)).any(axis=-1)
     joints[bad] = np.nan
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames (no detection)
@@ -194,6 +206,7 @@ def _per_frame_noise(R: np.ndarray, Z: np.ndarray, view_idx: np.ndarray, cams, c
 
 
 FALLBACK_MOTION_MODEL = "constant_acceleration"
+GATE_FPS = 30.0  # the frame rate the temporal gates' distances are given for
 RUNAWAY_M = 0.25  # a smoothed pose this far from its (completed) measurement: the smoother ran away
 
 
@@ -245,17 +258,21 @@ def reconstruct_wrist_track(
         handedness = "left" if labels.count("left") > labels.count("right") else "right"
 
     uv = np.stack([np.where(views[v].detected[:, None, None], views[v].keypoints_2d, np.nan) for v in names])
-    joints, med = _triangulate_frames(cams, uv, T, config.gross_keypoint_px)
+    joints, med = _triangulate_frames(cams, uv, T, config.gross_keypoint_px, config.gross_keypoint_frac)
     gross = med > config.gross_reproj_px  # (V, T), False where NaN
     if gross.any():
         uv = np.where(gross[:, :, None, None], np.nan, uv)
         redo = gross.any(axis=0)
-        j2, m2 = _triangulate_frames(cams, uv[:, redo], int(redo.sum()), config.gross_keypoint_px)
+        j2, m2 = _triangulate_frames(cams, uv[:, redo], int(redo.sum()), config.gross_keypoint_px,
+                                     config.gross_keypoint_frac)
         joints[redo], med[:, redo] = j2, m2
     used = np.isfinite(uv).all(axis=-1).any(axis=-1) & np.isfinite(med)  # (V, T)
 
     n_ok = np.isfinite(joints).all(axis=-1).sum(axis=-1)
     palm_ok = np.isfinite(joints[:, list(_PALM_JOINTS)]).all(axis=(-1, -2))
+    if config.wrist_estimate == "palm_fit" and config.min_palm_joints < 5:  # the wrist and enough knuckles
+        have = np.isfinite(joints[:, list(PALM_JOINTS)]).all(axis=-1)
+        palm_ok = palm_ok | (have[:, 0] & (have.sum(axis=1) >= config.min_palm_joints))
     measured = palm_ok & (n_ok >= config.min_keypoints)
     stereo = measured.copy()
 
@@ -305,8 +322,9 @@ def reconstruct_wrist_track(
             base = stereo & ok_palm
         template = palm_template(joints, R_palm, base)
         if template is not None:
-            R_fit, t_fit, ok_fit = fit_palm(joints, template)
+            R_fit, t_fit, ok_fit = fit_palm(joints, template, config.min_palm_joints)
             R_palm[ok_fit], wrist_pos[ok_fit] = R_fit[ok_fit], t_fit[ok_fit]
+            ok_palm = ok_palm | ok_fit
     quat = so3.quat_from_matrix(np.where(ok_palm[:, None, None], R_palm, np.eye(3)))
     quat[~ok_palm] = np.nan
     orient_source = "palm"
@@ -321,7 +339,9 @@ def reconstruct_wrist_track(
     elif config.orientation == "mano":
         raise HandsError("hands.no_mano", "orientation='mano' but no view gives MANO wrist orientations")
     measured &= ok_palm
-    gate = np.where(mono_view_idx >= 0, config.mono_outlier_gate_m, config.outlier_gate_m)
+    # the gates are for 30 fps: a hand moves further between the frames of a slower video
+    slow = max(1.0, GATE_FPS / float(fps))
+    gate = slow * np.where(mono_view_idx >= 0, config.mono_outlier_gate_m, config.outlier_gate_m)
     measured = _temporal_gate(wrist_pos, measured, config.outlier_window, gate)
     if (mono_view_idx >= 0).any():  # a single-view PnP can flip the hand: its orientation is gated too
         measured &= ~_rotation_outliers(quat, measured, mono_view_idx >= 0, config.outlier_window,

@@ -70,16 +70,28 @@ def palm_template(joints: np.ndarray, R_world_wrist: np.ndarray, ok: np.ndarray,
     return np.median(local, axis=0)
 
 
-def fit_palm(joints: np.ndarray, template: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _kabsch(obs: np.ndarray, tpl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R, t) with R tpl + t ~ obs for one frame; obs, tpl: (N, 3), N >= 3."""
+    co, ct = obs.mean(axis=0), tpl.mean(axis=0)
+    U, _, Vt = np.linalg.svd((tpl - ct).T @ (obs - co))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return R, co - R @ ct
+
+
+def fit_palm(joints: np.ndarray, template: np.ndarray, min_joints: int = 5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rigid (Kabsch) fit of the palm template to each frame's triangulated palm joints.
 
-    joints: (T, 21, 3) world [m]; template: (5, 3) from :func:`palm_template`.
-    Returns (R_world_wrist (T, 3, 3), wrist position (T, 3) [m], ok (T,)); frames missing any
-    palm joint give NaN and ok=False. Averaging five joints lowers the noise of the root joint
+    joints: (T, 21, 3) world [m]; template: (5, 3) from :func:`palm_template`; min_joints: a
+    frame with the wrist and at least this many of the five palm joints is fitted on those
+    (default 5: all of them).
+    Returns (R_world_wrist (T, 3, 3), wrist position (T, 3) [m], ok (T,)); frames with fewer
+    palm joints give NaN and ok=False. Averaging five joints lowers the noise of the root joint
     and of the three-point palm frame.
     """
     p = np.asarray(joints, dtype=np.float64)[:, list(PALM_JOINTS)]
-    ok = np.isfinite(p).all(axis=(1, 2))
+    have = np.isfinite(p).all(axis=2)  # (T, 5)
+    ok = have.all(axis=1)
     T = len(p)
     R = np.full((T, 3, 3), np.nan)
     t = np.full((T, 3), np.nan)
@@ -96,4 +108,7 @@ def fit_palm(joints: np.ndarray, template: np.ndarray) -> tuple[np.ndarray, np.n
         Rk = np.swapaxes(Vt, -1, -2) @ D @ np.swapaxes(U, -1, -2)
         R[ok] = Rk
         t[ok] = c_obs - np.einsum("tij,j->ti", Rk, c_tpl)
-    return R, t, ok
+    partial = ~ok & have[:, 0] & (have.sum(axis=1) >= max(3, min_joints))
+    for f in np.flatnonzero(partial):
+        R[f], t[f] = _kabsch(p[f, have[f]], np.asarray(template, dtype=np.float64)[have[f]])
+    return R, t, ok | partial

@@ -100,3 +100,26 @@ def read_video_rgb(path: Path, max_frames: int | None = None):
             i += 1
     finally:
         cap.release()
+
+
+# -- caliscope_board_two_view: a corpus of one demo (CORPUS_FORMAT), ground truth = the board's pose --
+CALISCOPE = SHARED / "data" / "real" / "caliscope_board_two_view"
+CALISCOPE_DEMO = "caliscope_board"
+
+
+def board_poses(corpus: Path = CALISCOPE) -> np.ndarray:
+    """(T, 4, 4) T_world_board per frame from annotations.json ``objects.charuco_board``."""
+    from scipy.spatial.transform import Rotation
+
+    ann = json.loads((corpus / CALISCOPE_DEMO / "annotations.json").read_text())
+    p = np.asarray(ann["objects"]["charuco_board"], dtype=np.float64)
+    T = np.tile(np.eye(4), (len(p), 1, 1))
+    T[:, :3, :3] = Rotation.from_quat(p[:, 3:]).as_matrix()
+    T[:, :3, 3] = p[:, :3]
+    return T
+
+
+def wrist_in_board(wrist_pos_world: np.ndarray, T_world_board: np.ndarray) -> np.ndarray:
+    """(T, 3) the wrist position in the board's frame [m] (T_board_wrist's translation)."""
+    R, t = T_world_board[:, :3, :3], T_world_board[:, :3, 3]
+    return np.einsum("tji,tj->ti", R, np.asarray(wrist_pos_world, dtype=np.float64) - t)

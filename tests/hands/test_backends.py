@@ -130,3 +130,17 @@ def test_wilor_with_stand_in_predictor_and_missing_files(tmp_path):
     (tmp_path / "MANO_RIGHT.pkl").write_bytes(b"x")
     with pytest.raises(BackendUnavailableError, match=r"needs the `wilor` package.*rolpotamias/WiLoR"):
         load_wilor_predictor(Hands2DConfig(backend="wilor", wilor_checkpoint=str(ckpt), mano_dir=str(tmp_path)))
+
+
+def test_label_flips_along_a_track_are_relabelled():
+    # one hand moving right, called "left" in frames 3-5 (MediaPipe, edge-on); another hand far away
+    dets = [_det(f, "left" if 3 <= f <= 5 else "right", 100 + 10 * f) for f in range(10)]
+    dets += [_det(f, "left", 600, score=0.7) for f in range(4, 8)]
+    label, views = select_active_hand({"a": dets}, 10, "right", 150.0, relabel_tracks=True)
+    assert label == "right" and views["a"].detected.all()
+    np.testing.assert_allclose(views["a"].keypoints_2d[:, 0, 0], 100 + 10 * np.arange(10))  # never the other hand
+    _, plain = select_active_hand({"a": dets}, 10, "right", 150.0)
+    assert not plain["a"].detected[3:6].any()  # without: those frames are lost
+    # the other hand keeps its own label: with hand=left it is chosen where it exists
+    _, left = select_active_hand({"a": dets}, 10, "left", 150.0, relabel_tracks=True)
+    assert list(np.flatnonzero(left["a"].detected)) == [4, 5, 6, 7]

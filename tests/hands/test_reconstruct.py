@@ -211,3 +211,33 @@ def test_noise_per_second_and_constant_velocity_options_run():
 
     assert jit(per_s) < jit(base)  # Q as a density per second: dt = 1/fps, much stronger smoothing
     assert np.isfinite(cv.pos[cv.valid]).all()
+
+
+def test_a_frame_missing_one_knuckle_is_fitted_on_the_others():
+    scene = trajectory(120, seed=25)
+    dets = simulate_detections(scene, dropout=0.0, n_gross=0, seed=26)
+    for d in dets["left"]:
+        if 40 <= d.frame < 50:  # the index knuckle disagrees between the views (occluded by a held object)
+            d.keypoints_2d[5] += np.array([0.0, 40.0])
+    wt = _run(scene, dets)
+    assert np.isnan(wt.joints_3d[40:50, 5]).all() and not wt.interpolated[40:50].any()
+    err = np.linalg.norm(wt.pos_raw[40:50] - scene.T_world_wrist_seq[40:50, :3, 3], axis=1)
+    assert err.max() < 0.01
+    strict = _run(scene, dets, WristTrackConfig(min_palm_joints=5))  # as before: interpolated
+    assert strict.interpolated[40:50].all()
+
+
+def test_temporal_gate_is_for_30_fps_and_widens_for_slower_video():
+    scene = trajectory(20, seed=27)
+    step = np.array([0.025, 0.0, 0.0]) * (np.arange(20) - 10)[:, None]  # 2.5 cm a frame: 0.15 m/s at 6 fps
+    T = scene.T_world_wrist_seq.copy()
+    T[:, :3, 3] += step
+    moved = type(scene)(T, scene.keypoints_world + step[:, None, :], scene.closure, scene.cameras)
+    dets = simulate_detections(moved, sigma_px=0.5, dropout=0.0, n_gross=0, seed=28)
+    _, views = select_active_hand(dets, 20, "right", 150.0)
+    cams = {c.name: c for c in moved.cameras}
+    slow = reconstruct_wrist_track(views, cams, 6.0, WristTrackConfig())
+    assert slow.valid.all() and not slow.interpolated.any()
+    # read as 30 fps, 2.5 cm a frame is fast: the track's ends (one-sided medians) are dropped
+    fast = reconstruct_wrist_track(views, cams, 30.0, WristTrackConfig())
+    assert not fast.valid[[0, -1]].any()
