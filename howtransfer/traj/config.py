@@ -52,6 +52,7 @@ class EpisodesConfig(BaseModel):
     gripper_clearance_m: float = Field(0.02, ge=0)  # design: open width = object extent along the closing axis + this
     gripper_stroke_m: float = Field(0.08, gt=0)  # Franka hand: 2 × 40 mm finger travel
     min_tcp_height_m: float = Field(0.005, ge=0)  # design: TCP steps are kept at least this far above the table plane ...
+    keep_gripper_above_table: bool = True  # design: lift steps so the gripper's box clears the table (off: only the TCP's own minimum height)
     gripper_half_extent_m: tuple[float, float] = (0.03, 0.105)  # Franka hand: half its depth (x) and width (y, the closing axis) [m]
     gripper_z_range_m: tuple[float, float] = (-0.115, 0.012)  # Franka hand: from its back (−z) to the fingertips past the pads (+z), TCP frame [m]
     min_gripper_height_m: float = Field(0.003, ge=0)  # design: ... and so is every corner of that box (replay: the hand body hit the table in 68 % of episodes)

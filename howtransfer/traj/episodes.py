@@ -227,8 +227,9 @@ def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cf
     quats = quat_normalize(np.concatenate([x[5] for x in parts]))
     n = np.asarray(inputs.table_normal, float)
     n = n / np.linalg.norm(n)
-    lift = np.maximum(cfg.min_tcp_height_m - (pos @ n - inputs.table_height_m),
-                      cfg.min_gripper_height_m - lowest_corner_height(pos, quats, n, inputs.table_height_m, cfg))
+    lift = cfg.min_tcp_height_m - (pos @ n - inputs.table_height_m)
+    if cfg.keep_gripper_above_table:
+        lift = np.maximum(lift, cfg.min_gripper_height_m - lowest_corner_height(pos, quats, n, inputs.table_height_m, cfg))
     low = lift > 0
     pos = pos + np.where(low, lift, 0.0)[:, None] * n
     counts = [len(x[4]) for x in parts]

@@ -64,8 +64,11 @@ def _pick(centre, radius, hh, grasp="side", move=(0.0, 0.2, 0.0), lift=0.10, gra
     return R, g0, _carry(lift, move)
 
 
+UNGUARDED = EpisodesConfig(keep_gripper_above_table=False, min_tcp_height_m=0.0)  # plans that may enter the table
+
+
 def scenario(objects=((0.1, 0.0, 0.025, 0.04),), picks=None, clouds=None, demo_offset=None, tcp_shift=None,
-             clearance=None, onset=30) -> RP.ReplayInputs:
+             clearance=None, onset=30, plan=None) -> RP.ReplayInputs:
     """One episode: per pick (object index, grasp, move) a segment in time order. objects: (x, y,
     radius, half-height) cylinders standing on the table z = 0; their bound clouds (unless
     ``clouds``) are spheres of that radius at the centre. The demonstrated wrist is the TCP
@@ -99,7 +102,7 @@ def scenario(objects=((0.1, 0.0, 0.025, 0.04),), picks=None, clouds=None, demo_o
     last_R, last = tracks[-1][1], tracks[-1][2][-1]
     Tw[-1] = se3.make(last_R, last - 0.15 * last_R[:, 2] + [0, 0, 0.05])
     einp = E.EpisodesInputs(FPS, tuple(segs), tuple(cands), Tw, UP, 0.0)
-    ep = E.plan_episode(0, cands, einp, EpisodesConfig())
+    ep = E.plan_episode(0, cands, einp, plan or EpisodesConfig())
     if clouds is None:
         clouds = tuple(BoundCloud(10 + 100 * i, np.array([x, y, hh]), r, sphere_points(np.array([x, y, hh]), r, 64))
                        for i, (x, y, r, hh) in enumerate(objects))
@@ -158,7 +161,8 @@ def test_grasp_3cm_beside_the_object_is_a_missed_grasp():
 
 def test_a_trajectory_through_the_table_is_a_table_collision():
     # the side grasp at 5 mm: the finger meshes reach below the table plane on the way in
-    ep = replay(scenario(picks=[dict(obj=0, grasp="side", grasp_offset=(0, 0, -0.035))]))
+    # (planned with the episodes stage's table guard off: the guard would lift it clear)
+    ep = replay(scenario(picks=[dict(obj=0, grasp="side", grasp_offset=(0, 0, -0.035))], plan=UNGUARDED))
     assert ep.reason == C.TABLE_COLLISION, ep.failures
     assert ep.metrics["table_clearance_min_m"] < -0.002
     assert np.array(ep.phase)[ep.step] in (E.TRANSIT, E.PREGRASP, E.APPROACH)
@@ -168,7 +172,7 @@ def test_lowering_the_carried_object_into_the_table_is_a_table_collision():
     def down(s):  # 6 cm down in the middle of the carry: the fingers hit the table
         return np.c_[np.zeros((len(s), 2)), -0.16 * np.sin(np.pi * s)]
 
-    ep = replay(scenario(tcp_shift=down))
+    ep = replay(scenario(tcp_shift=down, plan=UNGUARDED))
     assert ep.reason == C.TABLE_COLLISION, ep.failures
     assert np.array(ep.phase)[ep.step] == E.CONTACT
     assert max(-ep.metrics["table_clearance_min_m"], ep.metrics["table_contact_depth_max_m"]) > 0.002
