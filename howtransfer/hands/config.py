@@ -106,5 +106,9 @@ class WristTrackConfig(BaseModel):
     mono_scale_from_stereo: bool = True
     mono_scale_window: int = Field(15, ge=0)
     mono_scale_tau: float = Field(30.0, gt=0.0)
+    # design: single-view runs shorter than this between two stereo frames stay interpolated
+    # (a few frames of lerp/slerp beat one view's size-based depth: on the simulated detector's
+    # one-frame dropouts the metric frames made the carried grasp drift 4 cm, test_grasp_stage)
+    mono_min_gap_s: float = Field(0.3, ge=0.0)
     orientation: Literal["auto", "palm", "mano"] = "auto"  # auto: MANO fusion when given, else palm frame
     articulation: Literal["auto", "mano", "flexion"] = "auto"  # closure-cue vector (paper App. B.3)

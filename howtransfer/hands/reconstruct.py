@@ -237,6 +237,27 @@ def _smooth(Z: np.ndarray, R: np.ndarray, dt: float, config: WristTrackConfig):
     raise AssertionError("unreachable")
 
 
+def short_gaps_dropped(alone: np.ndarray, stereo: np.ndarray, min_frames: int) -> np.ndarray:
+    """``alone`` (T,) without its runs shorter than ``min_frames`` that lie between two stereo
+    frames: a gap of a few frames inside the stereo track is completed better by lerp/slerp
+    (App. A) than measured by one view's metric hand, whose depth comes from the hand's size."""
+    out = alone.copy()
+    T = len(alone)
+    t = 0
+    while t < T:
+        if not alone[t]:
+            t += 1
+            continue
+        e = t
+        while e + 1 < T and alone[e + 1]:
+            e += 1
+        inside = stereo[:t].any() and stereo[e + 1:].any()
+        if inside and e - t + 1 < min_frames:
+            out[t : e + 1] = False
+        t = e + 1
+    return out
+
+
 def reconstruct_wrist_track(
     views: Mapping[str, ViewHands],
     cameras: Mapping[str, CameraModel],
@@ -282,7 +303,8 @@ def reconstruct_wrist_track(
     mono_metric = None
     if config.single_view:
         det = np.stack([views[v].detected for v in names])  # (V, T)
-        alone = ~stereo & (det.sum(axis=0) == 1)
+        alone = short_gaps_dropped(~stereo & (det.sum(axis=0) == 1), stereo,
+                                   max(0, int(round(config.mono_min_gap_s * fps))))
         tpl = None
         if config.mono_pose == "palm" and alone.any():
             R_st, ok_st = palm_frame(joints, handedness)

@@ -62,7 +62,8 @@ def test_one_view_hidden_for_two_seconds_is_measured_by_the_other():
     any_mono = np.array([str(s).startswith("mono:") for s in wt.source])
     assert np.isfinite(wt.mono_reproj_err_px[any_mono]).all() and np.isnan(wt.mono_reproj_err_px[~any_mono]).all()
     e_st, _ = _err_mm(wt, scene, "stereo")
-    assert np.median(e_mono) < 10.0 and np.median(e_st) < 3.0, (np.median(e_mono), np.median(e_st))
+    # issue 14 goal: single-view frames <= 15 mm (median); the stereo ones stay under 3 mm
+    assert np.median(e_mono) < 15.0 and np.median(e_st) < 3.0, (np.median(e_mono), np.median(e_st))
     assert wt.mono_metric == "palm_template"  # the pose from the stereo-measured palm: no scale to fit
     # the detector's hand alone: its 8 % too large model is measured on the stereo frames
     hand = _run(scene, dets, WristTrackConfig(mono_pose="hand"))
