@@ -19,6 +19,7 @@ from howtransfer.hands.mediapipe_backend import detect_hands_mediapipe
 from howtransfer.hands.models import HAND_LANDMARKER_DIR, HAND_LANDMARKER_FILE
 from howtransfer.hands.precomputed import detections_from_table
 from howtransfer.hands.reconstruct import reconstruct_wrist_track
+from howtransfer.hands.roi import work_area
 from howtransfer.hands.types import ViewHands
 from howtransfer.hands.wilor_backend import detect_hands_wilor, load_wilor_predictor
 from schemas.hands import HANDS_2D_SCHEMA, WRIST_TRACK_SCHEMA
@@ -56,7 +57,7 @@ def _fsl(values: np.ndarray, present: np.ndarray, width: int, type_: pa.DataType
     return pa.FixedSizeListArray.from_arrays(flat, width, mask=pa.array(~np.asarray(present, dtype=bool)))
 
 
-def _detect(ctx: StageContext, view: str, fps: float, n: int, cfg: Hands2DConfig, predictor=None):
+def _detect(ctx: StageContext, view: str, fps: float, n: int, cfg: Hands2DConfig, predictor=None, areas=None):
     if cfg.backend == "precomputed":
         path = ctx.demo_dir / f"hands_{view}.parquet"
         if not path.is_file():
@@ -65,7 +66,8 @@ def _detect(ctx: StageContext, view: str, fps: float, n: int, cfg: Hands2DConfig
         return detections_from_table(pq.read_table(path), n, view)
     if cfg.backend == "wilor":
         return list(detect_hands_wilor(ctx.frames(view), cfg, predictor))
-    return list(detect_hands_mediapipe(ctx.frames(view), fps, cfg, model_asset_path=str(mediapipe_model_path(cfg))))
+    return list(detect_hands_mediapipe(ctx.frames(view), fps, cfg, model_asset_path=str(mediapipe_model_path(cfg)),
+                                       work_area=(areas or {}).get(view)))
 
 
 def compute_hands_2d(ctx: StageContext) -> pa.Table:
@@ -73,7 +75,9 @@ def compute_hands_2d(ctx: StageContext) -> pa.Table:
     info = ctx.demo_info()
     n, fps = int(info["n_frames"]), float(info["fps"])
     predictor = load_wilor_predictor(cfg) if cfg.backend == "wilor" else None
-    dets = {view: _detect(ctx, view, fps, n, cfg, predictor) for view in info["views"]}
+    areas = (work_area(ctx.cameras(), info["table_normal"], info["table_height"])
+             if cfg.backend == "mediapipe" and cfg.roi == "auto" else {})
+    dets = {view: _detect(ctx, view, fps, n, cfg, predictor, areas) for view in info["views"]}
     label, views = select_active_hand(dets, n, cfg.hand, cfg.track_gate_px, cfg.relabel_tracks)
     parts = []
     for view, vh in views.items():
@@ -89,7 +93,9 @@ def compute_hands_2d(ctx: StageContext) -> pa.Table:
                                            np.isfinite(vh.wrist_quat_xyzw_camera).all(1), 4),
             "keypoints_3d_hand": _fsl(vh.hand_3d().reshape(n, 63), d & np.isfinite(vh.hand_3d()).all(axis=(1, 2)), 63),
         }, schema=HANDS_2D_SCHEMA))
-    return pa.concat_tables(parts).replace_schema_metadata({"active_hand": label, "backend": cfg.backend})
+    roi_frames = {v: len({d.frame for d in ds if d.source == "roi"}) for v, ds in dets.items()}
+    return pa.concat_tables(parts).replace_schema_metadata({
+        "active_hand": label, "backend": cfg.backend, "roi_frames": json.dumps(roi_frames)})
 
 
 def _matrix(col: pa.ChunkedArray, width: int) -> np.ndarray:
@@ -174,7 +180,7 @@ def hands_eval_input(hands: pa.Table, track: pa.Table, annotations: dict | None)
     )
 
 
-HANDS_2D = Stage("hands_2d", "3", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
+HANDS_2D = Stage("hands_2d", "4", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
                  config_section="hands_2d", backend=hands_2d_backend)
-WRIST_TRACK = Stage("wrist_track", "4", ("calibration", "hands_2d"), WRIST_TRACK_SCHEMA, compute_wrist_track,
+WRIST_TRACK = Stage("wrist_track", "5", ("calibration", "hands_2d"), WRIST_TRACK_SCHEMA, compute_wrist_track,
                     config_section="wrist_track")

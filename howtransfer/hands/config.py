@@ -22,6 +22,17 @@ class Hands2DConfig(BaseModel):
     min_tracking_confidence: float = Field(0.5, ge=0.0, le=1.0)  # MediaPipe default
     # MediaPipe Tasks (>= 0.10.15) labels the person's hand on unmirrored images; True swaps labels
     mirror_handedness: bool = False
+    # small hands (design, issue 14; mediapipe_backend.py, roi.py): where the full frame finds no
+    # hand, look in regions of interest scaled up to roi_input_px: around the last hand box
+    # (roi_scale x its size, >= roi_min_px) for roi_memory frames, else in work-area tiles
+    # (roi_tile_hands expected hand sizes wide) every roi_search_every frames; "off": full frame only
+    roi: Literal["auto", "off"] = "auto"
+    roi_input_px: int = Field(256, ge=64)
+    roi_scale: float = Field(3.0, ge=1.0)
+    roi_min_px: float = Field(96.0, gt=0.0)
+    roi_memory: int = Field(15, ge=0)
+    roi_tile_hands: float = Field(4.0, gt=0.0)
+    roi_search_every: int = Field(5, ge=1)
     # WiLoR (paper App. B: frozen detector + WiLoR): local files, never downloaded
     wilor_checkpoint: str | None = None
     wilor_config: str | None = None

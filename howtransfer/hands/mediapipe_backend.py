@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from howtransfer.errors import BackendUnavailableError
+from howtransfer.hands import roi as roi_mod
 from howtransfer.hands.config import Hands2DConfig
 from howtransfer.hands.types import HandDetection, bbox_of
 
@@ -67,12 +68,13 @@ def _landmarker(config: Hands2DConfig, model_asset_path: str | None, model_asset
     return vision.HandLandmarker.create_from_options(opts)
 
 
-def _to_detections(result, frame: int, width: int, height: int, scale: float, mirror: bool) -> list[HandDetection]:
+def _to_detections(result, frame: int, width: int, height: int, scale: float, mirror: bool,
+                   offset: tuple[float, float] = (0.0, 0.0), source: str = "full") -> list[HandDetection]:
     out = []
     world = list(result.hand_world_landmarks or [])
     for i, (lms, cls) in enumerate(zip(result.hand_landmarks, result.handedness, strict=True)):
         xy = np.array([[lm.x, lm.y] for lm in lms], dtype=np.float64)
-        uv = (xy * np.array([width, height]) - 0.5) / scale
+        uv = (xy * np.array([width, height]) - 0.5) / scale + np.asarray(offset, dtype=np.float64)
         label = cls[0].category_name.lower()
         if mirror:
             label = _SWAP.get(label, label)
@@ -81,8 +83,91 @@ def _to_detections(result, frame: int, width: int, height: int, scale: float, mi
             k3 = np.array([[w.x, w.y, w.z] for w in world[i]], dtype=np.float64)
             k3 = k3 if np.isfinite(k3).all() else None
         out.append(HandDetection(frame=frame, score=float(cls[0].score), handedness=label,
-                                 keypoints_2d=uv, bbox=bbox_of(uv), keypoints_3d_hand=k3))
+                                 keypoints_2d=uv, bbox=bbox_of(uv), keypoints_3d_hand=k3, source=source))
     return out
+
+
+def _crop(rgb: np.ndarray, box: np.ndarray, input_px: int):
+    """(crop scaled so its longer side is ``input_px``, its integer (x0, y0), its (w, h) in frame
+    pixels) of ``box`` (x0, y0, x1, y1) [px], or None when the box is degenerate."""
+    import cv2
+
+    H, W = rgb.shape[:2]
+    x0, y0 = int(max(0, np.floor(box[0]))), int(max(0, np.floor(box[1])))
+    x1, y1 = int(min(W, np.ceil(box[2]) + 1)), int(min(H, np.ceil(box[3]) + 1))
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        return None
+    crop = rgb[y0:y1, x0:x1]
+    s = input_px / max(x1 - x0, y1 - y0)
+    if abs(s - 1.0) > 1e-3:
+        crop = cv2.resize(crop, (max(1, round((x1 - x0) * s)), max(1, round((y1 - y0) * s))),
+                          interpolation=cv2.INTER_LINEAR if s > 1 else cv2.INTER_AREA)
+    return np.ascontiguousarray(crop, dtype=np.uint8), (x0, y0), (x1 - x0, y1 - y0)
+
+
+def _same_hand(a: HandDetection, b: HandDetection) -> bool:
+    """b's wrist lies inside a's box (grown by a quarter of its size)."""
+    return _wrist_in(a.bbox, np.asarray(b.keypoints_2d)[0])
+
+
+def _wrist_in(box: np.ndarray, uv: np.ndarray) -> bool:
+    x0, y0, x1, y1 = box
+    m = 0.25 * max(x1 - x0, y1 - y0)
+    return bool(x0 - m <= uv[0] <= x1 + m and y0 - m <= uv[1] <= y1 + m)
+
+
+class _RegionTracker:
+    """A VIDEO-mode landmarker on a region that stays put while the hand stays in its middle
+    half (so MediaPipe's frame-to-frame landmark tracking works in the region, as in a full
+    frame), re-centred around the hand otherwise; IMAGE mode for one-off region searches."""
+
+    def __init__(self, config: Hands2DConfig, path, buffer):
+        self.config, self.path, self.buffer = config, path, buffer
+        self.video = self.image = None
+        self.window: np.ndarray | None = None
+        self.last_ts = -1
+
+    def close(self) -> None:
+        for lm in (self.video, self.image):
+            if lm is not None:
+                lm.close()
+
+    def _detect(self, mp, lm, rgb, box, frame, ts):
+        c = _crop(rgb, box, self.config.roi_input_px)
+        if c is None:
+            return []
+        img, off, (w, h) = c
+        image = mp.Image(image_format=mp.ImageFormat.SRGB, data=img)
+        res = lm.detect(image) if ts is None else lm.detect_for_video(image, ts)
+        # normalised x spans the region's width: u = x w - 0.5 + x0 (pixel centres, as for a full frame)
+        return _to_detections(res, frame, w, h, 1.0, self.config.mirror_handedness, offset=off, source="roi")
+
+    def track(self, mp, rgb, last_box, frame, ts) -> list[HandDetection]:
+        """Detections in the tracking window around ``last_box`` (moved only when needed)."""
+        cfg = self.config
+        H, W = rgb.shape[:2]
+        want = roi_mod.around(last_box, cfg.roi_scale, cfg.roi_min_px, (W, H))
+        if self.window is not None:
+            cx, cy = (last_box[0] + last_box[2]) / 2, (last_box[1] + last_box[3]) / 2
+            x0, y0, x1, y1 = self.window
+            side, new_side = x1 - x0, want[2] - want[0]
+            inside = abs(cx - (x0 + x1) / 2) < side / 4 and abs(cy - (y0 + y1) / 2) < side / 4
+            if inside and 0.75 < new_side / side < 1.33:
+                want = self.window
+        if self.window is None or not np.array_equal(want, self.window):
+            if self.video is not None:  # a moved window: the old landmarks mean nothing in it
+                self.video.close()
+            self.video = _landmarker(cfg, self.path, self.buffer, "VIDEO")
+            self.last_ts = -1
+        self.window = want
+        ts = max(ts, self.last_ts + 1)
+        self.last_ts = ts
+        return self._detect(mp, self.video, rgb, want, frame, ts)
+
+    def search(self, mp, rgb, box, frame) -> list[HandDetection]:
+        if self.image is None:
+            self.image = _landmarker(self.config, self.path, self.buffer, "IMAGE")
+        return self._detect(mp, self.image, rgb, box, frame, None)
 
 
 def detect_hands_mediapipe(
@@ -93,23 +178,75 @@ def detect_hands_mediapipe(
     model_asset_path: str | None = None,
     model_asset_buffer: bytes | None = None,
     image_scale: float = 1.0,
+    work_area: tuple[np.ndarray, float] | None = None,
 ) -> Iterator[HandDetection]:
     """Detect hands in a video: (frame_index, RGB uint8 (H, W, 3)) pairs in increasing order.
 
     Yields every detected hand (up to ``config.num_hands`` per frame) as a HandDetection in raw
     full-resolution pixels. Raises BackendUnavailableError ``backend.model_missing`` without a model.
+
+    With ``config.roi`` ("auto"), a frame in which the full frame (VIDEO mode, tracking) finds no
+    hand of the wanted label (``config.hand``; any for "auto") is searched in regions of interest
+    (roi.py), scaled to ``roi_input_px``: around the last hand box while it is at most
+    ``roi_memory`` frames old (a VIDEO-mode landmarker on a window that moves only when the hand
+    leaves its middle, so landmark tracking carries a hand the palm detector misses, e.g. a fist
+    around an object; any label there: the same hand), else in tiles of ``work_area`` ((box (4,) [px], expected hand size
+    [px]) from :func:`howtransfer.hands.roi.work_area`; every ``roi_search_every`` frames). When
+    the last hand came from a region, that region is tried first and the full frame only when it
+    finds nothing (a small hand costs one crop, not a failed full-frame search as well).
+    Detections from a region have ``source="roi"``; one that is the same hand as a full-frame
+    detection (its wrist in that box) replaces it.
     """
     import mediapipe as mp
 
+    def mine(ds: list[HandDetection]) -> list[HandDetection]:
+        return [d for d in ds if config.hand == "auto" or d.handedness == config.hand]
+
     last_ts = -1
-    with _landmarker(config, model_asset_path, model_asset_buffer, "VIDEO") as lm:
-        for index, rgb in frames:
-            ts = max(int(round(index * 1000.0 / fps)), last_ts + 1)
-            last_ts = ts
-            image = mp.Image(image_format=mp.ImageFormat.SRGB, data=np.ascontiguousarray(rgb, dtype=np.uint8))
-            result = lm.detect_for_video(image, ts)
-            yield from _to_detections(result, int(index), rgb.shape[1], rgb.shape[0], image_scale,
-                                      config.mirror_handedness)
+    last_box, last_frame, last_roi = None, -10**9, False
+    regions = _RegionTracker(config, model_asset_path, model_asset_buffer)
+    try:
+        with _landmarker(config, model_asset_path, model_asset_buffer, "VIDEO") as lm:
+            for index, rgb in frames:
+                index = int(index)
+                H, W = rgb.shape[:2]
+                ts = max(int(round(index * 1000.0 / fps)), last_ts + 1)
+                last_ts = ts
+                use_roi = config.roi == "auto" and image_scale == 1.0
+                recent = last_box is not None and index - last_frame <= config.roi_memory
+
+                def full(rgb=rgb, index=index, ts=ts, W=W, H=H):
+                    image = mp.Image(image_format=mp.ImageFormat.SRGB, data=np.ascontiguousarray(rgb, dtype=np.uint8))
+                    return _to_detections(lm.detect_for_video(image, ts), index, W, H, image_scale,
+                                          config.mirror_handedness)
+
+                dets: list[HandDetection] = []
+                ran_full = not (use_roi and recent and last_roi)
+                if ran_full:
+                    dets = full()
+                if use_roi and not mine(dets):
+                    found: list[HandDetection] = []
+                    if recent:  # the hand seen lately: track it in its region; any label there (flips)
+                        centre = np.array([(last_box[0] + last_box[2]) / 2, (last_box[1] + last_box[3]) / 2])
+                        got = regions.track(mp, rgb, last_box, index, ts)
+                        found = [d for d in got if _wrist_in(d.bbox, centre) or _wrist_in(last_box, d.keypoints_2d[0])]
+                    elif work_area is not None and index % config.roi_search_every == 0:
+                        for box in roi_mod.tiles(work_area[0], config.roi_tile_hands * work_area[1]):
+                            found = mine(regions.search(mp, rgb, box, index))
+                            if found:
+                                break
+                    if not mine(found) and not ran_full:  # the region lost it (or saw only the other label)
+                        dets = full()
+                    if found:
+                        dets = [d for d in dets if not any(_same_hand(f, d) or _same_hand(d, f) for f in found)]
+                        dets += found
+                pick = mine(dets) or [d for d in dets if d.source == "roi"]
+                if pick:
+                    best = max(pick, key=lambda d: d.score)
+                    last_box, last_frame, last_roi = best.bbox, index, best.source == "roi"
+                yield from dets
+    finally:
+        regions.close()
 
 
 def detect_hands_image(

@@ -94,8 +94,15 @@ def test_caliscope_board_hand_is_tracked_in_both_views(tmp_path):
 
 @pytest.mark.real
 @pytest.mark.slow
-def test_caliscope_board_with_the_default_right_hand_gives_a_reason_not_a_crash(tmp_path):
+def test_caliscope_board_with_the_default_right_hand_is_a_result_or_a_reason(tmp_path):
     _need()
-    _, res = _run(tmp_path, "right")
-    for r in res.values():
-        assert r.status == COMPUTED or (r.status == FAILED and r.error["code"].startswith("hands.")), r
+    store, res = _run(tmp_path, "right")
+    # the board is held in the left hand; the person's right hand shows only in the last frames
+    # of the left view: either that short track (single-view) or a hands.* reason, never a crash
+    r = res["wrist_track"]
+    assert r.status == COMPUTED or r.error["code"] in ("hands.none_detected", "upstream.failed"), r
+    if r.status == FAILED or r.status != COMPUTED:
+        assert res["hands_2d"].error is None or res["hands_2d"].error["code"] == "hands.none_detected"
+        return
+    track = store.load(DEMO, "wrist_track", r.key, WRIST_TRACK.schema)
+    assert sum(track.column("valid").to_pylist()) <= 10

@@ -1,0 +1,94 @@
+"""Small hands (issue 14): MediaPipe detection rate per view, full frame vs regions of interest.
+
+    MUJOCO_GL=egl .venv/bin/python bench/hands_small_bench.py [--demos 3] [--size 1280x720] [--distance 2.0,2.4]
+
+Renders synthetic demos (howtransfer.synth, seed 0, one per family in order) with the cameras
+``--distance`` m from the work area, so that at 1280x720 the palm (wrist and knuckles) is about
+45 px wide, and runs the MediaPipe backend on both views with ``hands_2d.roi=off`` and ``auto``
+(work area from the calibration and the table plane, tasks/hands.py), then the active-hand choice
+(right hand, labels made consistent along tracks). Per view: the share of frames in which the
+hand is visible (>= half of its keypoints unoccluded and inside the image) with a detection within
+15 px of it (median keypoint error against the true projection, any label), the share kept as
+the active right hand, and milliseconds per frame (one process, rendering excluded). Needs `make models`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+
+from howtransfer.hands.active_hand import select_active_hand  # noqa: E402
+from howtransfer.hands.config import Hands2DConfig  # noqa: E402
+from howtransfer.hands.mediapipe_backend import detect_hands_mediapipe  # noqa: E402
+from howtransfer.hands.roi import work_area  # noqa: E402
+from howtransfer.synth import TASK_FAMILIES, SynthConfig, generate_demo  # noqa: E402
+
+MODEL = REPO / ".cache" / "models" / "hand_landmarker.task"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--demos", type=int, default=3)
+    ap.add_argument("--size", default="1280x720")
+    ap.add_argument("--distance", default="2.0,2.4")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    if not MODEL.is_file():
+        sys.exit(f"MediaPipe model missing at {MODEL}: run `make models`")
+    W, H = (int(x) for x in args.size.split("x"))
+    lo, hi = (float(x) for x in args.distance.split(","))
+    cfg = SynthConfig(image_size=(W, H), camera_distance_m=(lo, hi))
+    tot: dict[tuple[str, str], list] = {}
+    for i in range(args.demos):
+        fam = TASK_FAMILIES[i % len(TASK_FAMILIES)]
+        d = generate_demo(args.seed, i, fam, cfg)
+        frames = {v: [] for v in d.cameras}
+        for _, rgb, _ in d.frames():
+            for v in rgb:
+                frames[v].append(rgb[v])
+        areas = work_area(d.cameras, [0.0, 0.0, 1.0], 0.0)
+        palm = {v: np.median(np.ptp(d.keypoints_2d_clean[v][:, [0, 5, 9, 13, 17], 0], axis=1)) for v in d.cameras}
+        for mode in ("off", "auto"):
+            hc = Hands2DConfig(roi=mode)
+            dets, ms = {}, {}
+            for v in d.cameras:
+                t0 = time.perf_counter()
+                dets[v] = list(detect_hands_mediapipe(enumerate(frames[v]), d.fps, hc, model_asset_path=str(MODEL),
+                                                      work_area=areas.get(v)))
+                ms[v] = 1000 * (time.perf_counter() - t0) / d.n_frames
+            _, views = select_active_hand(dets, d.n_frames, "right", hc.track_gate_px, relabel_tracks=True)
+            for v, vh in views.items():
+                vis = d.visible[v].mean(axis=1) >= 0.5
+                found = np.zeros(d.n_frames, bool)  # the hand found, whatever its label
+                for x in dets[v]:
+                    e = np.median(np.linalg.norm(x.keypoints_2d - d.keypoints_2d_clean[v][x.frame], axis=-1))
+                    found[x.frame] |= e < 15.0
+                row = (vis.sum(), (found & vis).sum(), (vh.detected & vis).sum(), ms[v] * d.n_frames, d.n_frames)
+                tot.setdefault((mode, v), []).append(row)
+                print(f"{d.demo_id} {v:5s} palm {palm[v]:4.0f} px  roi={mode:4s}: hand found (within 15 px) in "
+                      f"{row[1] / row[0]:.2f} of {row[0]} visible frames, as the right hand in {row[2] / row[0]:.2f}, "
+                      f"{ms[v]:.1f} ms/frame")
+    print(f"\n{args.demos} demos, {W}x{H}, cameras {lo}-{hi} m: share of the frames with the hand visible in which it is "
+          "found within 15 px (in brackets: kept as the active right hand after the label vote)\n")
+    print("| view | full frame (roi=off) | regions (roi=auto) | ms/frame off / auto |")
+    print("|---|---|---|---|")
+    for v in ("left", "right"):
+        cells = []
+        for mode in ("off", "auto"):
+            a = np.sum(tot[(mode, v)], axis=0)
+            cells.append((a[1] / a[0], a[2] / a[0], a[3] / a[4]))
+        print(f"| {v} | {cells[0][0]:.2f} ({cells[0][1]:.2f}) | {cells[1][0]:.2f} ({cells[1][1]:.2f}) | "
+              f"{cells[0][2]:.1f} / {cells[1][2]:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
