@@ -16,7 +16,13 @@ class Hands2DConfig(BaseModel):
     hand: Literal["right", "left", "auto"] = "right"  # the one active hand (paper App. B: one active hand)
     # MediaPipe hand landmarker (.task bundle); None -> <repo>/.cache/models/hand_landmarker.task (`make models`)
     model_path: str | None = None
-    num_hands: int = Field(2, ge=1, le=4)  # detect both hands, then choose the active one
+    # design (issue 14, speed): 1 = MediaPipe tracks one hand and runs its palm detector only when
+    # it loses it; with 2 the detector runs every frame while the second hand is missing: 2.3-2.4x
+    # the CPU (bench/hands_speed_bench.py: 31-34 -> 14 ms per 640x480 view-frame; handpose3d 27 ->
+    # 11 ms at 720x720) for the same detections on handpose3d (95.2 / 100 %) and the synthetic
+    # corpus, 41 vs 42 of 48 frames per view on caliscope. Set 2 when both hands are in the scene
+    # and the tracker could hold the other one.
+    num_hands: int = Field(1, ge=1, le=4)
     min_detection_confidence: float = Field(0.5, ge=0.0, le=1.0)  # MediaPipe default
     min_presence_confidence: float = Field(0.5, ge=0.0, le=1.0)  # MediaPipe default
     min_tracking_confidence: float = Field(0.5, ge=0.0, le=1.0)  # MediaPipe default
@@ -33,6 +39,10 @@ class Hands2DConfig(BaseModel):
     roi_memory: int = Field(15, ge=0)
     roi_tile_hands: float = Field(4.0, gt=0.0)
     roi_search_every: int = Field(5, ge=1)
+    # ... only for a hand smaller than this fraction of the frame's larger side (last box, else the
+    # work area's expected size): larger hands are left to the full frame (its palm detector sees
+    # 192 px: 0.08 x 1280 px -> 15 px). 640x480 synthetic hands (keypoint box 60-130 px) stay full-frame
+    roi_small_frac: float = Field(0.08, gt=0.0, le=1.0)
     # WiLoR (paper App. B: frozen detector + WiLoR): local files, never downloaded
     wilor_checkpoint: str | None = None
     wilor_config: str | None = None

@@ -195,7 +195,9 @@ def detect_hands_mediapipe(
     the last hand came from a region, that region is tried first and the full frame only when it
     finds nothing (a small hand costs one crop, not a failed full-frame search as well).
     Detections from a region have ``source="roi"``; one that is the same hand as a full-frame
-    detection (its wrist in that box) replaces it.
+    detection (its wrist in that box) replaces it. Regions are used only for small hands: the
+    last hand box's larger side (else the work area's expected hand size) below
+    ``roi_small_frac`` of the frame's larger side, or a hand found in a region last.
     """
     import mediapipe as mp
 
@@ -212,8 +214,14 @@ def detect_hands_mediapipe(
                 H, W = rgb.shape[:2]
                 ts = max(int(round(index * 1000.0 / fps)), last_ts + 1)
                 last_ts = ts
-                use_roi = config.roi == "auto" and image_scale == 1.0
                 recent = last_box is not None and index - last_frame <= config.roi_memory
+                # only small hands: one that the full frame's palm detector (192 px input) sees large
+                # enough is left to it (and its VIDEO-mode tracking, which skipped frames would break)
+                size = (max(last_box[2] - last_box[0], last_box[3] - last_box[1]) if recent
+                        else None if work_area is None else work_area[1])
+                small = size is not None and size < config.roi_small_frac * max(W, H)
+                # (or the hand came from a region: the full frame has shown it cannot see it)
+                use_roi = config.roi == "auto" and image_scale == 1.0 and (small or (recent and last_roi))
 
                 def full(rgb=rgb, index=index, ts=ts, W=W, H=H):
                     image = mp.Image(image_format=mp.ImageFormat.SRGB, data=np.ascontiguousarray(rgb, dtype=np.uint8))
