@@ -124,3 +124,16 @@ def test_precomputed_keypoints_3d_hand_column():
     bad = t.set_column(4, "keypoints_3d_hand", pa.array([[0.0] * 60] * 3, pa.list_(pa.float32())))
     with pytest.raises(HandsError, match=r"keypoints_3d_hand.*60 values.*\[hands\.precomputed_invalid\]"):
         detections_from_table(bad, 3, "left")
+
+
+def test_only_view_with_degenerate_intrinsics_is_a_reason_not_a_crash():
+    scene = trajectory(60, seed=10)
+    dets = simulate_detections(scene, seed=20, hand_3d_noise_m=0.002)
+    dets["right"] = []
+    left = next(c for c in scene.cameras if c.name == "left")
+    broken = CameraModel("left", np.diag([1e-9, 1e-9, 1.0]), np.array([50.0, -900.0, 0.0, 0.0, 4000.0]),
+                         left.T_world_camera, left.image_size)  # no PnP solve survives these intrinsics
+    _, views = select_active_hand(dets, 60, "right", 150.0)
+    cams = {"left": broken, "right": next(c for c in scene.cameras if c.name == "right")}
+    with pytest.raises(HandsError, match=r"\[hands\.no_valid_frames\]"):
+        reconstruct_wrist_track(views, cams, 30.0, WristTrackConfig())
