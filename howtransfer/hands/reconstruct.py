@@ -128,9 +128,9 @@ def _keypoint_gate(uv: np.ndarray, gate_px: float, gate_frac: float) -> np.ndarr
     """(T, 1, 1) per frame: max(gate_px, gate_frac x the hand's size [px]: the larger side of its
     keypoints' box, in the view where it is largest) for uv (V, T, 21, 2). The residual of a
     triangulated point is shared between the views, so one gate serves all of them."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        size = np.nanmax(np.nanmax(uv, axis=2) - np.nanmin(uv, axis=2), axis=(0, -1))  # (T,)
+    finite = np.isfinite(uv)  # no nan-reductions: their all-NaN warnings are not thread-safe to silence
+    span = np.where(finite, uv, -np.inf).max(axis=2) - np.where(finite, uv, np.inf).min(axis=2)  # (V, T, 2)
+    size = span.max(axis=(0, -1))  # (T,), -inf where no view has the hand
     gate = np.fmax(gate_px, gate_frac * size)
     return np.where(np.isfinite(gate), gate, gate_px)[:, None, None]
 
