@@ -3,7 +3,8 @@
 Labels are first made consistent along tracks (``relabel_tracks``, design, issue 14): within one
 view, a detection continues the track whose last wrist keypoint (at most ``MAX_GAP`` frames back)
 is nearest, within ``gate_px`` or the previous hand box's diagonal; every detection of a track
-takes the track's score-weighted majority label. MediaPipe flips the label of a hand seen edge-on
+takes the track's score-weighted majority label (an ambiguous track, under DECISIVE of the
+score, takes the configured hand). MediaPipe flips the label of a hand seen edge-on
 or from the back for a few frames (the caliscope recording: 7 frames of the left hand called
 "right" in one view), which would otherwise drop those frames or mix the hands.
 
@@ -62,8 +63,17 @@ def select_view(detections: Sequence[HandDetection], label: str, gate_px: float)
 MAX_GAP = 3  # frames a track may miss and still be continued
 
 
-def relabel_by_track(detections: Sequence[HandDetection], gate_px: float) -> list[HandDetection]:
-    """One view's detections with each track's majority label (module docstring), same order."""
+DECISIVE = 2.0 / 3.0  # a track's label needs this share of its score; below it the track is ambiguous
+
+
+def relabel_by_track(detections: Sequence[HandDetection], gate_px: float, prefer: str | None = None
+                     ) -> list[HandDetection]:
+    """One view's detections with each track's majority label (module docstring), same order.
+
+    A track whose majority has less than DECISIVE of its score is ambiguous: it takes ``prefer``
+    (the configured active hand) when given, else its majority. MediaPipe calls the rendered
+    right hand of one view "left" in 78 and "right" in 73 of 151 frames (make-demo wipe): a
+    majority vote would lose the view."""
     order = sorted(range(len(detections)), key=lambda i: (int(detections[i].frame), -float(detections[i].score)))
     tracks: list[dict] = []  # {"uv": last wrist, "frame": last frame, "diag": last box diagonal, "votes": {label: score}}
     member = [0] * len(detections)
@@ -85,7 +95,12 @@ def relabel_by_track(detections: Sequence[HandDetection], gate_px: float) -> lis
         tr.update(uv=kp[0], frame=f, diag=float(np.hypot(*(kp.max(axis=0) - kp.min(axis=0)))))
         tr["votes"][d.handedness] += float(d.score)
         member[i] = best
-    labels = [max(sorted(tr["votes"]), key=lambda lab: tr["votes"][lab]) for tr in tracks]
+    labels = []
+    for tr in tracks:
+        best = max(sorted(tr["votes"]), key=lambda lab: tr["votes"][lab])
+        total = sum(tr["votes"].values())
+        ambiguous = total > 0 and tr["votes"][best] < DECISIVE * total
+        labels.append(prefer if ambiguous and prefer in ("right", "left") else best)
     return [d if d.handedness == labels[member[i]] else replace(d, handedness=labels[member[i]])
             for i, d in enumerate(detections)]
 
@@ -101,7 +116,8 @@ def select_active_hand(
     along each view's tracks first.
     """
     if relabel_tracks:
-        detections_per_view = {v: relabel_by_track(ds, gate_px) for v, ds in detections_per_view.items()}
+        prefer = hand if hand in ("right", "left") else None
+        detections_per_view = {v: relabel_by_track(ds, gate_px, prefer) for v, ds in detections_per_view.items()}
     label = choose_label(detections_per_view, hand)
     counts = {lab: sum(d.handedness == lab for ds in detections_per_view.values() for d in ds)
               for lab in ("right", "left")}

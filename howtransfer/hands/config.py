@@ -122,6 +122,9 @@ class WristTrackConfig(BaseModel):
     mono_outlier_gate_m: float = Field(0.06, gt=0.0)
     # ... and on the wrist orientation: a PnP of a near-planar palm can flip it [rad]
     mono_outlier_gate_rad: float = Field(0.6, gt=0.0)
+    # ... and on its depth: within [min / f, max x f] of the view's stereo wrist depths (MediaPipe
+    # collapsing its keypoints on a hidden hand put the rigid palm 0.7 m away, make-demo pour)
+    mono_depth_range: float = Field(1.5, gt=1.0)
     # the detector's PnP hand is rescaled per view to the stereo frames (running median over +-window
     # frames, relaxed to the clip's median with tau frames away from stereo frames); False: 1
     mono_scale_from_stereo: bool = True

@@ -168,6 +168,22 @@ def _temporal_gate(pos: np.ndarray, measured: np.ndarray, window: int, gate_m: f
     return keep
 
 
+def _depth_plausible(mono_joints: np.ndarray, joints: np.ndarray, stereo: np.ndarray, cam: CameraModel,
+                     factor: float) -> np.ndarray:
+    """(T,) single-view frames whose wrist depth in ``cam`` lies within [min / factor, max x factor]
+    of the wrist depths of the stereo frames (all True without 5 stereo frames): collapsed 2D
+    keypoints (a hand the detector sees only as a blob) put a rigid palm metres away."""
+    z_st = cam.to_camera(joints[stereo, 0])[:, 2] if stereo.any() else np.zeros(0)
+    z_st = z_st[np.isfinite(z_st)]
+    if len(z_st) < 5:
+        return np.ones(len(stereo), dtype=bool)
+    z = np.full(len(stereo), np.nan)
+    fin = np.isfinite(mono_joints[:, 0]).all(axis=1)
+    z[fin] = cam.to_camera(mono_joints[fin, 0])[:, 2]
+    with np.errstate(invalid="ignore"):
+        return (z >= z_st.min() / factor) & (z <= z_st.max() * factor)
+
+
 def _rotation_outliers(quat: np.ndarray, measured: np.ndarray, check: np.ndarray, window: int,
                        gate_rad: float) -> np.ndarray:
     """(T,) frames of ``check`` whose orientation is more than ``gate_rad`` from most of its
@@ -328,6 +344,7 @@ def reconstruct_wrist_track(
             else:
                 scale, mono_scale[v] = np.ones(T), 1.0
             Jw = mono.joints_world(mv, cams[i], scale)
+            take &= _depth_plausible(Jw, joints, stereo, cams[i], config.mono_depth_range)
             joints[take] = Jw[take]
             mono_view_idx[take] = i
             mono_err[take] = mv.reproj_err_px[take]

@@ -144,3 +144,14 @@ def test_label_flips_along_a_track_are_relabelled():
     # the other hand keeps its own label: with hand=left it is chosen where it exists
     _, left = select_active_hand({"a": dets}, 10, "left", 150.0, relabel_tracks=True)
     assert list(np.flatnonzero(left["a"].detected)) == [4, 5, 6, 7]
+
+
+def test_an_ambiguous_track_takes_the_configured_hand():
+    # one hand, labelled half "left" half "right" (MediaPipe on a rendered hand): kept whole as the right hand
+    dets = [_det(f, "left" if f % 2 else "right", 100 + 5 * f) for f in range(12)]
+    label, views = select_active_hand({"a": dets}, 12, "right", 150.0, relabel_tracks=True)
+    assert label == "right" and views["a"].detected.all()
+    # a decisive track keeps its label: 10 of 12 "left" -> the left hand, no right hand in the view
+    dets = [_det(f, "right" if f in (3, 7) else "left", 100 + 5 * f) for f in range(12)]
+    with pytest.raises(HandsError, match=r"\[hands\.none_detected\]"):
+        select_active_hand({"a": dets}, 12, "right", 150.0, relabel_tracks=True)
