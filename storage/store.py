@@ -97,18 +97,26 @@ class ArtifactStore:
         meta[META_KEY] = canonical_json({**provenance, "key": key, "stage": stage, "demo": demo}).encode()
         table = table.replace_schema_metadata(meta)
         sink = pa.BufferOutputStream()
-        pq.write_table(table, sink, compression="zstd")
+        pq.write_table(table, sink, compression="zstd", write_page_checksum=True)  # verified on load
         target = self.path(demo, stage, key)
         self._write_bytes_atomic(target, sink.getvalue().to_pybytes())
         return target
 
     # -- reading ----------------------------------------------------------------------------
+    def _source(self, path: str):
+        """A local path as is, a remote file as an in-memory buffer. Never a Python file object:
+        pyarrow's threaded reads of one abort the interpreter at exit ("terminate called without an
+        active exception", exit 134, about two runs in three; issue 15)."""
+        if self.local:
+            return path
+        with self.fs.open(path, "rb") as f:
+            return pa.BufferReader(f.read())
+
     def provenance(self, demo: str, stage: str, key: str) -> dict[str, Any]:
         """The provenance JSON of a published artifact (reads only the footer)."""
         path = self.path(demo, stage, key)
         try:
-            with self.fs.open(path, "rb") as f:
-                meta = pq.read_schema(f).metadata or {}
+            meta = pq.read_schema(self._source(path)).metadata or {}
             prov = json.loads(meta[META_KEY])
         except Exception as exc:
             raise ArtifactError("artifact.unreadable", f"{path}: {exc}", demo=demo) from exc
@@ -120,8 +128,7 @@ class ArtifactStore:
         """Read an artifact, checking it against ``schema`` when given."""
         path = self.path(demo, stage, key)
         try:
-            with self.fs.open(path, "rb") as f:
-                table = pq.read_table(f)
+            table = pq.read_table(self._source(path), page_checksum_verification=True)
         except FileNotFoundError as exc:
             raise ArtifactError("artifact.missing", f"{path} does not exist", demo=demo) from exc
         except Exception as exc:

@@ -149,3 +149,24 @@ def test_rerun_of_trajectories_recomputes_exactly_it_and_what_reads_it(synth):
         for name, st in stages.items():
             if before[demo][name]["status"] in ("computed", "cached"):
                 assert st == ("computed" if name in downstream_of("trajectories") else "cached"), (demo, name, st)
+
+
+def test_evaluate_json_exits_0_every_time_as_a_subprocess(synth):
+    """A user's script runs `evaluate … --json` and trusts its exit code (issue 15: it aborted with
+    134 after printing complete JSON in about two runs of three)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from prefect.settings import get_current_settings
+
+    _, out = synth
+    env = dict(os.environ, PREFECT_API_URL=str(get_current_settings().api.url))
+    for i in range(10):
+        what = ("contacts", "replay")[i % 2]
+        extra = ["--no-clips"] if what == "replay" else []
+        r = subprocess.run([sys.executable, "-m", "flows.cli", "evaluate", what, str(out), "--json", *extra],
+                           env=env, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, (i, what, r.returncode, r.stderr[-2000:])
+        assert "overall" in json.loads(r.stdout)
