@@ -9,7 +9,9 @@ renormalised (LTE edits positions only).
 Refinement: the segment's object cloud is the one (of scene_geometry's per-grasp clouds)
 nearest the onset grasp; for each mode, its points between the jaws at the onset give the
 contact centre on the closing axis, δ = c − x (:func:`onset_correction`); δ̄ is their mean
-over the segment's modes (App. D); LTE moves the onset by δ̄ and keeps the end. The extent of those points along the
+over the segment's modes (App. D); LTE moves the onset by δ̄ and the release by δ̄ carried with the
+gripper (``refine_end="carried"``, default: the grasped object keeps the demonstrated object path
+to where the demo sets it down) or keeps the release (``"fixed"``, App. D as written). The extent of those points along the
 closing axis is the object's width at the grasp (the episodes' gripper opening).
 """
 
@@ -202,7 +204,10 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
         out.append(Candidate(seg.segment, g.mode, 0, BASE, g.frames, g.position_m, quat, width))
         X = g.position_m
         if delta_bar is not None:
-            X = lte.refine(g.position_m, delta_bar, cfg.lambda_c, cfg.lambda_e, cfg.lambda_p)
+            end = None
+            if cfg.refine_end == "carried":
+                end = lte.carried_end_delta(delta_bar, quat_to_matrix(quat[0]), quat_to_matrix(quat[-1]))
+            X = lte.refine(g.position_m, delta_bar, cfg.lambda_c, cfg.lambda_e, cfg.lambda_p, end)
             out.append(Candidate(seg.segment, g.mode, 1, REFINED, g.frames, X, quat, width))
         if not cfg.augment:
             continue

@@ -43,19 +43,47 @@ def _inputs(rng, offset=(0.012, 0.0, 0.0), clearance=None, modes=1):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_refinement_moves_the_onset_by_delta_bar_and_keeps_the_end(seed):
+@pytest.mark.parametrize("refine_end", ["carried", "fixed"])
+def test_refinement_moves_the_onset_by_delta_bar_and_the_end_as_configured(seed, refine_end):
     rng = np.random.default_rng(seed)
     off = rng.uniform(-0.015, 0.015)
     inputs = _inputs(rng, offset=(off, 0.0, 0.0))
-    res = TR.run(inputs, TrajectoriesConfig())
+    res = TR.run(inputs, TrajectoriesConfig(refine_end=refine_end))
     base = next(c for c in res.candidates if c.kind == TR.BASE)
     ref = next(c for c in res.candidates if c.kind == TR.REFINED)
     d = np.array(res.segments[0].delta_bar_m)
     assert abs(d[0] - off) < 0.004 and np.abs(d[1:]).max() < 1e-9  # the box centre along the closing axis (x)
     assert np.linalg.norm(ref.position_m[0] - (base.position_m[0] + d)) < 0.001  # onset moved by δ̄ within 1 mm
-    assert np.linalg.norm(ref.position_m[-1] - base.position_m[-1]) < 0.001  # segment end moves < 1 mm
+    # carried: the grasp keeps its place on the object to the release (orientation constant here: + δ̄);
+    # fixed (App. D as written): the segment end stays where propagation put it
+    end = base.position_m[-1] + (d if refine_end == "carried" else 0.0)
+    assert np.linalg.norm(ref.position_m[-1] - end) < 0.001
     np.testing.assert_allclose(ref.quat_xyzw, base.quat_xyzw)  # orientations from propagation
     assert abs(ref.object_width_m - 0.04) < 0.004  # the box is 4 cm wide along the closing axis
+
+
+@pytest.mark.parametrize("turn_deg", [45.0, 90.0, -120.0])
+def test_a_carried_correction_turns_with_the_gripper_so_the_object_ends_where_the_demo_sets_it_down(turn_deg):
+    """The wrist turns the grasped object about the vertical while carrying it: the object's pose in
+    the gripper at the onset is kept, so the refined release is the base release plus δ̄ turned by
+    R_end R_onsetᵀ (a held end would leave the object δ̄ away from where the demo puts it)."""
+    rng = np.random.default_rng(7)
+    g = _grasp_track(rng)
+    ang = np.radians(turn_deg) * np.linspace(0, 1, len(g.frames))
+    Rz = np.stack([np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]) for a in ang])
+    R = Rz @ quat_to_matrix(g.quat_xyzw[0])
+    g = TR.GraspTrack(0, 5, g.frames, g.position_m, quat_from_matrix(R))
+    centre = g.position_m[0] + [0.01, 0.0, 0.0]
+    inputs = TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 79, (g,)),),
+                                   (TR.ObjectCloud(20, centre, _box_cloud(centre, [0.02, 0.015, 0.02])),),
+                                   np.zeros((0, 3)), UP, 0.0)
+    res = TR.run(inputs, TrajectoriesConfig(augment=False))
+    ref = next(c for c in res.candidates if c.kind == TR.REFINED)
+    d = np.array(res.segments[0].delta_bar_m)
+    want = g.position_m[-1] + R[-1] @ R[0].T @ d
+    assert np.linalg.norm(ref.position_m[-1] - want) < 0.001
+    fixed = next(c for c in TR.run(inputs, TrajectoriesConfig(augment=False, refine_end="fixed")).candidates if c.kind == TR.REFINED)
+    assert np.linalg.norm(fixed.position_m[-1] - want) > 0.008  # the paper's held end misses by ~|δ̄|
 
 
 def test_augmented_variants_keep_both_ends_and_the_shape():
