@@ -2,7 +2,7 @@
 physics speed.
 
     .venv/bin/python bench/replay_bench.py [--out /tmp/traj_bench/keypoints] [--corpus DIR]
-                                           [--speed-episodes 20] [--ablate]
+                                           [--speed-episodes 20] [--ablate] [--embodiment both]
 
 Reads the latest run record of ``--out`` (convert it first, up to ``replay``; the corpus is the
 run's unless ``--corpus``). Prints:
@@ -21,7 +21,7 @@ run's unless ``--corpus``). Prints:
   core, simulated seconds per wall second (per episode: median; and in total), and the share
   of scene building, mujoco.rollout and the per-step readings + checks;
 - ``--ablate``: the verdict tally recomputed in this process with the table check relaxed to
-  1 cm and off, and with ``object_radius=cloud``.
+  1 cm and off, with ``object_radius=cloud``, and with ``embodiment=panda`` (the arm's reach).
 """
 
 from __future__ import annotations
@@ -188,14 +188,14 @@ def diagnosis(rec: dict, out: Path, corpus: Path) -> None:
         print(f"    fitted cylinder radius / true radius (cylinders, mugs, spheres): {q(radius, 1.0)}")
 
 
-def speed(rec: dict, out: Path, corpus: Path, n_episodes: int) -> None:
+def speed(rec: dict, out: Path, corpus: Path, n_episodes: int, embodiment: str = "floating") -> None:
     try:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     except (AttributeError, OSError):
         pass
-    cfg = ReplayConfig(threads=1)
-    spent = {"rollout": 0.0}
-    orig = G.GripperScene.rollout
+    cfg = ReplayConfig(threads=1, embodiment=embodiment)
+    spent = {"rollout": 0.0, "arm": 0.0}
+    orig, orig_arm = G.GripperScene.rollout, RP.arm_check
 
     def timed(self, *a, **k):
         t = time.perf_counter()
@@ -204,7 +204,15 @@ def speed(rec: dict, out: Path, corpus: Path, n_episodes: int) -> None:
         finally:
             spent["rollout"] += time.perf_counter() - t
 
+    def timed_arm(*a, **k):
+        t = time.perf_counter()
+        try:
+            return orig_arm(*a, **k)
+        finally:
+            spent["arm"] += time.perf_counter() - t
+
     G.GripperScene.rollout = timed
+    RP.arm_check = timed_arm
     rates, build, total, sim = [], 0.0, 0.0, 0.0
     try:
         for _, ctx in contexts(rec, out, corpus):
@@ -225,20 +233,22 @@ def speed(rec: dict, out: Path, corpus: Path, n_episodes: int) -> None:
             if len(rates) >= n_episodes:
                 break
     finally:
-        G.GripperScene.rollout = orig
+        G.GripperScene.rollout, RP.arm_check = orig, orig_arm
     if not rates:
         print("  no episode to time")
         return
-    print(f"  {len(rates)} episodes, {sim:.0f} s simulated, one core: median {statistics.median(rates):.0f}x real time "
+    print(f"  embodiment={embodiment}: {len(rates)} episodes, {sim:.0f} s simulated, one core: median {statistics.median(rates):.0f}x real time "
           f"per episode (min {min(rates):.0f}x, max {max(rates):.0f}x), {sim / total:.0f}x in total; "
           f"{total / len(rates):.2f} s per episode")
     print(f"  of the wall time: scene build + compile {build / total * 100:.0f} %, mujoco.rollout "
-          f"{spent['rollout'] / total * 100:.0f} %, readings + checks {(total - build - spent['rollout']) / total * 100:.0f} %")
+          f"{spent['rollout'] / total * 100:.0f} %, Panda IK + checks {spent['arm'] / total * 100:.0f} %, readings + checks "
+          f"{(total - build - spent['rollout'] - spent['arm']) / total * 100:.0f} %")
 
 
 def ablate(rec: dict, out: Path, corpus: Path) -> None:
     variants = {"default": ReplayConfig(), "table 1 cm": ReplayConfig(table_penetration_m=0.01),
-                "table check off": ReplayConfig(table_penetration_m=1.0), "object_radius=cloud": ReplayConfig(object_radius="cloud")}
+                "table check off": ReplayConfig(table_penetration_m=1.0), "object_radius=cloud": ReplayConfig(object_radius="cloud"),
+                "embodiment=panda": ReplayConfig(embodiment="panda")}
     inputs = [load_replay_inputs(ctx) for _, ctx in contexts(rec, out, corpus)]
     for name, cfg in variants.items():
         c = collections.Counter()
@@ -254,6 +264,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--corpus", type=Path, default=None)
     ap.add_argument("--speed-episodes", type=int, default=20)
     ap.add_argument("--ablate", action="store_true")
+    ap.add_argument("--embodiment", choices=("floating", "panda", "both"), default="both",
+                    help="which embodiment's speed to time (both: floating, then panda)")
     args = ap.parse_args(argv)
     rec, metas = replay_meta(args.out)
     corpus = args.corpus or Path(rec["corpus"])
@@ -262,7 +274,8 @@ def main(argv: list[str] | None = None) -> int:
     print("diagnosis against the ground truth:")
     diagnosis(rec, args.out, corpus)
     print("speed:")
-    speed(rec, args.out, corpus, args.speed_episodes)
+    for emb in (("floating", "panda") if args.embodiment == "both" else (args.embodiment,)):
+        speed(rec, args.out, corpus, args.speed_episodes, emb)
     if args.ablate:
         print("ablations (recomputed here):")
         ablate(rec, args.out, corpus)

@@ -10,6 +10,8 @@ normal). Objects: the episode's object models are listed, in order, in the metad
 (x, y, z, qx, qy, qz, qw), and ``object_position`` / ``object_quat_xyzw`` repeat the pose of
 the row's own segment's object (``object`` = its index; −1 and null outside segments or when
 the segment has no object model). After an unstable step the simulated values are NaN.
+``joints`` holds the Panda's joint positions joint1…joint7 [rad] from IK along the commanded
+TCP targets when ``replay.embodiment=panda`` (null rows for the floating gripper).
 
 Metadata ``replay`` (JSON): ``episodes``: per episode ``verdict`` (verified | failed),
 ``reason`` (the first failing check's code, "" when verified), ``step`` / ``time_s`` of that
@@ -27,7 +29,7 @@ from schemas.arrow import artifact_schema
 REPLAY_META_KEY = b"replay"
 OBJECT_POSE_WIDTH = 7  # x, y, z [m], qx, qy, qz, qw per object in the ``objects`` column
 
-REPLAY_SCHEMA = artifact_schema("replay", 1, [
+REPLAY_SCHEMA = artifact_schema("replay", 2, [
     pa.field("episode", pa.int32(), nullable=False),
     pa.field("step", pa.int32(), nullable=False),
     pa.field("time_s", pa.float64(), nullable=False),
@@ -42,4 +44,5 @@ REPLAY_SCHEMA = artifact_schema("replay", 1, [
     pa.field("objects", pa.list_(pa.float64()), nullable=False),  # every object's pose, 7 per object
     pa.field("pads_on_object", pa.bool_(), nullable=False),  # both fingers touch the segment's object
     pa.field("gripper_on_table", pa.bool_(), nullable=False),  # a gripper collision geom touches the table
+    pa.field("joints", pa.list_(pa.float64(), 7), nullable=True),  # replay.embodiment=panda: IK joint positions [rad]; null otherwise
 ])

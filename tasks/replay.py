@@ -1,5 +1,5 @@
 """The replay stage (paper §4.3, App. E; issue 12): every episode replayed with the floating Panda
-gripper in MuJoCo and verified. Loads its inputs once (tasks/inputs.py), calls the pure
+gripper in MuJoCo and verified (``replay.embodiment=panda``: and the Panda arm's reach checked). Loads its inputs once (tasks/inputs.py), calls the pure
 howtransfer.replay.replay.run and converts the result to its table (schemas/replay.py).
 
 The robot models come from ``<repo>/.cache/models/robosuite`` (`make env`); when they are
@@ -89,6 +89,8 @@ def replay_table(res: RP.ReplayResult) -> pa.Table:
                                                 pa.array(flat.reshape(-1), pa.float64())),
             "pads_on_object": pa.array(ep.pads_on_object, pa.bool_()),
             "gripper_on_table": pa.array(ep.gripper_on_table, pa.bool_()),
+            "joints": (_fsl(ep.joints, 7) if ep.joints is not None else
+                       pa.nulls(n, pa.list_(pa.float64(), 7))),
         }, schema=REPLAY_SCHEMA))
     tab = pa.concat_tables(parts) if parts else REPLAY_SCHEMA.empty_table()
     meta = {
@@ -117,6 +119,6 @@ def compute_replay(ctx: StageContext) -> pa.Table:
     return with_note(tab, NO_SEGMENTS, "the episodes artifact has no episode")
 
 
-REPLAY = Stage("replay", "1", ("calibration", "wrist_track", "contacts", "scene_geometry", "episodes"), REPLAY_SCHEMA,
+REPLAY = Stage("replay", "2", ("calibration", "wrist_track", "contacts", "scene_geometry", "episodes"), REPLAY_SCHEMA,
                compute_replay, config_section="replay", backend=replay_backend)
 REPLAY_STAGES = (REPLAY,)

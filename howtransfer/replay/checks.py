@@ -58,8 +58,10 @@ DROPPED = "replay.dropped"
 NOT_LIFTED = "replay.not_lifted"
 OFF_PATH = "replay.off_path"
 MISPLACED = "replay.misplaced"
-CHECKS = (UNSTABLE, TABLE_COLLISION, OBSTACLE_COLLISION, NO_OBJECT_MODEL, MISSED_GRASP, SLIP, DROPPED, NOT_LIFTED,
-          OFF_PATH, MISPLACED)
+UNREACHABLE = "replay.unreachable"  # replay.embodiment=panda: a step out of the arm's reach or joint limits
+SELF_COLLISION = "replay.self_collision"  # replay.embodiment=panda: two arm bodies in contact
+CHECKS = (UNSTABLE, UNREACHABLE, SELF_COLLISION, TABLE_COLLISION, OBSTACLE_COLLISION, NO_OBJECT_MODEL, MISSED_GRASP,
+          SLIP, DROPPED, NOT_LIFTED, OFF_PATH, MISPLACED)
 
 
 @dataclass(frozen=True)

@@ -33,5 +33,11 @@ class ReplayConfig(BaseModel):
     place_m: float = Field(0.02, gt=0)  # design (issue 12): the settled object ends within 2 cm (in the table plane) of the demo's release pose
     table_penetration_m: float = Field(0.002, ge=0)  # design (issue 12): gripper below the table plane / in a contact deeper than 2 mm
     max_qvel: float = Field(100.0, gt=0)  # design: |qvel| above 100 m/s or rad/s is an exploding simulation (planned moves: 0.5 m/s, 1.5 rad/s)
+    # embodiment (howtransfer/replay/arm.py)
+    embodiment: Literal["floating", "panda"] = "floating"  # issue 12: the floating Franka hand; "panda": also the Panda arm's reachability along every episode
+    arm_base_offset_m: float = Field(0.55, gt=0)  # design (robosuite mounts the Panda 0.56 m behind the table centre): base this far from the work area's centre, towards where the episode starts
+    arm_base_pose: tuple[float, float, float, float] | None = None  # design: an explicit base pose x, y, z [m], yaw [rad] about the table normal, world frame; None: the default above
+    arm_pos_tol_m: float = Field(0.005, gt=0)  # design: a step is reachable when IK brings the TCP within 5 mm ...
+    arm_rot_tol_rad: float = Field(0.05, gt=0)  # design: ... and 3° of its target
     # execution
     threads: int = Field(2, ge=1)  # design: episodes of a demo replayed in this many threads (one MjData each; results do not depend on it)

@@ -1,5 +1,7 @@
 """The replay stage, pure (paper §4.3 "Success Rate of Evaluative Replay", App. E): every
-episode replayed with the floating Panda gripper in MuJoCo and verified.
+episode replayed with the floating Panda gripper in MuJoCo and verified; with
+``embodiment="panda"`` the Panda arm (howtransfer/replay/arm.py) also tracks every commanded TCP
+target by IK, and an unreachable step or a self-collision fails the episode.
 
 Per episode: the scene (howtransfer/replay/scene.py) — the table plane, the episode's objects
 as upright cylinders fitted to their bound clouds — then the episode's TCP targets and gripper
@@ -27,7 +29,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from howtransfer.geometry import so3
+from howtransfer.geometry import se3, so3
+from howtransfer.replay import arm as A
 from howtransfer.replay import checks as C
 from howtransfer.replay import gripper as G
 from howtransfer.replay.config import ReplayConfig
@@ -86,6 +89,7 @@ class EpisodeReplay:
     object_quat_xyzw: np.ndarray
     pads_on_object: np.ndarray
     gripper_on_table: np.ndarray
+    joints: np.ndarray | None = None  # replay.embodiment=panda: the arm's IK joint positions (n, 7) [rad]
 
 
 @dataclass(frozen=True)
@@ -237,14 +241,69 @@ def episode_objects(ep: E.Episode, inputs: ReplayInputs, cfg: ReplayConfig
                          inputs.table_height_m, cfg, inputs.fps)
 
 
+# ---- arm -----------------------------------------------------------------------------------------
+def arm_base(ep: E.Episode, inputs: ReplayInputs, cfg: ReplayConfig) -> np.ndarray:
+    """T_world_base (4, 4) of the Panda: ``arm_base_pose`` (x, y, z [m], yaw [rad] about the table
+    normal from world x projected on the table) or arm.default_base at ``arm_base_offset_m``."""
+    n = np.asarray(inputs.table_normal, float)
+    n = n / np.linalg.norm(n)
+    if cfg.arm_base_pose is None:
+        ok = np.isfinite(ep.position_m).all(axis=1)
+        T = se3.make(np.broadcast_to(np.eye(3), (int(ok.sum()), 3, 3)), ep.position_m[ok])  # default_base reads positions
+        return A.default_base(T, n, inputs.table_height_m, cfg.arm_base_offset_m)
+    x0 = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x0 = x0 - (x0 @ n) * n
+    x0 /= np.linalg.norm(x0)
+    y0 = np.cross(n, x0)
+    yaw = cfg.arm_base_pose[3]
+    x = np.cos(yaw) * x0 + np.sin(yaw) * y0
+    return se3.make(np.stack([x, np.cross(n, x), n], axis=1), np.asarray(cfg.arm_base_pose[:3], float))
+
+
+def arm_check(ep: E.Episode, inputs: ReplayInputs, cfg: ReplayConfig, tcp_offset_m: float
+              ) -> tuple[np.ndarray, list[C.Failure], dict]:
+    """The Panda's joints (n, 7) [rad] from mink IK along the episode's commanded TCP targets (up to
+    the first non-finite one; NaN after), its failures (``replay.unreachable`` /
+    ``replay.self_collision`` at the first failing step) and metrics."""
+    n = len(ep.phase)
+    ok = np.isfinite(ep.position_m).all(axis=1) & np.isfinite(ep.quat_xyzw).all(axis=1)
+    n_ok = int(np.argmin(ok)) if not ok.all() else n
+    q = np.full((n, 7), np.nan)
+    base = arm_base(ep, inputs, cfg)
+    if n_ok == 0:
+        return q, [], {"arm_base": base[:3, 3].tolist()}
+    seq = se3.make(so3.quat_to_matrix(ep.quat_xyzw[:n_ok]), ep.position_m[:n_ok])
+    r = A.reachability(A.arm_model(inputs.asset_dir, base, tcp_offset_m), seq,
+                       A.ArmParams(pos_tol_m=cfg.arm_pos_tol_m, rot_tol_rad=cfg.arm_rot_tol_rad))
+    q[:n_ok] = r.q
+    metrics = {"arm_pos_err_max_m": float(r.pos_err_m.max()), "arm_rot_err_max_rad": float(r.rot_err_rad.max()),
+               "arm_base": base[:3, 3].tolist()}
+    fails = []
+    if r.first_failure >= 0:
+        t = r.first_failure
+        seg = int(ep.segment[t])
+        if r.reason == "self_collision":
+            fails.append(C.Failure(C.SELF_COLLISION, t, seg, f"two Panda links collide in {ep.phase[t]}"))
+        else:
+            why = ("a joint at its limit" if r.reason == "joint_limit" else
+                   f"TCP {r.pos_err_m[t] * 1000:.0f} mm / {np.degrees(r.rot_err_rad[t]):.0f}° from its target")
+            fails.append(C.Failure(C.UNREACHABLE, t, seg, f"the Panda cannot reach step {t} ({ep.phase[t]}): {why}"))
+    return q, fails, metrics
+
+
 def replay_episode(ep: E.Episode, inputs: ReplayInputs, cfg: ReplayConfig) -> EpisodeReplay:
-    """Build the episode's scene, replay it, check it."""
+    """Build the episode's scene, replay it, check it (and, for ``panda``, the arm's reach)."""
     objects, seg_objects = episode_objects(ep, inputs, cfg)
     sc = build_scene(inputs, objects, ep, cfg)
     trace = simulate(sc, ep, objects, inputs, cfg)
     n = np.asarray(inputs.table_normal, float)
     spans = C.segment_spans(ep, seg_objects, inputs.fps)
     fails, metrics, seg_metrics = C.evaluate(trace, ep, spans, n / np.linalg.norm(n), cfg)
+    joints = None
+    if cfg.embodiment == "panda":
+        joints, arm_fails, arm_metrics = arm_check(ep, inputs, cfg, sc.tcp_offset_m)
+        fails = sorted(fails + arm_fails, key=lambda x: (x.step, C.CHECKS.index(x.code)))
+        metrics = {**metrics, **arm_metrics}
     verdict, reason, step, message = C.verdict(fails)
     obj_of_seg = {sp.segment: sp.object for sp in spans}
     obj_idx = np.array([obj_of_seg.get(int(k), -1) if k >= 0 else -1 for k in ep.segment], np.int32)
@@ -255,13 +314,13 @@ def replay_episode(ep: E.Episode, inputs: ReplayInputs, cfg: ReplayConfig) -> Ep
     return EpisodeReplay(ep.index, verdict, reason, step, message, tuple(fails), metrics, tuple(seg_metrics), objects,
                          ep.time_s, tuple(ep.phase), np.asarray(ep.segment, np.int32), trace.tcp_position_m,
                          trace.tcp_quat_xyzw, trace.opening_m, obj_idx, trace.object_position_m, trace.object_quat_xyzw,
-                         pads, trace.table_touch)
+                         pads, trace.table_touch, joints)
 
 
 def gripper_info(asset_dir: Path | str, cfg: ReplayConfig) -> dict:
     """What a later re-rendering needs to know about the simulated gripper."""
     sc = G.compile_scene(G.scene_spec(asset_dir, params=G.GripperParams(max_force_n=cfg.grip_force_n)))
-    return {"model": GRIPPER_MODEL, "tcp_offset_m": sc.tcp_offset_m, "gap_at_zero_m": sc.gap_at_zero_m,
+    return {"model": GRIPPER_MODEL, "embodiment": cfg.embodiment, "tcp_offset_m": sc.tcp_offset_m, "gap_at_zero_m": sc.gap_at_zero_m,
             "timestep_s": sc.timestep_s, "max_force_n": cfg.grip_force_n, "mujoco": mujoco.__version__}
 
 

@@ -364,3 +364,33 @@ def test_the_cloud_bound_at_the_onset_is_the_segments_object_before_a_nearer_one
     assert [o.cloud_grasp_frame for o in objects] == [31] and seg[0].object == 0
     objects, _ = RP.episode_objects(inputs.episodes[0], inputs, ReplayConfig(object_match_s=0.0))
     assert [o.cloud_grasp_frame for o in objects] == [300]  # by distance alone: the wrong one
+
+
+# --- replay.embodiment=panda ---------------------------------------------------------------------
+
+
+def _arm_installed():
+    if not (ASSETS / G.ARM_XML).is_file():
+        pytest.skip(f"robot models not installed: {ASSETS / G.ARM_XML} is absent (run `make env`)")
+
+
+@pytest.mark.parametrize("grasp", ["side", "top"])
+def test_with_the_panda_a_pick_in_front_of_it_verifies_and_records_its_joints(grasp):
+    _arm_installed()
+    inputs = scenario(objects=((0.1, 0.0, 0.025, 0.04),), picks=[dict(obj=0, grasp=grasp)])
+    floating = replay(inputs)
+    ep = replay(inputs, embodiment="panda")
+    assert ep.verdict == C.VERIFIED and ep.failures == (), ep.failures
+    assert ep.joints is not None and ep.joints.shape == (len(ep.phase), 7) and np.isfinite(ep.joints).all()
+    assert ep.metrics["arm_pos_err_max_m"] <= ReplayConfig().arm_pos_tol_m
+    np.testing.assert_array_equal(ep.tcp_position_m, floating.tcp_position_m)  # the physics is the floating gripper's
+    assert floating.joints is None
+
+
+def test_with_the_panda_based_2_m_away_the_first_step_is_unreachable():
+    _arm_installed()
+    inputs = scenario(objects=((0.1, 0.0, 0.025, 0.04),), picks=[dict(obj=0, grasp="top")])
+    ep = replay(inputs, embodiment="panda", arm_base_pose=(-2.0, 0.0, 0.0, 0.0))
+    assert ep.reason == C.UNREACHABLE and ep.step == 0, ep.failures
+    assert "cannot reach step 0" in ep.message
+    assert replay(inputs).verdict == C.VERIFIED  # the same episode verifies with the floating gripper
