@@ -15,6 +15,7 @@ class TrajectoriesConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     refine: bool = True  # paper App. D: contact-aware refinement (off: the propagated trajectory is used as is)
+    correction: Literal["mean", "per_mode"] = "mean"  # paper App. D: every mode moves by δ̄, the mean of the modes' δ; "per_mode" (design): each mode by its own δ (a mode without one: δ̄)
     refine_end: Literal["carried", "fixed"] = "carried"  # design: the release target moves by δ̄ carried with the gripper (R_end R_onsetᵀ δ̄) so the object ends where the demo sets it down; "fixed": App. D's end kept (replay: off_path on 112 of 240 episodes)
     lambda_c: float = Field(lte.LAMBDA_C, gt=0)  # paper App. D: onset (contact-corrected) constraint weight λc
     lambda_e: float = Field(lte.LAMBDA_E, gt=0)  # paper App. D: segment end constraint weight λe

@@ -203,11 +203,12 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
         width = c[1] if c is not None else float("nan")
         out.append(Candidate(seg.segment, g.mode, 0, BASE, g.frames, g.position_m, quat, width))
         X = g.position_m
-        if delta_bar is not None:
+        d = c[0] if cfg.correction == "per_mode" and c is not None and delta_bar is not None else delta_bar
+        if d is not None:
             end = None
             if cfg.refine_end == "carried":
-                end = lte.carried_end_delta(delta_bar, quat_to_matrix(quat[0]), quat_to_matrix(quat[-1]))
-            X = lte.refine(g.position_m, delta_bar, cfg.lambda_c, cfg.lambda_e, cfg.lambda_p, end)
+                end = lte.carried_end_delta(d, quat_to_matrix(quat[0]), quat_to_matrix(quat[-1]))
+            X = lte.refine(g.position_m, d, cfg.lambda_c, cfg.lambda_e, cfg.lambda_p, end)
             out.append(Candidate(seg.segment, g.mode, 1, REFINED, g.frames, X, quat, width))
         if not cfg.augment:
             continue

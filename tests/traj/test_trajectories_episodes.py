@@ -302,3 +302,20 @@ def test_a_side_pinch_closing_top_to_bottom_is_turned_level_about_its_approach_a
     rel1 = quat_to_matrix(g.quat_xyzw[-1]).T @ R1
     np.testing.assert_allclose(rel0, rel1, atol=1e-9)  # one turn in the gripper frame for every frame
     np.testing.assert_array_equal(lev.position_m, g.position_m)
+
+
+def test_per_mode_correction_centres_every_mode_on_the_object_the_mean_only_on_average():
+    """Two modes 2 cm apart along the closing axis: App. D's δ̄ (their mean) leaves each 1 cm off the
+    object's centre; correction=per_mode moves each onto it."""
+    rng = np.random.default_rng(11)
+    a, b = _grasp_track(rng, mode=0), _grasp_track(rng, mode=1)
+    b = TR.GraspTrack(1, 5, b.frames, b.position_m + [0.02, 0.0, 0.0], b.quat_xyzw)
+    centre = a.position_m[0] + [0.01, 0.0, 0.0]
+    inputs = TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 79, (a, b)),),
+                                   (TR.ObjectCloud(20, centre, _box_cloud(centre, [0.02, 0.015, 0.02])),),
+                                   np.zeros((0, 3)), UP, 0.0)
+    for how, off in (("mean", 0.01), ("per_mode", 0.0)):
+        res = TR.run(inputs, TrajectoriesConfig(augment=False, approach_correction=False, correction=how))
+        for c in (c for c in res.candidates if c.kind == TR.REFINED):
+            miss = abs((c.position_m[0] - centre)[0])  # closing axis = world x
+            assert abs(miss - off) < 0.003, (how, c.mode, miss)
