@@ -59,6 +59,11 @@ class Verified:
     table_normal: np.ndarray
     table_height_m: float
     lineage: dict
+    joints: np.ndarray | None = None  # (T, 7) [rad]: the Panda's IK joints (replay.embodiment=panda), else None
+
+
+JOINTS_KEY = "observation.joint_positions"  # replay.embodiment=panda: a feature beside observation.state
+JOINT_NAMES = [f"panda_joint{i}" for i in range(1, 8)]
 
 
 @dataclass
@@ -137,6 +142,7 @@ def verified_episodes(sel: Selection) -> Iterator[Verified]:
         pos, quat = I.rows(rep, "position", 3), I.rows(rep, "quat_xyzw", 4)
         opening = np.asarray(rep.column("gripper").to_numpy(), float)
         objs_flat = rep.column("objects").to_pylist()
+        joints_col = rep.column("joints") if "joints" in rep.column_names else None
         for e in meta["episodes"]:
             if e.get("verdict") != "verified":
                 continue
@@ -150,8 +156,12 @@ def verified_episodes(sel: Selection) -> Iterator[Verified]:
             lineage = {"demo": demo, "episode": k, "choice": list(map(list, cmd.choice)),
                        "metrics": e.get("metrics", {}), "replay_key": sel.keys[demo]["replay"],
                        "episodes_key": sel.keys[demo]["episodes"], "calibration_key": sel.keys[demo]["calibration"]}
+            joints = None
+            if joints_col is not None and joints_col.null_count < len(joints_col):
+                jj = [joints_col[int(r)].as_py() for r in rows]
+                joints = np.array(jj, float) if all(j is not None for j in jj) else None
             yield Verified(demo, k, info["task"] or "", cmd.rate_hz, state, action, pos[rows], quat[rows], opening[rows],
-                           poses, objects, cams, normal, height, lineage)
+                           poses, objects, cams, normal, height, lineage, joints)
 
 
 def make_renderer(cameras: list[RenderCamera], objects, table_normal, table_height_m: float,
@@ -259,10 +269,17 @@ def export(fmt: str, out: str, *, dataset: Path | None = None, zarr_path: Path |
             raise ConfigError("config.mixed_rates", f"episodes have control rates {rates} Hz; a LeRobot dataset has one "
                                                     "fps: set episodes.control_hz")
         views = sorted({c.name for v in eps for c in v.cameras})
-        with LeRobotExport(target, repo_id, rates[0], STATE_NAMES, ACTION_NAMES, views, image_size, content_key=key,
-                           robot_type="franka_hand_floating") as w:
+        arm = {v.joints is not None for v in eps}
+        if len(arm) != 1:
+            raise ConfigError("config.mixed_embodiment", "some verified episodes have Panda joints and some do not: "
+                                                         "convert every demo with one replay.embodiment")
+        panda = arm == {True}
+        with LeRobotExport(target, repo_id, rates[0], STATE_NAMES, ACTION_NAMES, views, image_size,
+                           {JOINTS_KEY: JOINT_NAMES} if panda else None, content_key=key,
+                           robot_type="franka_panda" if panda else "franka_hand_floating") as w:
             for v in eps:
-                w.add_episode(EpisodeFrames(v.state, v.action, render_images(v, image_size), v.task, v.lineage))
+                w.add_episode(EpisodeFrames(v.state, v.action, render_images(v, image_size), v.task, v.lineage,
+                                            {JOINTS_KEY: v.joints} if panda else {}))
         _say(summary_line(sel, f"dataset {len(eps)} episodes, {frames} frames, {target}"))
         return 0
     def dp3_episodes():

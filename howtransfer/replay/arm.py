@@ -40,6 +40,7 @@ class ArmParams:
     pos_tol_m: float = 0.005  # a step is reachable when the TCP ends within 5 mm …
     rot_tol_rad: float = 0.05  # … and 3° of its target
     max_iters: int = 30  # IK iterations per step (warm-started: 1–3 suffice while tracking)
+    first_iters: int = 400  # IK iterations for the first step, reached from q_home (a long way)
     ik_dt_s: float = 0.05  # integration step of the differential IK [s]
     damping: float = 1e-4  # Levenberg–Marquardt damping of the IK QP
     orientation_cost: float = 0.5  # relative weight of the TCP orientation in the frame task
@@ -112,7 +113,7 @@ def reachability(model: mujoco.MjModel, T_world_tcp_seq: np.ndarray, params: Arm
     for t in range(n):
         target = T_world_tcp_seq[t]
         task.set_target(mink.SE3.from_matrix(target))
-        for _ in range(params.max_iters):
+        for _ in range(params.first_iters if t == 0 else params.max_iters):
             v = mink.solve_ik(conf, [task], params.ik_dt_s, "daqp", damping=params.damping, limits=limits)
             conf.integrate_inplace(v, params.ik_dt_s)
             R = data.site_xmat[site].reshape(3, 3)
@@ -132,13 +133,36 @@ def reachability(model: mujoco.MjModel, T_world_tcp_seq: np.ndarray, params: Arm
     return ArmResult(q, perr, rerr, inside, selfc, first[0], first[2])
 
 
+REACH_MIN_M = 0.25  # design: targets closer than this to the base's vertical axis fold the arm onto itself (link1-link6)
+REACH_MAX_M = 0.80  # Franka datasheet: 855 mm maximum reach from the shoulder (joint 2), less a margin
+SHOULDER_M = 0.333  # Panda: joint 2 sits 0.333 m above the base
+COMFORT_M = 0.05  # design: a placement whose every target is this far inside both limits is good enough
+
+
+def reach_margin(P: np.ndarray, T_world_base: np.ndarray) -> float:
+    """The smallest margin [m] of the targets P (N, 3) inside the Panda's reach from T_world_base:
+    min over targets of (distance from the base's vertical axis − REACH_MIN_M) and (REACH_MAX_M −
+    distance from the shoulder); negative when some target is out of that shell."""
+    B = np.asarray(T_world_base, float)
+    d = np.asarray(P, float) - B[:3, 3]
+    up = B[:3, 2]
+    h = d @ up
+    radial = np.linalg.norm(d - h[:, None] * up, axis=1)
+    shoulder = np.linalg.norm(d - SHOULDER_M * up, axis=1)
+    return float(min((radial - REACH_MIN_M).min(), (REACH_MAX_M - shoulder).min()))
+
+
 def default_base(T_world_tcp_seq: np.ndarray, table_normal, table_height_m: float, offset_m: float = 0.55) -> np.ndarray:
-    """T_world_base (4, 4) on the table plane, ``offset_m`` from the work area's centre (the mean
-    TCP position, projected on the plane) towards where the episode starts (the person's hand at
-    rest: the robot stands where the person sat), facing the work area (+x of the base towards
-    the centre). Design: robosuite mounts the Panda 0.56 m behind the table centre; its
-    comfortable reach is 0.3–0.7 m. Falls back to world −x when the start is over the centre."""
+    """T_world_base (4, 4) on the table plane, facing the work area's centre (the mean TCP position
+    projected on the plane; +x of the base towards it). Preferred: ``offset_m`` from the centre
+    towards where the episode starts (the person's hand at rest: the robot stands where the person
+    sat; robosuite mounts the Panda 0.56 m behind the table centre). When that placement leaves a
+    target within COMFORT_M of the reach limits (a start near the centre puts the base under the
+    hand), the placement (24 directions × offsets 0.40–0.75 m) that is comfortable and nearest
+    the preferred direction and offset is taken, or else the one with the largest reach margin
+    (:func:`reach_margin`). Falls back to world −x when the start is over the centre."""
     P = np.asarray(T_world_tcp_seq, float)[:, :3, 3]
+    P = P[np.isfinite(P).all(axis=1)]
     n = np.asarray(table_normal, float)
     n = n / np.linalg.norm(n)
     flat = lambda v: v - (v @ n) * n  # noqa: E731
@@ -148,6 +172,22 @@ def default_base(T_world_tcp_seq: np.ndarray, table_normal, table_height_m: floa
     if np.linalg.norm(d) < 0.05:
         d = flat(np.array([-1.0, 0.0, 0.0]))
     d = d / np.linalg.norm(d)
-    x = -d
-    y = np.cross(n, x)
-    return se3.make(np.stack([x, y, n], axis=1), centre + offset_m * d)
+    e = np.cross(n, d)
+
+    def place(direction: np.ndarray, r: float) -> np.ndarray:
+        x = -direction
+        return se3.make(np.stack([x, np.cross(n, x), n], axis=1), centre + r * direction)
+
+    best = place(d, offset_m)
+    if reach_margin(P, best) >= COMFORT_M:
+        return best
+    options = []
+    for k in range(24):
+        a = 2 * np.pi * k / 24
+        direction = np.cos(a) * d + np.sin(a) * e
+        for r in np.arange(0.40, 0.751, 0.05):
+            T = place(direction, float(r))
+            cost = min(a, 2 * np.pi - a) + abs(r - offset_m)  # how far from the preferred placement
+            options.append((reach_margin(P, T), cost, T))
+    comfy = [o for o in options if o[0] >= COMFORT_M]
+    return min(comfy, key=lambda o: o[1])[2] if comfy else max(options, key=lambda o: o[0])[2]

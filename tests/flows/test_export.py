@@ -119,3 +119,32 @@ def test_a_folder_that_is_not_ours_is_refused_and_left_alone(converted, tmp_path
     else:
         assert r.returncode == 2 and "export.not_our_dataset" in r.stderr, r.stderr[-2000:]
     assert (foreign / "notes.txt").read_text() == "keep me"
+
+
+def test_with_the_panda_the_dataset_also_holds_the_arms_joint_positions(converted, tmp_path):
+    """`--set replay.embodiment=panda` on the cached conversion recomputes only the replay; the export
+    then carries observation.joint_positions (7 named joints) beside observation.state."""
+    import shutil
+
+    root, _ = converted
+    out = tmp_path / "out"
+    shutil.copytree(root / "out", out)  # the module's conversion stays as the other tests read it
+    r = _cli("convert", str(root / "corpus"), "--out", str(out), *FAST, *LOOSE, "--set", "replay.embodiment=panda")
+    assert r.returncode == 0, r.stderr[-3000:]
+    rec = json.loads(sorted((out / "runs").glob("*.json"), key=os.path.getmtime)[-1].read_text())
+    computed = {s for st in rec["demos"].values() for s, e in st.items() if e["status"] == "computed"}
+    assert computed == {"replay"}, computed
+    rep = json.loads(_cli("evaluate", "replay", str(out), "--json", "--no-clips").stdout)
+    ds_dir = tmp_path / "dataset"
+    r = _cli("export", "lerobot", str(out), "--dataset", str(ds_dir), "--repo-id", "local/panda", "--image-size", "64x48")
+    if rep["overall"]["verified"] == 0:
+        pytest.skip(f"the Panda replay verified none of {rep['overall']['episodes']} episodes: {rep['overall']['reasons']}")
+    assert r.returncode == 0, r.stderr[-3000:]
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset("local/panda", root=ds_dir)
+    f = ds.features["observation.joint_positions"]
+    assert f["dtype"] == "float32" and tuple(f["shape"]) == (7,) and f["names"] == [f"panda_joint{i}" for i in range(1, 8)]
+    q = ds[ds.num_frames // 2]["observation.joint_positions"]
+    assert tuple(q.shape) == (7,) and bool((q.abs() < 3.2).all())  # radians inside the Panda's joint ranges
+    assert ds.meta.robot_type == "franka_panda"

@@ -58,9 +58,23 @@ def test_a_target_out_of_reach_is_reported_at_its_first_step(assets):
 
 def test_the_default_base_stands_where_the_episode_starts_facing_the_work_area():
     seq = _pick(seed=4)
-    seq[0, :3, 3] = [-0.6, 0.0, 0.2]  # the hand starts at the person's side (−x)
+    seq[0, :3, 3] = [-0.9, 0.0, 0.2]  # the hand starts at the person's side (−x), 0.35 m beyond the base
     base = A.default_base(seq, [0.0, 0.0, 1.0], 0.0)
     assert base[0, 3] < -0.4 and abs(base[2, 3]) < 1e-9  # on the table plane, on the start's side
     centre = seq[:, :3, 3].mean(axis=0)
     to_centre = centre[:2] - base[:2, 3]
     assert base[:2, 0] @ (to_centre / np.linalg.norm(to_centre)) > 0.99  # +x faces the work area
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_start_near_the_centre_does_not_put_the_base_under_the_hand(assets, seed):
+    """The hand rests 0.35 m from the work area's centre: the preferred base (0.55 m from the centre
+    towards the start) would stand 0.2 m from the start, where the Panda folds onto itself; the
+    default base moves until every target is inside its reach, and IK tracks the whole episode."""
+    seq = _pick(seed=seed)
+    centre = seq[:, :3, 3].mean(axis=0)
+    seq[0, :3, 3] = centre + [0.35 * np.cos(seed), 0.35 * np.sin(seed), 0.05]
+    base = A.default_base(seq, [0.0, 0.0, 1.0], 0.0)
+    assert A.reach_margin(seq[:, :3, 3], base) >= A.COMFORT_M
+    r = A.reachability(A.arm_model(assets, base, TCP_OFFSET_M), seq)
+    assert r.reason == "" and r.first_failure == -1, (r.reason, r.first_failure, r.pos_err_m.max())
