@@ -16,7 +16,7 @@ class TrajectoriesConfig(BaseModel):
 
     refine: bool = True  # paper App. D: contact-aware refinement (off: the propagated trajectory is used as is)
     correction: Literal["mean", "per_mode"] = "mean"  # paper App. D: every mode moves by δ̄, the mean of the modes' δ; "per_mode" (design): each mode by its own δ (a mode without one: δ̄)
-    refine_end: Literal["carried", "fixed"] = "carried"  # design: the release target moves by δ̄ carried with the gripper (R_end R_onsetᵀ δ̄) so the object ends where the demo sets it down; "fixed": App. D's end kept (replay: off_path on 112 of 240 episodes)
+    refine_end: Literal["carried", "fixed"] = "carried"  # design: every frame moves by δ̄ carried with the gripper (R_t R_onsetᵀ δ̄), so the object follows the demonstrated path to where the demo sets it down; "fixed": App. D's LTE with the end kept (replay: off_path on 112 of 240 episodes)
     lambda_c: float = Field(lte.LAMBDA_C, gt=0)  # paper App. D: onset (contact-corrected) constraint weight λc
     lambda_e: float = Field(lte.LAMBDA_E, gt=0)  # paper App. D: segment end constraint weight λe
     lambda_p: float = Field(lte.LAMBDA_P, ge=0)  # paper App. D: regularisation towards the propagated trajectory λp

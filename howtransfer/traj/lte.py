@@ -79,22 +79,21 @@ def lte(X0: np.ndarray, constraints: Sequence[tuple[int, np.ndarray, float | Non
     return X
 
 
-def refine(X0: np.ndarray, delta: np.ndarray, lambda_c: float = LAMBDA_C, lambda_e: float = LAMBDA_E, lambda_p: float = LAMBDA_P,
-           end_delta: np.ndarray | None = None) -> np.ndarray:
-    """Contact-aware refinement: the onset moves by delta (3,) [m]; the release stays (App. D)
-    or, given end_delta (3,) [m], moves by it (see :func:`carried_end_delta`)."""
+def refine(X0: np.ndarray, delta: np.ndarray, lambda_c: float = LAMBDA_C, lambda_e: float = LAMBDA_E, lambda_p: float = LAMBDA_P) -> np.ndarray:
+    """Contact-aware refinement (App. D): the onset moves by delta (3,) [m], the release stays."""
     X0 = np.asarray(X0, dtype=np.float64)
-    end = X0[-1] if end_delta is None else X0[-1] + np.asarray(end_delta, dtype=np.float64)
-    return lte(X0, [(0, X0[0] + np.asarray(delta, dtype=np.float64), lambda_c), (len(X0) - 1, end, lambda_e)], lambda_p)
+    return lte(X0, [(0, X0[0] + np.asarray(delta, dtype=np.float64), lambda_c), (len(X0) - 1, X0[-1], lambda_e)], lambda_p)
 
 
-def carried_end_delta(delta: np.ndarray, R_onset: np.ndarray, R_end: np.ndarray) -> np.ndarray:
-    """The onset correction delta (3,) [m, world] carried rigidly with the gripper to the release:
-    R_end R_onsetᵀ delta, R = R_world_tcp (3, 3). With it the grasped object keeps the pose it has in
-    the gripper at the onset, so it follows the demonstrated object path (carried rigidly by the
-    wrist) and is set down where the demo sets it down; with the end held (App. D) it ends −delta
-    (rotated) away from there."""
-    return np.asarray(R_end, np.float64) @ np.asarray(R_onset, np.float64).T @ np.asarray(delta, np.float64)
+def carried(X0: np.ndarray, delta: np.ndarray, R_seq: np.ndarray) -> np.ndarray:
+    """X0 (T, 3) [m] with the onset correction delta (3,) [m, world] carried rigidly with the
+    gripper at every frame: x_t + R_t R_0ᵀ delta, R_seq (T, 3, 3) = R_world_tcp. The gripper keeps
+    the pose relative to the object it has at the corrected onset, so the grasped object follows
+    the demonstrated object path exactly (the wrist carries it rigidly); an LTE blend of the two
+    ends' offsets does not when the wrist turns in between (a pour tilts 90° and back: up to
+    √2 |delta| off mid-way)."""
+    R = np.asarray(R_seq, np.float64)
+    return np.asarray(X0, np.float64) + np.einsum("tij,kj,k->ti", R, R[0], np.asarray(delta, np.float64))
 
 
 def jaw_span(points: np.ndarray, grasp_pos: np.ndarray, jaw_axis: np.ndarray,

@@ -9,9 +9,10 @@ renormalised (LTE edits positions only).
 Refinement: the segment's object cloud is the one (of scene_geometry's per-grasp clouds)
 nearest the onset grasp; for each mode, its points between the jaws at the onset give the
 contact centre on the closing axis, δ = c − x (:func:`onset_correction`); δ̄ is their mean
-over the segment's modes (App. D); LTE moves the onset by δ̄ and the release by δ̄ carried with the
-gripper (``refine_end="carried"``, default: the grasped object keeps the demonstrated object path
-to where the demo sets it down) or keeps the release (``"fixed"``, App. D as written). The extent of those points along the
+over the segment's modes (App. D). ``refine_end="carried"`` (default, design) moves every frame by
+δ̄ carried rigidly with the gripper (R_t R_onsetᵀ δ̄: the grasped object keeps the demonstrated
+object path to where the demo sets it down); ``"fixed"`` is App. D as written: LTE moves the onset
+by δ̄ and keeps the release. Augmentation deforms the refined trajectory by LTE either way. The extent of those points along the
 closing axis is the object's width at the grasp (the episodes' gripper opening).
 """
 
@@ -205,10 +206,10 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
         X = g.position_m
         d = c[0] if cfg.correction == "per_mode" and c is not None and delta_bar is not None else delta_bar
         if d is not None:
-            end = None
             if cfg.refine_end == "carried":
-                end = lte.carried_end_delta(d, quat_to_matrix(quat[0]), quat_to_matrix(quat[-1]))
-            X = lte.refine(g.position_m, d, cfg.lambda_c, cfg.lambda_e, cfg.lambda_p, end)
+                X = lte.carried(g.position_m, d, quat_to_matrix(quat))
+            else:
+                X = lte.refine(g.position_m, d, cfg.lambda_c, cfg.lambda_e, cfg.lambda_p)
             out.append(Candidate(seg.segment, g.mode, 1, REFINED, g.frames, X, quat, width))
         if not cfg.augment:
             continue

@@ -65,8 +65,8 @@ def test_refinement_moves_the_onset_by_delta_bar_and_the_end_as_configured(seed,
 @pytest.mark.parametrize("turn_deg", [45.0, 90.0, -120.0])
 def test_a_carried_correction_turns_with_the_gripper_so_the_object_ends_where_the_demo_sets_it_down(turn_deg):
     """The wrist turns the grasped object about the vertical while carrying it: the object's pose in
-    the gripper at the onset is kept, so the refined release is the base release plus δ̄ turned by
-    R_end R_onsetᵀ (a held end would leave the object δ̄ away from where the demo puts it)."""
+    the gripper at the onset is kept, so every refined frame is the base frame plus δ̄ turned by
+    R_t R_onsetᵀ (a held end would leave the object δ̄ away from where the demo puts it)."""
     rng = np.random.default_rng(7)
     g = _grasp_track(rng)
     ang = np.radians(turn_deg) * np.linspace(0, 1, len(g.frames))
@@ -82,6 +82,8 @@ def test_a_carried_correction_turns_with_the_gripper_so_the_object_ends_where_th
     d = np.array(res.segments[0].delta_bar_m)
     want = g.position_m[-1] + R[-1] @ R[0].T @ d
     assert np.linalg.norm(ref.position_m[-1] - want) < 0.001
+    rigid = g.position_m + np.einsum("tij,kj,k->ti", R, R[0], d)  # every frame, not only the ends
+    assert np.linalg.norm(ref.position_m - rigid, axis=1).max() < 0.001
     fixed = next(c for c in TR.run(inputs, TrajectoriesConfig(augment=False, refine_end="fixed")).candidates if c.kind == TR.REFINED)
     assert np.linalg.norm(fixed.position_m[-1] - want) > 0.008  # the paper's held end misses by ~|δ̄|
 
