@@ -53,6 +53,7 @@ class EpisodesConfig(BaseModel):
     pregrasp_hold_s: float = Field(0.2, ge=0)  # design: settle at the pre-grasp pose
     close_s: float = Field(0.5, gt=0)  # design: gripper closing time at the grasp pose (a Franka hand closes 8 cm in ~0.5 s)
     open_s: float = Field(0.5, gt=0)  # design: gripper opening time at the release pose
+    open_width: Literal["object", "stroke"] = "object"  # design: open to the object's measured extent + clearance, or always the full stroke
     gripper_clearance_m: float = Field(0.02, ge=0)  # design: open width = object extent along the closing axis + this
     gripper_stroke_m: float = Field(0.08, gt=0)  # Franka hand: 2 × 40 mm finger travel
     min_tcp_height_m: float = Field(0.005, ge=0)  # design: TCP steps are kept at least this far above the table plane ...

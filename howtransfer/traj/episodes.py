@@ -128,8 +128,9 @@ def resample(c: Candidate, fps: float, rate_hz: float) -> tuple[np.ndarray, np.n
 
 
 def open_width(c: Candidate, cfg: EpisodesConfig) -> float:
-    """Commanded open width [m]: the object's extent on the closing axis + clearance, within the stroke."""
-    if not np.isfinite(c.object_width_m):
+    """Commanded open width [m]: the object's extent on the closing axis + clearance, within the
+    stroke (``open_width="object"``), or the whole stroke (``"stroke"``, or when the extent is unknown)."""
+    if cfg.open_width == "stroke" or not np.isfinite(c.object_width_m):
         return cfg.gripper_stroke_m
     return float(np.clip(c.object_width_m + cfg.gripper_clearance_m, 0.0, cfg.gripper_stroke_m))
 

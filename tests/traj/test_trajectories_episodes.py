@@ -321,3 +321,10 @@ def test_per_mode_correction_centres_every_mode_on_the_object_the_mean_only_on_a
         for c in (c for c in res.candidates if c.kind == TR.REFINED):
             miss = abs((c.position_m[0] - centre)[0])  # closing axis = world x
             assert abs(miss - off) < 0.003, (how, c.mode, miss)
+
+
+@pytest.mark.parametrize("width, how, want", [(0.03, "object", 0.05), (0.07, "object", 0.08), (float("nan"), "object", 0.08),
+                                              (0.03, "stroke", 0.08)])
+def test_the_open_width_is_the_objects_extent_plus_clearance_within_the_stroke_or_the_stroke(width, how, want):
+    c = TR.Candidate(0, 0, 1, TR.REFINED, np.arange(3), np.zeros((3, 3)), np.tile([0, 0, 0, 1.0], (3, 1)), width)
+    assert E.open_width(c, EpisodesConfig(open_width=how)) == pytest.approx(want)
