@@ -110,6 +110,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", type=Path)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="STAGE.PARAM=VALUE")
     p.add_argument("--until")
+    p.add_argument("--export", type=Path, metavar="DIR",
+                   help="after each scheduled run, export the verified episodes as a LeRobot dataset at DIR")
+    p.add_argument("--repo-id", default="local/howtransfer", help="with --export: the dataset's repo id")
+    p.add_argument("--image-size", default="256x192", help="with --export: WIDTHxHEIGHT of the rendered images")
 
     p = sub.add_parser("demo", help="generate the default synthetic corpus (cached) and convert it")
     p.add_argument("--out", default="out/demo")
@@ -323,8 +327,16 @@ def cmd_serve(args) -> int:
     _quiet_prefect()
     from flows.convert import scheduled_convert
 
+    export = None
+    if args.export is not None:
+        from flows.export import parse_size
+
+        if args.until is not None:
+            raise ConfigError("config.bad_option", "serve --export needs the whole pipeline: drop --until")
+        export = {"dataset": str(args.export.resolve()), "repo_id": args.repo_id,
+                  "image_size": list(parse_size(args.image_size))}
     params = {"corpus": str(args.corpus.resolve()), "out": args.out, "config_json": config.model_dump(mode="json"),
-              "until": args.until}
+              "until": args.until, "export": export}
     scheduled_convert.serve(name=args.name, cron=args.cron, parameters=params)  # blocks until interrupted
     return 0
 

@@ -123,9 +123,20 @@ def demo_failed(stages: dict[str, Any]) -> bool:
 
 
 @flow(name="howtransfer-scheduled-convert", validate_parameters=False, log_prints=False)
-def scheduled_convert(corpus: str, out: str, config_json: dict[str, Any], until: str | None = None
-                      ) -> dict[str, Any]:
+def scheduled_convert(corpus: str, out: str, config_json: dict[str, Any], until: str | None = None,
+                      export: dict[str, Any] | None = None) -> dict[str, Any]:
     """The scheduled job: list the corpus *now* (it grows), then convert; cache hits make the
-    unchanged demos nearly free. Served by ``howtransfer serve`` with a cron schedule."""
+    unchanged demos nearly free. Served by ``howtransfer serve`` with a cron schedule. With
+    ``export`` ({"dataset": DIR, "repo_id": …, "image_size": [W, H]}) the run ends by exporting
+    the verified episodes as a LeRobot dataset (flows/export.py): an unchanged corpus leaves the
+    dataset as it is, a grown one replaces it with a new complete dataset; the export's exit code
+    (0 written or unchanged, 1 nothing verified) is the summary's ``export`` entry."""
     demos = select_demos(Path(corpus), None)
-    return convert_flow(corpus, out, demos, until, config_json, None, new_run_id(), "scheduled")
+    summary = convert_flow(corpus, out, demos, until, config_json, None, new_run_id(), "scheduled")
+    if export and until is None:
+        from flows import export as X
+
+        summary = {**summary, "export": X.export("lerobot", out, dataset=Path(export["dataset"]),
+                                                 repo_id=export.get("repo_id", "local/howtransfer"),
+                                                 image_size=tuple(export.get("image_size", (256, 192))))}
+    return summary

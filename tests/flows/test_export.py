@@ -148,3 +148,47 @@ def test_with_the_panda_the_dataset_also_holds_the_arms_joint_positions(converte
     q = ds[ds.num_frames // 2]["observation.joint_positions"]
     assert tuple(q.shape) == (7,) and bool((q.abs() < 3.2).all())  # radians inside the Panda's joint ranges
     assert ds.meta.robot_type == "franka_panda"
+
+
+def test_a_scheduled_run_with_export_keeps_the_dataset_current_as_the_corpus_grows(converted, tmp_path):
+    """`howtransfer serve --export DIR` runs flows.convert.scheduled_convert on its schedule: each run
+    lists the corpus anew, converts (cache hits for what is unchanged) and exports. A run over an
+    unchanged corpus leaves the dataset as it is; a demo added to the corpus is in the next dataset."""
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    from flows.convert import scheduled_convert
+    from schemas.config import PipelineConfig
+    from storage.lerobot_writer import existing_content_key
+
+    root, report = converted
+    if report["overall"]["verified"] == 0:
+        pytest.skip("the replay verified no episode")
+    with_verified = sorted(d for d, v in report["demos"].items() if any(e["verified"] for e in v["episodes"]))
+    corpus, out, ds = tmp_path / "corpus", tmp_path / "out", tmp_path / "dataset"
+    shutil.copytree(root / "out", out)  # the artifacts are keyed by content: the copied corpus hits them
+    corpus.mkdir()
+    first = with_verified[0]  # the corpus starts with one demo that has verified episodes; the rest arrive later
+    shutil.copytree(root / "corpus" / first, corpus / first)
+    cfg = PipelineConfig.model_validate({"hands_2d": {"backend": "precomputed"},
+                                         "replay": {"table_penetration_m": 0.05, "off_path_m": 0.3, "slip_m": 0.2,
+                                                    "place_m": 0.3, "drop_s": 5.0, "sim_lift_m": 0.001}})
+    export = {"dataset": str(ds), "repo_id": "local/sched", "image_size": [64, 48]}
+
+    def run():
+        s = scheduled_convert(str(corpus), str(out), cfg.model_dump(mode="json"), None, export)
+        assert s["export"] == 0 and (ds / "meta").is_dir(), s
+        lineage = pq.read_table(ds / "meta" / "howtransfer_lineage.parquet")
+        return set(lineage.column("demo").to_pylist()), existing_content_key(ds)
+
+    demos1, key1 = run()
+    assert demos1 == {first}
+    demos2, key2 = run()
+    assert key2 == key1 and demos2 == demos1  # unchanged corpus: the dataset is left as it is
+    for d in sorted(report["demos"]):
+        if d != first:
+            shutil.copytree(root / "corpus" / d, corpus / d)
+    demos3, key3 = run()
+    assert demos3 == set(with_verified)  # every demo with a verified episode, the new ones included
+    assert (key3 != key1) == (len(with_verified) > 1)  # new verified episodes: a new dataset; none: left as it is
