@@ -19,7 +19,8 @@ Usage (the dataset is an existing export, or built: ``howtransfer demo --out OUT
 Chosen defaults (small enough for real progress in <= 30 min on one CPU thread):
 
 - images 96x72 (exported at that size): ResNet-18 is the only backbone ACT takes and it sets the
-  step cost (~4x cheaper than 192x144, 7x than 256x192); the 3x4 feature map is 12 tokens a view;
+  step cost (measured here under a load of 5-7: 256x192 6.3 s/step, 96x72 1.3, 64x48 0.9, where
+  the rest of the step starts to dominate); the 3x4 feature map is 12 tokens a view;
 - ``dim_model`` 256, 8 heads, feed-forward 1024, 2 encoder / 1 decoder / 2 VAE-encoder layers
   (lerobot's defaults 512 / 3200 / 4 / 1 / 4 are sized for a GPU and 100k steps);
 - chunk 30 actions = 1 s at the export's 30 fps (ACT's default 100 at 50 Hz is 2 s);
