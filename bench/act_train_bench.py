@@ -73,6 +73,7 @@ def parse_args(argv=None):
     p.add_argument("--holdout-every", type=int, default=4, help="hold out episodes with index %% N == N-1")
     p.add_argument("--threads", type=int, default=1, help="torch threads (training and evaluation)")
     p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--eval-only", action="store_true", help="skip training: evaluate WORK/train's last checkpoint")
     return p.parse_args(argv)
 
 
@@ -204,7 +205,7 @@ def evaluate(ds: Path, ckpt: Path, train_eps: list[int], held: list[int], info: 
         idx = list(range(0, len(d), stride))
         loader = torch.utils.data.DataLoader(torch.utils.data.Subset(d, idx), batch_size=16, num_workers=0)
         errs = {"policy": [], "mean": [], "hold": []}
-        pads = []
+        pads, eps = [], []
         with torch.inference_mode():
             for batch in loader:
                 gt = batch["action"].double().numpy()  # (B, C, A), before the preprocessor normalises it
@@ -216,7 +217,8 @@ def evaluate(ds: Path, ckpt: Path, train_eps: list[int], held: list[int], info: 
                 errs["mean"].append(np.abs(mean_action[None, None] - gt))
                 errs["hold"].append(np.abs(state[:, None, :] - gt))
                 pads.append(pad)
-        pad = np.concatenate(pads)
+                eps.append(batch["episode_index"].numpy())
+        pad, ep = np.concatenate(pads), np.concatenate(eps)
         valid = ~pad
         res = {"frames": len(idx), "episodes": episodes}
         groups = {"pos_mm": ([0, 1, 2], 1000.0), "quat": ([3, 4, 5, 6], 1.0), "grip_mm": ([7], 1000.0)}
@@ -229,6 +231,8 @@ def evaluate(ds: Path, ckpt: Path, train_eps: list[int], held: list[int], info: 
             en = e / std_action
             r["norm_first"] = float(en[:, 0].mean())
             r["norm_chunk"] = float(en.mean(-1)[valid].mean())
+            pos = e[..., :3].mean(-1) * 1000.0
+            r["pos_mm_chunk_per_episode"] = {int(k): float(pos[ep == k][valid[ep == k]].mean()) for k in np.unique(ep)}
             res[name] = r
         return res
 
@@ -250,6 +254,11 @@ def main(argv=None) -> int:
         f"train episodes {train_eps} ({sum(lengths[i] for i in train_eps)} frames), "
         f"held out {held} ({sum(lengths[i] for i in held)} frames)")
     out_dir = a.work / "train"
+    ckpt = out_dir / "checkpoints" / "last" / "pretrained_model"
+    if a.eval_only:
+        ev = evaluate(ds, ckpt, train_eps, held, info, a.threads)
+        report_eval(ev)
+        return 0
     steps = train(a, ds, train_eps, out_dir, a.work / "train.log")
     wall = steps[-1][0]
     loss = np.array([s[1] for s in steps])
@@ -261,7 +270,6 @@ def main(argv=None) -> int:
              f"{len(train_eps)} train episodes")
     plot(steps, png, title)
     t_eval = time.monotonic()
-    ckpt = out_dir / "checkpoints" / "last" / "pretrained_model"
     ev = evaluate(ds, ckpt, train_eps, held, info, a.threads)
     t_eval = time.monotonic() - t_eval
 
@@ -272,13 +280,7 @@ def main(argv=None) -> int:
         f"(update {np.median([s[2] for s in steps]):.3f} + data {np.median([s[3] for s in steps]):.3f} s median)")
     say(f"loss: start {loss[:k].mean():.3f} (mean of first {k} steps), end {loss[-k:].mean():.3f} "
         f"(last {k}); min {loss.min():.3f}")
-    for split, r in ev.items():
-        say(f"{split}: {r['frames']} frames of episodes {r['episodes']}; L1 (first action of the chunk / whole chunk)")
-        say(f"  {'':8} {'pos mm':>15} {'quat':>15} {'gripper mm':>15} {'normalised':>15}")
-        for name in ("policy", "mean", "hold"):
-            m = r[name]
-            say(f"  {name:8} " + " ".join(f"{m[g + '_first']:7.3f}/{m[g + '_chunk']:7.3f}"
-                                          for g in ("pos_mm", "quat", "grip_mm", "norm")))
+    report_eval(ev)
     summary = {"dataset": str(ds), "png": str(png), "steps": a.steps, "wall_s": wall,
                "s_per_step": (steps[-1][0] - steps[0][0]) / max(1, len(steps) - 1), "median_step_s": float(np.median(per_step)),
                "loss_start": float(loss[:k].mean()), "loss_end": float(loss[-k:].mean()), "eval": ev,
@@ -288,6 +290,17 @@ def main(argv=None) -> int:
         f"figures in {a.work / 'summary.json'}, training log {a.work / 'train.log'}")
     bad = not all(math.isfinite(x) for x in loss)
     return 1 if bad else 0
+
+
+def report_eval(ev: dict) -> None:
+    for split, r in ev.items():
+        say(f"{split}: {r['frames']} frames of episodes {r['episodes']}; L1 (first action of the chunk / whole chunk)")
+        say(f"  {'':8} {'pos mm':>15} {'quat':>15} {'gripper mm':>15} {'normalised':>15}   pos mm chunk per episode")
+        for name in ("policy", "mean", "hold"):
+            m = r[name]
+            per = "  ".join(f"{k}: {v:.1f}" for k, v in m["pos_mm_chunk_per_episode"].items()) if split == "held_out" else ""
+            say(f"  {name:8} " + " ".join(f"{m[g + '_first']:7.3f}/{m[g + '_chunk']:7.3f}"
+                                          for g in ("pos_mm", "quat", "grip_mm", "norm")) + "   " + per)
 
 
 def _episode_lengths(ds: Path) -> dict[int, int]:
