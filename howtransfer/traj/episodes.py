@@ -9,7 +9,8 @@ command ramps back to the open width) → ``retreat`` (straight along −approac
 next segment's transit, and a final transit to the end pose. Start and end poses: the TCP
 carried rigidly by the demonstrated wrist from its first and last known frame, with the
 TCP-in-wrist offset of the first onset and the last release (the robot starts and ends
-where the person's hand did).
+where the person's hand did), or with ``start_end="home"`` a robot home pose above the work
+area, pointing down (:func:`home_pose`).
 
 Frames and units: T_world_tcp as position [m] and quat_xyzw; time [s]; the gripper command
 is the opening width [m] (object extent along the closing axis + clearance, clipped to the
@@ -189,6 +190,26 @@ def lowest_corner_height(pos: np.ndarray, quat_xyzw: np.ndarray, normal: np.ndar
     return pos @ normal - height_m + off.min(axis=1)
 
 
+def home_pose(chosen: list[Candidate], inputs: EpisodesInputs, cfg: EpisodesConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The robot's home TCP pose (design, ``start_end="home"``): ``home_height_m`` above the table
+    over the middle of the episode's grasp and release positions, approaching straight down (+z =
+    −normal), closing along the first grasp's closing axis laid in the table plane (world x when
+    that is vertical)."""
+    n = np.asarray(inputs.table_normal, float)
+    n = n / np.linalg.norm(n)
+    ends = np.array([p for c in chosen for p in (c.position_m[0], c.position_m[-1])], float)
+    mid = ends.mean(axis=0)
+    pos = mid - (mid @ n - inputs.table_height_m - cfg.home_height_m) * n
+    y = quat_to_matrix(chosen[0].quat_xyzw[0])[:, 1]
+    y = y - (y @ n) * n
+    if np.linalg.norm(y) < 1e-3:
+        y = np.array([1.0, 0.0, 0.0]) - n[0] * n
+    y = y / np.linalg.norm(y)
+    z = -n
+    R = np.stack([np.cross(y, z), y, z], axis=1)
+    return pos, quat_normalize(se3.to_pos_quat(se3.make(R, pos))[1])
+
+
 def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cfg: EpisodesConfig) -> Episode:
     """The steps of one episode through the chosen candidates (one per segment, time order)."""
     rate = cfg.control_hz or inputs.fps
@@ -199,7 +220,10 @@ def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cf
         parts.append((phase, seg, mode, var, pos, quat, np.broadcast_to(np.asarray(grip, float), (len(pos),))))
 
     first, last = chosen[0], chosen[-1]
-    p, q = _carried_tcp(inputs.T_world_wrist_seq, int(first.frames[0]), first, 0, True)
+    if cfg.start_end == "home":
+        p, q = home_pose(chosen, inputs, cfg)
+    else:
+        p, q = _carried_tcp(inputs.T_world_wrist_seq, int(first.frames[0]), first, 0, True)
     p, q = np.asarray(p, float), quat_normalize(q)
     add(TRANSIT, None, p[None], q[None], open_width(first, cfg))
     free = (rate, cfg.transit_speed_mps, cfg.angular_speed_radps, cfg.min_move_s)
@@ -221,7 +245,8 @@ def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cf
         rp, rq = min_jerk_move(seg_p[-1], seg_q[-1], seg_p[-1] - cfg.retreat_m * z1, seg_q[-1], *slow)
         add(RETREAT, c, rp, rq, w)
         p, q = rp[-1], rq[-1]
-    ep, eq = _carried_tcp(inputs.T_world_wrist_seq, int(last.frames[-1]), last, -1, False)
+    ep, eq = (home_pose(chosen, inputs, cfg) if cfg.start_end == "home" else
+              _carried_tcp(inputs.T_world_wrist_seq, int(last.frames[-1]), last, -1, False))
     add(TRANSIT, None, *min_jerk_move(p, q, ep, quat_normalize(eq), *free), open_width(last, cfg))
 
     pos = np.concatenate([x[4] for x in parts])

@@ -328,3 +328,26 @@ def test_per_mode_correction_centres_every_mode_on_the_object_the_mean_only_on_a
 def test_the_open_width_is_the_objects_extent_plus_clearance_within_the_stroke_or_the_stroke(width, how, want):
     c = TR.Candidate(0, 0, 1, TR.REFINED, np.arange(3), np.zeros((3, 3)), np.tile([0, 0, 0, 1.0], (3, 1)), width)
     assert E.open_width(c, EpisodesConfig(open_width=how)) == pytest.approx(want)
+
+
+def test_episodes_from_home_start_and_end_above_the_work_area_pointing_down():
+    from howtransfer.traj.episodes import EpisodesInputs
+
+    rng = np.random.default_rng(21)
+    g = _grasp_track(rng)
+    c = TR.Candidate(0, 0, 1, TR.REFINED, g.frames, g.position_m, g.quat_xyzw, 0.04)
+    Tw = np.full((120, 4, 4), np.nan)
+    Tw[g.frames] = se3.make(quat_to_matrix(g.quat_xyzw), g.position_m)
+    inputs = EpisodesInputs(FPS, ((0, 20, 79),), (c,), Tw, UP, 0.0)
+    demo = E.plan_episode(0, [c], inputs, EpisodesConfig())
+    home = E.plan_episode(0, [c], inputs, EpisodesConfig(start_end="home", home_height_m=0.3))
+    for k in (0, -1):
+        assert home.position_m[k][2] == pytest.approx(0.3)
+        np.testing.assert_allclose(quat_to_matrix(home.quat_xyzw[k])[:, 2], [0.0, 0.0, -1.0], atol=1e-9)
+    mid = 0.5 * (g.position_m[0] + g.position_m[-1])
+    np.testing.assert_allclose(home.position_m[0][:2], mid[:2], atol=1e-9)
+    np.testing.assert_allclose(home.position_m[-1], home.position_m[0])
+    # the grasp part of the plan is the same; only the free-space moves at both ends differ
+    ph_d, ph_h = np.array(demo.phase), np.array(home.phase)
+    np.testing.assert_allclose(home.position_m[ph_h == E.CONTACT], demo.position_m[ph_d == E.CONTACT])
+    assert not np.allclose(home.position_m[0], demo.position_m[0])
