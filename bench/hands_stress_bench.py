@@ -12,8 +12,9 @@ simulated detector (``hands_2d.backend=precomputed``) twice:
   ``gross_keypoint_frac=0``, ``hands_2d.relabel_tracks=false``): the occluded view's gap is interpolated;
 - after: the defaults (single-view frames from the visible view's metric hand, etc.).
 
-Prints the contact metrics (flows/evaluate_contacts) of both and the wrist error in the occluded
-windows. ``--benchmark`` adds the contact benchmark's default corpus (44 demos, seed 9100, as
+Prints the contact metrics (flows/evaluate_contacts) of both and the smoothed wrist error in the
+occluded windows, over all frames, and in the frames measured in stereo vs by one view.
+``--benchmark`` adds the contact benchmark's default corpus (44 demos, seed 9100, as
 bench/contact_bench.py, regenerated here with the current generator so that it carries the metric
 3D keypoints) for the "ours" and "Threshold" rows before and after.
 """
@@ -45,7 +46,8 @@ def _corpus(path: Path, **kw) -> Path:
 
 
 def _wrist_errors(artifacts: Path, corpus: Path) -> dict[str, float]:
-    """Median smoothed wrist error [mm] in the occluded windows and in all valid frames."""
+    """Median smoothed wrist error [mm] in the occluded windows, in all valid frames, and by what measured
+    the frame (wrist_track ``source``: stereo, single-view = mono:<view>)."""
     import numpy as np
 
     from schemas.hands import WRIST_TRACK_SCHEMA
@@ -54,7 +56,7 @@ def _wrist_errors(artifacts: Path, corpus: Path) -> dict[str, float]:
 
     rec = latest_run(str(artifacts))
     store = ArtifactStore(str(artifacts))
-    win, allv = [], []
+    win, allv, in_stereo, in_mono = [], [], [], []
     for demo, st in rec["demos"].items():
         w = st.get("wrist_track", {})
         if w.get("status") not in ("computed", "cached"):
@@ -66,20 +68,27 @@ def _wrist_errors(artifacts: Path, corpus: Path) -> dict[str, float]:
         e = 1000 * np.linalg.norm(pos - gt, axis=1)
         ok = np.isfinite(e)
         allv += list(e[ok])
+        src = np.array([str(x) for x in t["source"]])
+        in_stereo += list(e[ok & (src == "stereo")])
+        in_mono += list(e[ok & np.char.startswith(src, "mono:")])
         if "occluder" in ann:
             a, b = ann["occluder"]["frames"]
             win += list(e[a:b + 1][ok[a:b + 1]])
-    return {"occluded window": float(np.median(win)) if win else float("nan"), "all frames": float(np.median(allv))}
+    med = lambda x: float(np.median(x)) if x else float("nan")  # noqa: E731
+    return {"occluded window": med(win), "all frames": med(allv), "stereo": med(in_stereo), "single-view": med(in_mono),
+            "n single-view": len(in_mono)}
 
 
 def _table(title: str, reports: dict, wrist: dict) -> str:
-    lines = [f"\n{title}", "| row | " + " | ".join(COLS) + " | failed | wrist median [mm]: occluded window / all |",
-             "|" + "---|" * (len(COLS) + 3)]
+    lines = [f"\n{title}", "| row | " + " | ".join(COLS) + " | failed | wrist median [mm]: occluded window / all | stereo / single-view frames (n) |",
+             "|" + "---|" * (len(COLS) + 4)]
     for name, rep in reports.items():
         m = rep["overall"]
         w = wrist.get(name, {})
         lines.append(f"| {name} | " + " | ".join(_cell(m.get(k), k) for k in COLS) + f" | {len(rep['failed'])} | "
-                     f"{w.get('occluded window', float('nan')):.1f} / {w.get('all frames', float('nan')):.1f} |")
+                     f"{w.get('occluded window', float('nan')):.1f} / {w.get('all frames', float('nan')):.1f} | "
+                     f"{w.get('stereo', float('nan')):.1f} / {w.get('single-view', float('nan')):.1f} "
+                     f"({w.get('n single-view', 0)}) |")
     return "\n".join(lines)
 
 
