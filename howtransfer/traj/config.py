@@ -61,7 +61,7 @@ class EpisodesConfig(BaseModel):
     gripper_half_extent_m: tuple[float, float] = (0.03, 0.105)  # Franka hand: half its depth (x) and width (y, the closing axis) [m]
     gripper_z_range_m: tuple[float, float] = (-0.115, 0.012)  # Franka hand: from its back (−z) to the fingertips past the pads (+z), TCP frame [m]
     min_gripper_height_m: float = Field(0.003, ge=0)  # design: ... and so is every corner of that box (replay: the hand body hit the table in 68 % of episodes)
-    start_end: Literal["demo", "home"] = "demo"  # design: episodes start and end where the person's hand did, or at a robot home pose above the work area
+    start_end: Literal["demo", "home"] = "home"  # design: episodes start and end at a robot home pose above the work area (a fixed robot start, as robot datasets have; replay: Panda 4 -> 27 of 240 verified, floating 41 -> 39), or where the person's hand did
     home_height_m: float = Field(0.3, gt=0)  # design: the home pose's TCP height above the table (pointing down)
     seed: int = 0  # design: order in which candidate combinations become episodes
     qa_picture: bool = True  # design: write diagnostics/<demo>/trajectories.png when the stage computes

@@ -6,11 +6,11 @@ pre-grasp) → ``pregrasp`` (settle there) → ``approach`` (straight along +z o
 approach axis) → ``close`` (at the grasp pose; the gripper command ramps to 0) → ``contact``
 (the segment trajectory, resampled to the control rate) → ``open`` (at the release pose; the
 command ramps back to the open width) → ``retreat`` (straight along −approach); then the
-next segment's transit, and a final transit to the end pose. Start and end poses: the TCP
-carried rigidly by the demonstrated wrist from its first and last known frame, with the
-TCP-in-wrist offset of the first onset and the last release (the robot starts and ends
-where the person's hand did), or with ``start_end="home"`` a robot home pose above the work
-area, pointing down (:func:`home_pose`).
+next segment's transit, and a final transit to the end pose. Start and end poses: a robot home
+pose above the work area, pointing down (``start_end="home"``, default; :func:`home_pose`), or
+(``"demo"``) the TCP carried rigidly by the demonstrated wrist from its first and last known
+frame, with the TCP-in-wrist offset of the first onset and the last release (the robot starts
+and ends where the person's hand did).
 
 Frames and units: T_world_tcp as position [m] and quat_xyzw; time [s]; the gripper command
 is the opening width [m] (object extent along the closing axis + clearance, clipped to the

@@ -374,10 +374,11 @@ def _arm_installed():
         pytest.skip(f"robot models not installed: {ASSETS / G.ARM_XML} is absent (run `make env`)")
 
 
-@pytest.mark.parametrize("grasp", ["side", "top"])
-def test_with_the_panda_a_pick_in_front_of_it_verifies_and_records_its_joints(grasp):
+@pytest.mark.parametrize("grasp, start_end", [("side", "demo"), ("top", "demo"), ("top", "home")])
+def test_with_the_panda_a_pick_in_front_of_it_verifies_and_records_its_joints(grasp, start_end):
     _arm_installed()
-    inputs = scenario(objects=((0.1, 0.0, 0.025, 0.04),), picks=[dict(obj=0, grasp=grasp)])
+    inputs = scenario(objects=((0.1, 0.0, 0.025, 0.04),), picks=[dict(obj=0, grasp=grasp)],
+                      plan=EpisodesConfig(start_end=start_end))
     floating = replay(inputs)
     ep = replay(inputs, embodiment="panda")
     assert ep.verdict == C.VERIFIED and ep.failures == (), ep.failures

@@ -260,8 +260,8 @@ def test_control_rate_resamples_the_segment_and_keeps_its_ends():
     assert ep.rate_hz == 10.0 and np.allclose(np.diff(ep.time_s), 0.1)
 
 
-def test_start_and_end_follow_the_demonstrated_wrist():
-    inputs, res = _episodes(np.random.default_rng(14), n_segments=1, moving_wrist=True)
+def test_with_start_end_demo_start_and_end_follow_the_demonstrated_wrist():
+    inputs, res = _episodes(np.random.default_rng(14), n_segments=1, moving_wrist=True, cfg=EpisodesConfig(start_end="demo"))
     ep = res.episodes[0]
     c = next(c for c in inputs.candidates if (c.mode, c.variant) == ep.choice[0][1:3])
     Tw = inputs.T_world_wrist_seq
@@ -339,7 +339,7 @@ def test_episodes_from_home_start_and_end_above_the_work_area_pointing_down():
     Tw = np.full((120, 4, 4), np.nan)
     Tw[g.frames] = se3.make(quat_to_matrix(g.quat_xyzw), g.position_m)
     inputs = EpisodesInputs(FPS, ((0, 20, 79),), (c,), Tw, UP, 0.0)
-    demo = E.plan_episode(0, [c], inputs, EpisodesConfig())
+    demo = E.plan_episode(0, [c], inputs, EpisodesConfig(start_end="demo"))
     home = E.plan_episode(0, [c], inputs, EpisodesConfig(start_end="home", home_height_m=0.3))
     for k in (0, -1):
         assert home.position_m[k][2] == pytest.approx(0.3)
