@@ -5,6 +5,10 @@ contact.no_object or contacts.none, is counted in the summary); 1 some demo fail
 still completed); 2 usage or configuration errors; 3 an unexpected internal error (a bug or a
 broken environment, e.g. no OpenGL for rendering; traceback printed) — distinct from 1 so that
 ``make demo``, which accepts failed demos, still stops on a crash.
+
+Output: results (summary tables, ``--json``) on stdout; progress bars and one-line errors on
+stderr; during a run, what third-party code prints goes to ``<out>/logs/<run_id>.log``
+(``--verbose``: to stderr instead). See flows/output.py.
 """
 
 from __future__ import annotations
@@ -13,9 +17,13 @@ import argparse
 import json
 import os
 import sys
+import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
+from flows.output import console, third_party_to_log, user_err
 from howtransfer.errors import ConfigError, HowTransferError
+from storage.outdir import check_out, is_local, local_path
 
 PREFECT_DEFAULTS = {
     "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
@@ -43,6 +51,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=2, help="parallel tasks (default 2)")
     p.add_argument("--dask-address", help="an existing dask scheduler (with --runner dask)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--verbose", action="store_true",
+                   help="show third-party logs (Prefect, MediaPipe) on stderr instead of <out>/logs/<run_id>.log")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -119,16 +129,40 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _console():
-    from rich.console import Console
+RUN_COMMANDS = ("convert", "rerun", "demo")
 
-    return Console(stderr=True)
+
+def log_path(out: str, run_id: str) -> Path:
+    """``<out>/logs/<run_id>.log``; a remote ``--out`` logs to the local temp folder."""
+    base = local_path(out) if is_local(out) else Path(tempfile.gettempdir()) / "howtransfer"
+    return base / "logs" / f"{run_id}.log"
+
+
+@contextmanager
+def _run_output(args, *, keep: bool):
+    """For a run: check ``--out`` first (config.bad_out, exit 2), pick the run id, and send
+    third-party output to the run's log unless ``--verbose``."""
+    if args.command not in RUN_COMMANDS:
+        yield
+        return
+    check_out(args.out)
+    from storage.runs import new_run_id
+
+    args.run_id = new_run_id()
+    if args.verbose:
+        yield
+        return
+    args.log = log_path(args.out, args.run_id)
+    with third_party_to_log(args.log, keep=keep):
+        print(f"howtransfer {args.command} run {args.run_id}: third-party output follows", file=sys.stderr)
+        yield
 
 
 def _run(args, config, corpus: Path, *, until, force_stage, command) -> int:
     _quiet_prefect()
     from flows import convert as conv
     from flows.progress import progress_hook
+    from flows.summary import demo_failed
     from tasks.registry import stages_until
 
     if not Path(corpus).is_dir():
@@ -138,20 +172,21 @@ def _run(args, config, corpus: Path, *, until, force_stage, command) -> int:
     with progress_hook(len(demos), n_stages, enabled=not args.quiet):
         record = conv.convert(corpus, args.out, config=config, demos=demos, until=until, runner=args.runner,
                               workers=args.workers, dask_address=args.dask_address, force_stage=force_stage,
-                              command=command)
-    _print_summary(record)
-    return 1 if any(conv.demo_failed(s) for s in record["demos"].values()) else 0
+                              command=command, run_id=getattr(args, "run_id", None))
+    _print_summary({**record, "log": str(args.log) if getattr(args, "log", None) else None})
+    return 1 if any(demo_failed(s) for s in record["demos"].values()) else 0
 
 
 def _print_summary(record: dict) -> None:
     from rich.table import Table
 
-    from flows.convert import summarize
-    from flows.summary import demo_note, without_segments_line
+    from flows.summary import demo_note, summarize, without_segments_line
 
     table = Table(title=f"run {record['run_id']} ({record['seconds']:.1f} s)")
-    for col in ("demo", "computed", "cached", "failed", "blocked", "error / note"):
-        table.add_column(col)
+    table.add_column("demo", no_wrap=True, min_width=max(map(len, record["demos"]), default=4))
+    for col in ("computed", "cached", "failed", "blocked"):
+        table.add_column(col, no_wrap=True)
+    table.add_column("error / note")
     for demo, stages in record["demos"].items():
         counts = {k: 0 for k in ("computed", "cached", "failed", "blocked")}
         err = ""
@@ -163,9 +198,12 @@ def _print_summary(record: dict) -> None:
         if not err and note:  # not a failure: why the demo has no contact segment
             err = f"note: {note['code']} — {note['message']}"
         table.add_row(demo, *(str(counts[k]) for k in counts), err)
-    _console().print(table)
-    _console().print(summarize(record))
-    _console().print(without_segments_line(record))
+    con = console()
+    con.print(table)
+    con.print("stages: " + ", ".join(f"{n} {k}" for k, n in summarize(record).items()), highlight=False)
+    con.print(without_segments_line(record), highlight=False)
+    if record.get("log"):
+        con.print(f"log: {record['log']}", highlight=False, soft_wrap=True)
 
 
 def cmd_convert(args) -> int:
@@ -198,10 +236,19 @@ def cmd_rerun(args) -> int:
     return _run(args, config, corpus, until=last.get("until"), force_stage=args.stage, command="rerun")
 
 
-def cmd_status(args) -> int:
+def _latest_run(out: str) -> dict:
+    """The latest run record; none there is a usage error (``config.no_previous_run``, exit 2)."""
     from storage.runs import latest_run
 
-    record = latest_run(args.out)
+    try:
+        return latest_run(out)
+    except HowTransferError as exc:
+        raise ConfigError("config.no_previous_run", f"{out} holds no run: convert a corpus into it first "
+                          f"({exc.code})") from exc
+
+
+def cmd_status(args) -> int:
+    record = _latest_run(args.out)
     if args.json:
         from flows.summary import without_segments
 
@@ -250,6 +297,7 @@ def _floats(text: str | None, what: str, n: int) -> tuple[float, ...] | None:
 
 
 def cmd_sample_corpus(args) -> int:
+    check_out(args.dir)
     from flows.sample_corpus import sample_corpus
 
     try:
@@ -257,17 +305,18 @@ def cmd_sample_corpus(args) -> int:
                             detector_noise_px=args.detector_noise, dropout=args.dropout, depth=args.depth,
                             workers=args.workers, occluder_s=args.occluder_s,
                             camera_distance_m=_floats(args.camera_distance, "--camera-distance", 2),
-                            progress=lambda done, total, demo: print(f"[{done}/{total}] {demo}", file=sys.stderr))
+                            progress=lambda done, total, demo: print(f"[{done}/{total}] {demo}", file=user_err()))
     except ValueError as exc:
         raise ConfigError("config.invalid", str(exc)) from exc
-    print(f"wrote {len(ids)} demos to {args.dir}", file=sys.stderr)
+    print(f"wrote {len(ids)} demos to {args.dir}", file=user_err())
     return 0
 
 
 def cmd_evaluate(args) -> int:
-    from storage.runs import latest_run
-
-    corpus = args.corpus or Path(latest_run(args.out)["corpus"])
+    """Exit 0: every demo scored; 1: some demo could not be (listed under "failed")."""
+    corpus = args.corpus or Path(_latest_run(args.out)["corpus"])
+    if args.plots:
+        check_out(args.plots)
     if args.what == "hands":
         from flows.evaluate_hands import evaluate_hands
 
@@ -284,7 +333,7 @@ def cmd_evaluate(args) -> int:
         print(json.dumps(report, indent=1, sort_keys=True, default=float))
     else:
         _print_report(args.what, report)
-    return 0
+    return 1 if report.get("failed") else 0
 
 
 def _print_report(what: str, report: dict) -> None:
@@ -295,15 +344,35 @@ def _print_report(what: str, report: dict) -> None:
         rows[f"family:{fam}"] = m
     flat = {name: {k: v for k, v in _flatten(m).items() if isinstance(v, (int, float))} for name, m in rows.items()}
     cols = sorted({k for m in flat.values() for k in m})
-    table = Table(title=f"evaluate {what} (run {report.get('run_id')})")
-    table.add_column("")
+    cells = {name: {c: f"{m[c]:.3g}" for c in m} for name, m in flat.items()}
+    con = console()
+    name_w = max(map(len, flat), default=1)
+    for part, chunk in enumerate(column_chunks(cols, cells, name_w, con.width)):
+        suffix = f", columns {part + 1}" if len(chunk) < len(cols) else ""
+        table = Table(title=f"evaluate {what} (run {report.get('run_id')}){suffix}")
+        table.add_column("", no_wrap=True, min_width=name_w)
+        for c in chunk:
+            table.add_column(c, no_wrap=True)
+        for name in flat:
+            table.add_row(name, *(cells[name].get(c, "") for c in chunk))
+        con.print(table)
+    for demo, code in sorted(report.get("failed", {}).items()):
+        con.print(f"failed: {demo}: {code}" + (f" — {report['errors'][demo]}" if demo in report.get("errors", {})
+                                              else ""), highlight=False, soft_wrap=True)
+
+
+def column_chunks(cols: list[str], cells: dict[str, dict[str, str]], name_w: int, width: int) -> list[list[str]]:
+    """``cols`` split into runs whose table (row names ``name_w`` wide, never cut) fits ``width``."""
+    chunks: list[list[str]] = [[]]
+    used = 1 + name_w + 3  # left border, the name column with its padding and border
     for c in cols:
-        table.add_column(c)
-    for name, m in flat.items():
-        table.add_row(name, *(f"{m[c]:.3g}" if c in m else "" for c in cols))
-    _console().print(table)
-    if report.get("failed"):
-        _console().print({"failed": report["failed"]})
+        w = max([len(c)] + [len(row.get(c, "")) for row in cells.values()]) + 3
+        if chunks[-1] and used + w > width:
+            chunks.append([])
+            used = 1 + name_w + 3
+        chunks[-1].append(c)
+        used += w
+    return chunks
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:
@@ -317,6 +386,7 @@ def _flatten(d: dict, prefix: str = "") -> dict:
 
 
 def cmd_serve(args) -> int:
+    check_out(args.out)
     from schemas.config import load_config
 
     config = load_config(args.config, args.overrides)
@@ -331,14 +401,15 @@ def cmd_serve(args) -> int:
 
 def cmd_export(args) -> int:
     """Exit 0: written or unchanged; 1: no verified episode (nothing written); 2: usage."""
-    from flows import export as X
-
     if args.format == "lerobot" and not args.dataset:
         raise ConfigError("config.missing_option", "export lerobot needs --dataset DIR")
     if args.format == "dp3" and not args.zarr:
         raise ConfigError("config.missing_option", "export dp3 needs --zarr PATH")
     if not (Path(args.out) / "runs").is_dir():
         raise ConfigError("config.no_previous_run", f"{args.out} holds no run: convert a corpus into it first")
+    target = args.dataset if args.format == "lerobot" else args.zarr
+    check_out(Path(target).resolve().parent)
+    from flows import export as X
     from storage.lerobot_writer import ExportError
 
     try:
@@ -355,7 +426,7 @@ def cmd_demo(args) -> int:
     from schemas.config import load_config
 
     corpus = default_corpus(args.cache, progress=lambda d, t, demo: print(f"[{d}/{t}] rendered {demo}",
-                                                                            file=sys.stderr))
+                                                                            file=user_err()))
     config = load_config(args.config, args.overrides)
     rc = _run(args, config, corpus, until=args.until, force_stage=None, command="convert")
     if args.until is None:  # the product: the verified episodes as a LeRobot dataset and a DP3 store
@@ -365,7 +436,7 @@ def cmd_demo(args) -> int:
         X.export("lerobot", args.out, dataset=out / "dataset", repo_id="local/howtransfer_demo")
         X.export("dp3", args.out, zarr_path=out / "dp3.zarr")
     print(f"artifacts in {args.out}; try: howtransfer status {args.out}; howtransfer evaluate replay {args.out}; "
-          f"howtransfer evaluate contacts {args.out}", file=sys.stderr)
+          f"howtransfer evaluate contacts {args.out}", file=user_err())
     return rc
 
 
@@ -375,20 +446,22 @@ COMMANDS = {"convert": cmd_convert, "rerun": cmd_rerun, "status": cmd_status, "s
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; ``argv`` None means this is the process's own command line."""
     args = build_parser().parse_args(argv)
     try:
-        return COMMANDS[args.command](args)
+        with _run_output(args, keep=argv is None):
+            return COMMANDS[args.command](args)
     except ConfigError as exc:
-        print(f"howtransfer: {exc}", file=sys.stderr)
+        print(f"howtransfer: {exc}", file=user_err())
         return 2
     except HowTransferError as exc:
-        print(f"howtransfer: {exc}", file=sys.stderr)
+        print(f"howtransfer: {exc}", file=user_err())
         return 1
     except Exception:  # noqa: BLE001 - report, then a distinct exit code (module docstring)
         import traceback
 
-        traceback.print_exc()
-        print("howtransfer: internal error (exit 3)", file=sys.stderr)
+        traceback.print_exc(file=user_err())
+        print("howtransfer: internal error (exit 3)", file=user_err())
         return 3
 
 

@@ -17,11 +17,12 @@ from prefect.cache_policies import NO_CACHE
 from prefect.futures import as_completed
 
 from flows.progress import notify
+from flows.summary import demo_failed, summarize  # noqa: F401 - their old home; plain dicts, no Prefect
 from schemas.config import PipelineConfig
 from storage.corpus import list_demos
 from storage.runs import new_run_id, write_run
 from storage.store import ArtifactStore
-from tasks.base import BLOCKED, CACHED, COMPUTED, FAILED, StageResult, run_stage
+from tasks.base import StageResult, run_stage
 from tasks.registry import SCHEMAS, STAGES, downstream_of, get_stage, stages_until
 
 
@@ -100,26 +101,13 @@ def select_demos(corpus: Path, demos: list[str] | None) -> list[str]:
 
 def convert(corpus: Path, out: str, *, config: PipelineConfig, demos: list[str] | None = None,
             until: str | None = None, runner: str = "thread", workers: int = 2, dask_address: str | None = None,
-            force_stage: str | None = None, command: str = "convert") -> dict[str, Any]:
+            force_stage: str | None = None, command: str = "convert", run_id: str | None = None) -> dict[str, Any]:
     """Convert a corpus (or rerun one stage) and return the run record."""
     chosen = select_demos(corpus, demos)
     tr = make_task_runner(runner, workers=workers, dask_address=dask_address)
-    run_id = new_run_id()
+    run_id = run_id or new_run_id()
     f = convert_flow.with_options(task_runner=tr, flow_run_name=f"{command}-{run_id}")
     return f(str(corpus), out, chosen, until, config.model_dump(mode="json"), force_stage, run_id, command)
-
-
-def summarize(record: dict[str, Any]) -> dict[str, int]:
-    counts = {COMPUTED: 0, CACHED: 0, FAILED: 0, BLOCKED: 0}
-    for stages in record["demos"].values():
-        for e in stages.values():
-            counts[e["status"]] += 1
-    return counts
-
-
-def demo_failed(stages: dict[str, Any]) -> bool:
-    """A stage failed or was blocked; a note (e.g. contact.no_object) is a result, not a failure."""
-    return any(e["status"] in (FAILED, BLOCKED) for e in stages.values())
 
 
 @flow(name="howtransfer-scheduled-convert", validate_parameters=False, log_prints=False)

@@ -1,4 +1,4 @@
-"""Progress bars over demos and stages (rich, on stderr)."""
+"""Progress bars over demos and stages (rich, on the terminal's stderr: flows.output.user_err)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ from contextlib import contextmanager
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from flows.output import user_err
 
 _HOOKS: list = []  # callables(StageResult); the flow runs in the CLI's process
 
@@ -21,7 +23,7 @@ def notify(result) -> None:
 def progress_hook(n_demos: int, n_stages: int, *, enabled: bool = True):
     """Yield a hook(StageResult) that advances a demos bar and a stages bar."""
     progress = Progress(TextColumn("{task.description:8s}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                        console=Console(stderr=True), disable=not enabled, transient=False,
+                        console=Console(file=user_err()), disable=not enabled, transient=False,
                         redirect_stdout=False, redirect_stderr=False)
     done: Counter[str] = Counter()
     with progress:

@@ -12,6 +12,21 @@ from typing import Any
 
 SEGMENT_STAGE = "contacts"
 _OK = ("computed", "cached")
+STATUSES = ("computed", "cached", "failed", "blocked")
+
+
+def summarize(record: dict[str, Any]) -> dict[str, int]:
+    """How many (demo, stage) entries of a run record have each status."""
+    counts = dict.fromkeys(STATUSES, 0)
+    for stages in record["demos"].values():
+        for e in stages.values():
+            counts[e["status"]] += 1
+    return counts
+
+
+def demo_failed(stages: dict[str, Any]) -> bool:
+    """A stage failed or was blocked; a note (e.g. contact.no_object) is a result, not a failure."""
+    return any(e["status"] in ("failed", "blocked") for e in stages.values())
 
 
 def demo_note(stages: dict[str, Any]) -> dict[str, str] | None:
