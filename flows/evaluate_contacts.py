@@ -2,16 +2,18 @@
 contact segments against the corpus annotations (annotations are read here only).
 
 A demo whose contacts stage failed (e.g. ``contact.no_object``) is scored as predicting no
-segment and listed with its reason code under "failed".
+segment and listed with its reason code under "failed". A demo whose annotations.json is
+malformed is not scored: "failed" says ``annotations.malformed``, "errors" names the file.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
+from howtransfer.errors import CorpusError
 from howtransfer.evaluation.contacts import evaluate
 from schemas.contact import CONTACTS_SCHEMA, EVIDENCE_SCHEMA
+from storage.corpus import read_annotations
 from storage.runs import latest_run
 from storage.store import ArtifactStore
 
@@ -24,15 +26,18 @@ def _n_frames(ann: dict) -> int | None:
 
 
 def evaluate_contacts(out_dir: str | Path, corpus_dir: str | Path, plots_dir: str | Path | None = None) -> dict:
-    """Report dict (see ``howtransfer.evaluation.contacts.evaluate``) plus "failed" and "run_id"."""
+    """Report dict (see ``howtransfer.evaluation.contacts.evaluate``) plus "failed", "errors" and "run_id"."""
     store = ArtifactStore(str(out_dir))
     run = latest_run(store)
-    demos, failed = {}, {}
+    demos, failed, errors = {}, {}, {}
     for demo_id, stages in sorted(run.get("demos", {}).items()):
-        ann_path = Path(corpus_dir) / demo_id / "annotations.json"
-        if not ann_path.is_file():
+        try:
+            ann = read_annotations(corpus_dir, demo_id)
+        except CorpusError as exc:  # only this demo goes unscored
+            failed[demo_id], errors[demo_id] = exc.code, str(exc)
             continue
-        ann = json.loads(ann_path.read_text(encoding="utf-8"))
+        if ann is None:
+            continue
         rec = stages.get("contacts", {})
         pred = []
         if rec.get("status") in ("computed", "cached") and rec.get("key"):
@@ -54,5 +59,6 @@ def evaluate_contacts(out_dir: str | Path, corpus_dir: str | Path, plots_dir: st
                 diagnostic_png(e, pred, demos[demo_id]["ground_truth"], title=demo_id))
     report = evaluate(demos)
     report["failed"] = failed
+    report["errors"] = errors
     report["run_id"] = run.get("run_id")
     return report

@@ -7,7 +7,9 @@ Report::
                  "object_final_error_m_median": m | null},
      "families": {task_family: {"episodes", "verified", "success_rate"}},
      "demos": {demo: {"episodes": [{"episode", "verified", "reason", "metrics", "object_final_error_m"}]}},
-     "run_id": ..., "clips": [paths]}
+     "run_id": ..., "clips": [paths], "failed": {demo: code}, "errors": {demo: message}}
+
+A demo whose annotations.json is malformed is left out, under "failed" (``annotations.malformed``).
 
 ``object_final_error_m``: for the episode's last segment, the distance [m] on the table plane
 between its object's final simulated position and the true position of the object the demo
@@ -26,21 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
+from howtransfer.errors import CorpusError
 from schemas.replay import OBJECT_POSE_WIDTH, REPLAY_META_KEY
+from storage.corpus import read_annotations
 from storage.runs import latest_run
 from storage.store import DIAGNOSTIC_PATH, ArtifactStore
 
 CLIP_SIZE = (320, 240)
-
-
-def _annotations(corpus: Path | None, demo: str) -> dict | None:
-    p = corpus / demo / "annotations.json" if corpus else None
-    if p is None or not p.is_file():
-        return None
-    try:
-        return json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError):
-        return None
 
 
 def _final_error(ann: dict | None, e: dict, rows: dict, segments: list[tuple[int, int]], table_normal) -> float | None:
@@ -75,15 +69,20 @@ def evaluate_replay(out_dir: str | Path, corpus_dir: str | Path | None = None, c
     run = latest_run(store)
     corpus = Path(corpus_dir) if corpus_dir else Path(run["corpus"])
     demos, reasons, errors, fams = {}, {}, [], {}
+    failed, messages = {}, {}
     n = v = 0
     written = []
     for demo, stages in sorted(run.get("demos", {}).items()):
         rec = stages.get("replay", {})
         if rec.get("status") not in ("computed", "cached") or not rec.get("key"):
             continue
+        try:
+            ann = read_annotations(corpus, demo) if corpus else None
+        except CorpusError as exc:  # only this demo goes unscored
+            failed[demo], messages[demo] = exc.code, str(exc)
+            continue
         tab = store.load(demo, "replay", rec["key"])
         meta = json.loads((tab.schema.metadata or {}).get(REPLAY_META_KEY, b"{}"))
-        ann = _annotations(corpus, demo)
         segs = []
         c = stages.get("contacts", {})
         if c.get("key"):
@@ -115,7 +114,8 @@ def evaluate_replay(out_dir: str | Path, corpus_dir: str | Path | None = None, c
         f["success_rate"] = f["verified"] / f["episodes"] if f["episodes"] else None
     return {"overall": {"episodes": n, "verified": v, "success_rate": v / n if n else None, "reasons": reasons,
                         "object_final_error_m_median": statistics.median(errors) if errors else None},
-            "families": fams, "demos": demos, "run_id": run.get("run_id"), "clips": written}
+            "families": fams, "demos": demos, "run_id": run.get("run_id"), "clips": written,
+            "failed": failed, "errors": messages}
 
 
 def _clips(store: ArtifactStore, run: dict, demo: str, stages: dict, meta: dict) -> list[str]:

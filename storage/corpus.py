@@ -11,6 +11,7 @@ Reason codes::
     demo.symlink_escape  video.missing  video.unreadable  video.truncated  video.frame_sequence_gap
     video.frame_count_mismatch  video.size_mismatch  calibration.bad_intrinsics
     calibration.not_rigid  depth.unreadable  depth.frame_count_mismatch  hands.precomputed_invalid
+    annotations.malformed (evaluate only: :func:`read_annotations`)
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from schemas.corpus import DEMO_ID_RE, UNIT_TO_METRES, DemoSpec
 from schemas.ingest import PRECOMPUTED_HANDS_OPTIONAL, PRECOMPUTED_HANDS_REQUIRED
 from storage.video import list_frame_files, probe_video, read_depth
 
+ANNOTATIONS = "annotations.json"
 RIGID_TOL = 1e-4  # CORPUS_FORMAT.md: reject when ||R^T R - I|| > 1e-4 or det R < 0
 
 
@@ -241,3 +243,20 @@ def check_precomputed_hands(demo: DemoSource, rel: str, n_frames: int) -> None:
             problems.append("a frame appears more than once")
     if problems:
         raise CorpusError("hands.precomputed_invalid", "; ".join(problems), demo=demo.demo_id, file=rel)
+
+
+def read_annotations(corpus: Path | str, demo_id: str) -> dict | None:
+    """A demo's ``annotations.json`` as a dict, None when the demo has none; raises
+    ``annotations.malformed`` naming the file when it is not a JSON object (only evaluate reads it)."""
+    path = Path(corpus) / demo_id / ANNOTATIONS
+    if not path.is_file():
+        return None
+    try:
+        ann = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CorpusError("annotations.malformed", f"{ANNOTATIONS} is not valid JSON: {exc}", demo=demo_id,
+                          file=str(path)) from exc
+    if not isinstance(ann, dict):
+        raise CorpusError("annotations.malformed", f"{ANNOTATIONS} must hold a JSON object, not "
+                          f"{type(ann).__name__}", demo=demo_id, file=str(path))
+    return ann

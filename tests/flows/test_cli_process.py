@@ -93,3 +93,151 @@ def test_tables_fit_100_columns_and_never_cut_row_names():
         text = con.export_text()
         assert all(n in text for n in names) and all(c in text for c in chunk) and "…" not in text
 
+
+# -- exit codes: 0 ok, 1 failed demos, 2 usage/config, 3 internal --------------------------------
+
+def one_line_error(r: subprocess.CompletedProcess, code: str) -> None:
+    """A handled error: its reason code on one stderr line, no traceback, nothing on stdout."""
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and f"[{code}]" in lines[0] and lines[0].startswith("howtransfer: "), r.stderr[-3000:]
+    assert r.stdout == ""
+
+
+def test_out_that_is_a_file_is_config_bad_out_before_anything_starts(tiny, tmp_path):
+    f = tmp_path / "a-file"
+    f.write_text("x")
+    for cmd in (["convert", tiny, "--out", f], ["rerun", "ingest", "--out", f], ["demo", "--out", f],
+                ["convert", tiny, "--out", f / "sub"]):
+        r = howtransfer(*cmd, env={"PREFECT_API_URL": ""})
+        assert r.returncode == 2, (cmd, r.stderr[-3000:])
+        one_line_error(r, "config.bad_out")
+    assert f.read_text() == "x"
+
+
+def _unwritable_folder(tmp_path: Path) -> Path:
+    """A folder this process cannot write in: mode 0555 for a normal user; as root (which
+    ignores mode bits) a read-only mount such as /sys."""
+    d = tmp_path / "ro"
+    d.mkdir()
+    d.chmod(0o555)
+    for cand in (d, Path("/sys"), Path("/proc")):
+        try:
+            (cand / ".probe").write_bytes(b"")
+            (cand / ".probe").unlink()
+        except OSError:
+            return cand
+    pytest.skip("no folder here refuses writes")
+
+
+def test_a_read_only_out_is_config_bad_out(tiny, tmp_path):
+    ro = _unwritable_folder(tmp_path)
+    r = howtransfer("convert", tiny, "--out", ro, env={"PREFECT_API_URL": ""})
+    assert r.returncode == 2, r.stderr[-3000:]
+    one_line_error(r, "config.bad_out")
+    r = howtransfer("sample-corpus", ro / "corpus")
+    assert r.returncode == 2
+    one_line_error(r, "config.bad_out")
+
+
+def _scored_run(tmp_path: Path, demos: list[str]) -> tuple[Path, Path]:
+    """A corpus with annotations and an output folder whose latest run has a contacts artifact
+    per demo (what `evaluate contacts` reads), made by hand."""
+    import json
+
+    import pyarrow as pa
+
+    from schemas.contact import CONTACTS_SCHEMA
+    from storage.runs import write_run
+    from storage.store import ArtifactStore
+
+    corpus, out = tmp_path / "corpus", tmp_path / "out"
+    store = ArtifactStore(str(out))
+    record = {"run_id": "20260101T000000.000000-1-aaaaaa", "command": "convert", "corpus": str(corpus),
+              "until": None, "stages": ["contacts"], "config": {}, "finished": True, "seconds": 1.0, "demos": {}}
+    for i, demo in enumerate(demos):
+        (corpus / demo).mkdir(parents=True)
+        (corpus / demo / "annotations.json").write_text(json.dumps(
+            {"contacts": [[10, 40]], "task_family": "pick_place", "closure": [0.0] * 60}))
+        key = f"{i:024x}"
+        t = pa.table({"kind": ["contact"], "start": [12], "end": [40], "label": ["x"]}, schema=CONTACTS_SCHEMA)
+        store.publish(demo, "contacts", key, t, CONTACTS_SCHEMA, {"version": "1"})
+        record["demos"][demo] = {"contacts": {"status": "computed", "key": key, "seconds": 0.1, "error": None,
+                                              "note": None}}
+    write_run(store, record)
+    return corpus, out
+
+
+LONG_IDS = [f"s{i:04d}_pick_place_from_the_shelf" for i in range(3)]
+
+
+def test_evaluate_contacts_table_fits_100_columns_with_whole_demo_ids(tmp_path):
+    _, out = _scored_run(tmp_path, LONG_IDS)
+    r = howtransfer("evaluate", "contacts", out)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stderr == ""
+    assert all(f"│ {d} " in r.stdout for d in LONG_IDS), r.stdout
+    assert max(map(len, r.stdout.splitlines())) <= 100 and "…" not in r.stdout
+
+
+def test_a_malformed_annotations_file_fails_only_its_demo(tmp_path):
+    import json
+
+    corpus, out = _scored_run(tmp_path, LONG_IDS)
+    bad = corpus / LONG_IDS[1] / "annotations.json"
+    bad.write_text('{"contacts": [[10, 40]')
+    r = howtransfer("evaluate", "contacts", out, "--json")
+    assert r.returncode == 1, r.stderr[-3000:]
+    rep = json.loads(r.stdout)
+    assert rep["failed"] == {LONG_IDS[1]: "annotations.malformed"}
+    assert str(bad) in rep["errors"][LONG_IDS[1]]
+    assert set(rep["demos"]) == {LONG_IDS[0], LONG_IDS[2]} and rep["overall"]["demos"] == 2
+    assert "Traceback" not in r.stderr
+    r = howtransfer("evaluate", "contacts", out)  # the table says which demo and which file
+    assert r.returncode == 1 and f"failed: {LONG_IDS[1]}: annotations.malformed — " in r.stdout
+
+
+def test_status_stages_config_and_evaluate_exit_codes(tmp_path):
+    _, out = _scored_run(tmp_path, ["d0"])
+    assert howtransfer("status", out).returncode == 0
+    assert howtransfer("stages").returncode == 0
+    assert howtransfer("config").returncode == 0
+    for cmd, code in ((["status", tmp_path / "empty"], "config.no_previous_run"),
+                      (["evaluate", "contacts", tmp_path / "empty"], "config.no_previous_run"),
+                      (["config", "--set", "ingest.bogus=1"], "config.invalid"),
+                      (["export", "dp3", out], "config.missing_option"),
+                      (["sample-corpus", tmp_path / "c", "--size", "big"], "config.bad_size")):
+        r = howtransfer(*cmd)
+        assert r.returncode == 2, (cmd, r.returncode, r.stderr[-2000:])
+        assert f"[{code}]" in r.stderr and "Traceback" not in r.stderr, (cmd, r.stderr[-2000:])
+    r = howtransfer("nosuchcommand")
+    assert r.returncode == 2 and "Traceback" not in r.stderr  # argparse's usage error
+
+
+@pytest.mark.usefixtures("prefect_harness")
+def test_convert_and_rerun_exit_codes(tmp_path):
+    from corpus_factory import make_bad_corpus
+
+    make_bad_corpus(tmp_path / "corpus")
+    out = tmp_path / "out"
+    r = howtransfer("convert", tmp_path / "corpus", "--out", out, "--until", "calibration", "--quiet",
+                    env=harness_env())
+    assert r.returncode == 1, r.stderr[-3000:]  # some demos failed, the good one converted
+    assert only_progress(r.stderr) == [] and "failed" in r.stdout
+    r = howtransfer("rerun", "calibration", "--out", out, "--demos", "good", "--quiet", env=harness_env())
+    assert r.returncode == 0, r.stderr[-3000:]
+    for cmd in (["convert", tmp_path / "corpus", "--out", out, "--set", "ingest.bogus=1"],
+                ["convert", tmp_path / "nope", "--out", out],
+                ["rerun", "nosuchstage", "--out", out]):
+        r = howtransfer(*cmd, env=harness_env())
+        assert r.returncode == 2, (cmd, r.stderr[-3000:])
+        assert "Traceback" not in r.stderr
+
+
+def test_an_internal_error_exits_3_with_its_traceback(tmp_path):
+    code = ("import sys\nfrom flows import cli\n"
+            "def boom(args):\n    raise RuntimeError('no OpenGL')\n"
+            "cli.COMMANDS['stages'] = boom\nsys.argv = ['howtransfer', 'stages']\nsys.exit(cli.main())\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert r.returncode == 3
+    assert "RuntimeError: no OpenGL" in r.stderr and "internal error (exit 3)" in r.stderr
