@@ -28,7 +28,7 @@ $(UV):
 	.tools/bin/pip install --quiet uv==$(UV_VERSION)
 
 $(SYNCED): $(UV) uv.lock pyproject.toml
-	$(UV) sync --frozen --python $(PYTHON)
+	$(UV) sync --frozen --compile-bytecode --python $(PYTHON)
 	rm -f $(VENV)/.synced-* && touch $@
 
 env: $(SYNCED) sysdeps models

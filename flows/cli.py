@@ -159,20 +159,28 @@ def _run_output(args, *, keep: bool):
 
 
 def _run(args, config, corpus: Path, *, until, force_stage, command) -> int:
-    _quiet_prefect()
-    from flows import convert as conv
+    from flows.plan import record_if_cached, select_demos
     from flows.progress import progress_hook
     from flows.summary import demo_failed
     from tasks.registry import stages_until
 
     if not Path(corpus).is_dir():
         raise ConfigError("config.no_corpus", f"corpus folder {corpus} does not exist")
-    demos = conv.select_demos(corpus, _csv(args.demos))
-    n_stages = len(stages_until(until))
-    with progress_hook(len(demos), n_stages, enabled=not args.quiet):
-        record = conv.convert(corpus, args.out, config=config, demos=demos, until=until, runner=args.runner,
-                              workers=args.workers, dask_address=args.dask_address, force_stage=force_stage,
-                              command=command, run_id=getattr(args, "run_id", None))
+    demos = select_demos(corpus, _csv(args.demos))
+    stages = stages_until(until)
+    run_id = getattr(args, "run_id", None)
+    with progress_hook(len(demos), len(stages), enabled=not args.quiet) as hook:
+        record = None
+        if force_stage is None:  # nothing stale: recorded without starting Prefect (flows/plan.py)
+            record = record_if_cached(corpus, args.out, config=config, demos=demos, stages=stages, until=until,
+                                      command=command, run_id=run_id, on_result=hook)
+        if record is None:
+            _quiet_prefect()
+            from flows import convert as conv
+
+            record = conv.convert(corpus, args.out, config=config, demos=demos, until=until, runner=args.runner,
+                                  workers=args.workers, dask_address=args.dask_address, force_stage=force_stage,
+                                  command=command, run_id=run_id, plan=False)
     _print_summary({**record, "log": str(args.log) if getattr(args, "log", None) else None})
     return 1 if any(demo_failed(s) for s in record["demos"].values()) else 0
 

@@ -16,10 +16,10 @@ from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
 from prefect.futures import as_completed
 
+from flows.plan import record_if_cached, run_record, select_demos, status_entry  # noqa: F401 - old homes
 from flows.progress import notify
 from flows.summary import demo_failed, summarize  # noqa: F401 - their old home; plain dicts, no Prefect
 from schemas.config import PipelineConfig
-from storage.corpus import list_demos
 from storage.runs import new_run_id, write_run
 from storage.store import ArtifactStore
 from tasks.base import StageResult, run_stage
@@ -79,31 +79,24 @@ def convert_flow(corpus: str, out: str, demos: list[str], until: str | None, con
             res: StageResult = fut.result()
             results[(res.demo, res.stage)] = res
             notify(res)
-    record = {
-        "run_id": run_id or new_run_id(), "command": command, "corpus": str(corpus), "until": until,
-        "stages": [s.name for s in stages], "config": config_json, "finished": True,
-        "seconds": time.perf_counter() - t0,
-        "demos": {d: {s.name: status_entry(results[(d, s.name)]) for s in stages} for d in demos},
-    }
+    record = run_record(run_id=run_id, command=command, corpus=corpus, until=until, stages=stages,
+                        config_json=config_json, seconds=time.perf_counter() - t0, demos=demos, results=results)
     write_run(ArtifactStore(out), record)
     return record
 
 
-def status_entry(r: StageResult) -> dict[str, Any]:
-    return {"status": r.status, "key": r.key, "seconds": round(r.seconds, 4), "error": r.error, "note": r.note}
-
-
-def select_demos(corpus: Path, demos: list[str] | None) -> list[str]:
-    """All demo folders of the corpus, or the named ones (a named demo that is absent is still
-    listed, and fails at ingest with ``demo.missing_json``)."""
-    return list(demos) if demos else list_demos(corpus)
-
-
 def convert(corpus: Path, out: str, *, config: PipelineConfig, demos: list[str] | None = None,
             until: str | None = None, runner: str = "thread", workers: int = 2, dask_address: str | None = None,
-            force_stage: str | None = None, command: str = "convert", run_id: str | None = None) -> dict[str, Any]:
-    """Convert a corpus (or rerun one stage) and return the run record."""
+            force_stage: str | None = None, command: str = "convert", run_id: str | None = None,
+            plan: bool = True) -> dict[str, Any]:
+    """Convert a corpus (or rerun one stage) and return the run record. ``plan``: first check
+    whether everything is cached, and then record the run without a flow (flows/plan.py)."""
     chosen = select_demos(corpus, demos)
+    if plan and force_stage is None:
+        record = record_if_cached(corpus, out, config=config, demos=chosen, stages=stages_until(until), until=until,
+                                  command=command, run_id=run_id)
+        if record is not None:
+            return record
     tr = make_task_runner(runner, workers=workers, dask_address=dask_address)
     run_id = run_id or new_run_id()
     f = convert_flow.with_options(task_runner=tr, flow_run_name=f"{command}-{run_id}")

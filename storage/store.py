@@ -1,5 +1,8 @@
 """The artifact store: content-keyed Parquet files, published atomically.
 
+pyarrow is imported where artifacts are read or written, not with this module: ``status``
+reads only run records (JSON) and stays fast.
+
 Layout under the output URL (local path by default, any fsspec URL otherwise)::
 
     <out>/
@@ -19,15 +22,15 @@ import hashlib
 import json
 import os
 import uuid
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import fsspec
-import pyarrow as pa
-import pyarrow.parquet as pq
 from fsspec.implementations.local import LocalFileSystem
 
 from howtransfer.errors import ArtifactError
-from schemas.arrow import check_table
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 ARTIFACT_PATH = "artifacts/{demo}/{stage}/{key}.parquet"
 RUN_PATH = "runs/{run_id}.json"
@@ -92,6 +95,11 @@ class ArtifactStore:
     def publish(self, demo: str, stage: str, key: str, table: pa.Table, schema: pa.Schema,
                 provenance: dict[str, Any]) -> str:
         """Validate ``table`` against ``schema``, attach provenance, publish; returns the path."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        from schemas.arrow import check_table
+
         table = check_table(table, schema, what=f"{demo}/{stage}")
         meta = dict(table.schema.metadata or {})
         meta[META_KEY] = canonical_json({**provenance, "key": key, "stage": stage, "demo": demo}).encode()
@@ -109,11 +117,15 @@ class ArtifactStore:
         active exception", exit 134, about two runs in three; issue 15)."""
         if self.local:
             return path
+        import pyarrow as pa
+
         with self.fs.open(path, "rb") as f:
             return pa.BufferReader(f.read())
 
     def provenance(self, demo: str, stage: str, key: str) -> dict[str, Any]:
         """The provenance JSON of a published artifact (reads only the footer)."""
+        import pyarrow.parquet as pq
+
         path = self.path(demo, stage, key)
         try:
             meta = pq.read_schema(self._source(path)).metadata or {}
@@ -126,6 +138,10 @@ class ArtifactStore:
 
     def load(self, demo: str, stage: str, key: str, schema: pa.Schema | None = None) -> pa.Table:
         """Read an artifact, checking it against ``schema`` when given."""
+        import pyarrow.parquet as pq
+
+        from schemas.arrow import check_table
+
         path = self.path(demo, stage, key)
         try:
             table = pq.read_table(self._source(path), page_checksum_verification=True)

@@ -38,6 +38,7 @@ from storage.video import iter_frames, read_depth
 log = logging.getLogger("howtransfer.stage")
 
 COMPUTED, CACHED, FAILED, BLOCKED = "computed", "cached", "failed", "blocked"
+STALE = "stale"  # only from run_stage(cached_only=True): the artifact would have to be computed
 NOTE_META_KEY = b"note"  # schema metadata of a computed table: JSON {"code", "message"}; moved into the provenance
 
 
@@ -191,8 +192,12 @@ def _error(exc: BaseException) -> dict[str, str]:
 
 
 def run_stage(stage: Stage, demo_id: str, *, corpus: Path, store: ArtifactStore, config: PipelineConfig,
-              upstream: dict[str, StageResult], schemas: dict[str, pa.Schema], force: bool = False) -> StageResult:
-    """Compute (or find cached) one stage of one demo; returns its result, never raises for bad input."""
+              upstream: dict[str, StageResult], schemas: dict[str, pa.Schema], force: bool = False,
+              cached_only: bool = False) -> StageResult:
+    """Compute (or find cached) one stage of one demo; returns its result, never raises for bad input.
+
+    ``cached_only``: compute nothing; a result that is not a cache hit comes back ``STALE``
+    (planning a run: when every (demo, stage) is cached there is nothing to orchestrate)."""
     t0 = time.perf_counter()
     if stage.reads is not None:  # a config that reads fewer inputs is neither blocked by nor keyed on the others
         used = set(stage.reads(getattr(config, stage.config_section) if stage.config_section else None))
@@ -220,6 +225,8 @@ def run_stage(stage: Stage, demo_id: str, *, corpus: Path, store: ArtifactStore,
                 return StageResult(demo_id, stage.name, CACHED, key, time.perf_counter() - t0, uri=uri, note=note)
             except ArtifactError:
                 log.warning("%s/%s: cached artifact %s is unreadable; recomputing", demo_id, stage.name, key)
+        if cached_only:
+            return StageResult(demo_id, stage.name, STALE, key, time.perf_counter() - t0, uri=uri)
         table, note = _take_note(stage.compute(ctx))
         provenance = {"version": stage.version, "config": cfg_json, "backend": list(backend) if backend else None,
                       "upstream": upstream_keys, "howtransfer": __version__}

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from howtransfer.contact.config import HandCuesConfig
 from howtransfer.contact.decode import Interval, frames, hysteresis
@@ -73,6 +72,8 @@ def smooth(x: np.ndarray, window: int, order: int = 2) -> np.ndarray:
     w = min(window | 1, n if n % 2 else n - 1)
     if w <= order or not np.isfinite(x).all():
         return x
+    from scipy.signal import savgol_filter  # noqa: I001 - here: scipy.signal costs seconds to import; a no-op run needs none
+
     return savgol_filter(x, w, order, mode="interp")
 
 

@@ -24,7 +24,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.ndimage import binary_dilation
 
 from howtransfer.contact import rle
 from howtransfer.contact.config import ObjectProposalsConfig
@@ -232,6 +231,8 @@ def build_view_model(bg_rgb: np.ndarray, other_bg_rgb: np.ndarray | None, warp: 
         counts = np.zeros((nb, nb, nb), np.int64)
         np.add.at(counts, (idx[:, 0], idx[:, 1], idx[:, 2]), 1)
         bins = counts >= max(3, int(cfg.table_bin_min_rel * agree.sum()))  # small flat objects agree under the plane warp too: rare colours are not table
+        from scipy.ndimage import binary_dilation  # here: a no-op run imports no scipy
+
         bins = binary_dilation(bins, iterations=1)  # neighbouring colour bins count as table (shading)
     if depth_support is not None:
         off_plane = off_plane | depth_support

@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from sklearn.cluster import DBSCAN
 
 from howtransfer.geometry.so3 import quat_mean_normalized, quat_normalize
 
@@ -58,6 +57,8 @@ def grasp_modes(p: np.ndarray, q: np.ndarray, eps_t: float = EPS_T_M, eps_r: flo
         raise ValueError(f"{len(p)} positions but {len(q)} quaternions")
     if len(p) < min_cluster:
         return []
+    from sklearn.cluster import DBSCAN  # noqa: I001 - here, not at import: sklearn costs seconds, and the config imports this module
+
     labels = DBSCAN(eps=radius, min_samples=min_cluster, metric="precomputed").fit_predict(se3_distances(p, q, eps_t, eps_r))
     modes = []
     for k in sorted(set(labels) - {-1}):

@@ -241,3 +241,40 @@ def test_an_internal_error_exits_3_with_its_traceback(tmp_path):
                        env={**os.environ, "PYTHONPATH": str(REPO)})
     assert r.returncode == 3
     assert "RuntimeError: no OpenGL" in r.stderr and "internal error (exit 3)" in r.stderr
+
+
+# -- latency by design: what a no-op convert and status do not load (no timed tests) -----------
+
+HEAVY = ("prefect", "torch", "lerobot", "mediapipe", "sklearn", "scipy.signal")
+
+
+def _run_and_list_modules(*argv, env=None) -> tuple[subprocess.CompletedProcess, list[str]]:
+    code = ("import sys\nfrom flows.cli import main\n"
+            f"sys.argv = ['howtransfer', *{[str(a) for a in argv]!r}]\nrc = main()\n"
+            f"print('LOADED', sorted(m for m in {HEAVY!r} + ('pyarrow',) if m in sys.modules))\nsys.exit(rc)\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=600,
+                       env={**os.environ, "PYTHONPATH": str(REPO), **(env or {})})
+    line = next((ln for ln in r.stdout.splitlines() if ln.startswith("LOADED ")), "LOADED None")
+    return r, eval(line.removeprefix("LOADED "))  # noqa: S307 - our own repr of a list of names
+
+
+@pytest.mark.usefixtures("prefect_harness")
+def test_a_no_op_convert_needs_no_prefect_and_status_no_pyarrow(tiny, tmp_path):
+    """Everything cached: the run is planned and recorded without Prefect (an unreachable
+    PREFECT_API_URL does not matter) and without the method's heavy imports; status reads JSON."""
+    import json
+
+    out = tmp_path / "out"
+    r = howtransfer("convert", tiny, "--out", out, "--until", "calibration", "--quiet", env=harness_env())
+    assert r.returncode == 0, r.stderr[-3000:]
+    r, loaded = _run_and_list_modules("convert", tiny, "--out", out, "--until", "calibration",
+                                      env={"PREFECT_API_URL": "http://127.0.0.1:9/api"})
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert [m for m in loaded if m != "pyarrow"] == [], loaded
+    runs = sorted((out / "runs").glob("*.json"))
+    rec = json.loads(runs[-1].read_text())
+    assert len(runs) == 2 and rec["finished"] and rec["command"] == "convert"
+    assert {e["status"] for st in rec["demos"].values() for e in st.values()} == {"cached"}
+    assert rec["demos"]["d0"]["ingest"]["key"] == json.loads(runs[0].read_text())["demos"]["d0"]["ingest"]["key"]
+    r, loaded = _run_and_list_modules("status", out)
+    assert r.returncode == 0 and "d0" in r.stdout and loaded == [], (loaded, r.stderr[-2000:])
