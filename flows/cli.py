@@ -188,7 +188,7 @@ def _run(args, config, corpus: Path, *, until, force_stage, command) -> int:
 def _print_summary(record: dict) -> None:
     from rich.table import Table
 
-    from flows.summary import demo_note, summarize, without_segments_line
+    from flows.summary import demo_note, repaired, summarize, without_segments_line
 
     table = Table(title=f"run {record['run_id']} ({record['seconds']:.1f} s)")
     table.add_column("demo", no_wrap=True, min_width=max(map(len, record["demos"]), default=4))
@@ -205,11 +205,17 @@ def _print_summary(record: dict) -> None:
         note = demo_note(stages)
         if not err and note:  # not a failure: why the demo has no contact segment
             err = f"note: {note['code']} — {note['message']}"
+        fixed = sorted({r["stage"] for e in stages.values() for r in e.get("repaired") or []})
+        if fixed:
+            err = (err + "; " if err else "") + f"repaired: {', '.join(fixed)} (damaged, quarantined, recomputed)"
         table.add_row(demo, *(str(counts[k]) for k in counts), err)
     con = console()
     con.print(table)
     con.print("stages: " + ", ".join(f"{n} {k}" for k, n in summarize(record).items()), highlight=False)
     con.print(without_segments_line(record), highlight=False)
+    for r in repaired(record):
+        con.print(f"repaired: {r['demo']}/{r['stage']} was damaged ({r['code']}), moved to {r['quarantined']} "
+                  "and recomputed", highlight=False, soft_wrap=True)
     if record.get("log"):
         con.print(f"log: {record['log']}", highlight=False, soft_wrap=True)
 
@@ -258,10 +264,11 @@ def _latest_run(out: str) -> dict:
 def cmd_status(args) -> int:
     record = _latest_run(args.out)
     if args.json:
-        from flows.summary import without_segments
+        from flows.summary import repaired, without_segments
 
         print(json.dumps({"run_id": record["run_id"], "demos": record["demos"],
-                          "without_segments": without_segments(record)}, indent=1, sort_keys=True))
+                          "without_segments": without_segments(record), "repaired": repaired(record)},
+                         indent=1, sort_keys=True))
     else:
         _print_summary(record)
     return 0

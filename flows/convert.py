@@ -23,7 +23,7 @@ from schemas.config import PipelineConfig
 from storage.runs import new_run_id, write_run
 from storage.store import ArtifactStore
 from tasks.base import StageResult, run_stage
-from tasks.registry import SCHEMAS, STAGES, downstream_of, get_stage, stages_until
+from tasks.registry import SCHEMAS, STAGE_BY_NAME, STAGES, downstream_of, get_stage, stages_until
 
 
 def _stage_task_fn(stage_name: str, demo_id: str, corpus: str, out: str, config_json: dict,
@@ -31,7 +31,7 @@ def _stage_task_fn(stage_name: str, demo_id: str, corpus: str, out: str, config_
     stage = get_stage(stage_name)
     config = PipelineConfig.model_validate(config_json)
     return run_stage(stage, demo_id, corpus=Path(corpus), store=ArtifactStore(out), config=config,
-                     upstream=upstream, schemas=SCHEMAS, force=force)
+                     upstream=upstream, schemas=SCHEMAS, force=force, graph=STAGE_BY_NAME)
 
 
 STAGE_TASKS = {

@@ -29,7 +29,11 @@ def select_demos(corpus: Path, demos: list[str] | None) -> list[str]:
 
 
 def status_entry(r: StageResult) -> dict[str, Any]:
-    return {"status": r.status, "key": r.key, "seconds": round(r.seconds, 4), "error": r.error, "note": r.note}
+    """One (demo, stage) of a run record; "repaired" only when damaged artifacts were quarantined."""
+    e = {"status": r.status, "key": r.key, "seconds": round(r.seconds, 4), "error": r.error, "note": r.note}
+    if r.repaired:
+        e["repaired"] = r.repaired
+    return e
 
 
 def run_record(*, run_id: str | None, command: str, corpus: str, until: str | None, stages: tuple[Stage, ...],

@@ -24,6 +24,11 @@ def summarize(record: dict[str, Any]) -> dict[str, int]:
     return counts
 
 
+def repaired(record: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every damaged artifact the run quarantined and recomputed: {"demo", "stage", "code", "quarantined"}."""
+    return [{"demo": d, **r} for d, st in record["demos"].items() for e in st.values() for r in e.get("repaired") or []]
+
+
 def demo_failed(stages: dict[str, Any]) -> bool:
     """A stage failed or was blocked; a note (e.g. contact.no_object) is a result, not a failure."""
     return any(e["status"] in ("failed", "blocked") for e in stages.values())

@@ -9,6 +9,7 @@ Layout under the output URL (local path by default, any fsspec URL otherwise)::
       artifacts/<demo>/<stage>/<key>.parquet   one artifact; its Parquet metadata explains it
       runs/<run_id>.json                       one run record per convert/rerun
       diagnostics/<demo>/<name>.png            human-facing plots (not inputs of any stage)
+      quarantine/<demo>/<stage>/<key>.<stamp>.parquet (+ .json: why)  damaged artifacts moved aside
 
 A key is the hash of (stage, code version, canonical config JSON, backend + model checksum,
 upstream keys) — nothing else (DESIGN §3). Publishing writes ``<key>.parquet.tmp-<uuid>``
@@ -35,6 +36,8 @@ if TYPE_CHECKING:
 ARTIFACT_PATH = "artifacts/{demo}/{stage}/{key}.parquet"
 RUN_PATH = "runs/{run_id}.json"
 DIAGNOSTIC_PATH = "diagnostics/{demo}/{name}"
+QUARANTINE_PATH = "quarantine/{demo}/{stage}/{key}.{stamp}.parquet"
+DAMAGED = ("artifact.unreadable", "artifact.key_mismatch", "artifact.schema_mismatch")  # quarantine these
 META_KEY = b"howtransfer"  # Parquet key-value metadata: JSON provenance of the artifact
 
 
@@ -150,6 +153,40 @@ class ArtifactStore:
         except Exception as exc:
             raise ArtifactError("artifact.unreadable", f"{path}: {exc}", demo=demo) from exc
         return check_table(table, schema, what=path) if schema is not None else table
+
+    def verify(self, demo: str, stage: str, key: str, schema: pa.Schema | None = None) -> dict[str, Any]:
+        """The provenance of an artifact after reading all of it: every page checksum, ``schema``
+        and the key it says it has. Raises ArtifactError with a code in ``DAMAGED`` (or
+        artifact.missing)."""
+        table = self.load(demo, stage, key, schema)
+        path = self.path(demo, stage, key)
+        try:
+            prov = json.loads((table.schema.metadata or {})[META_KEY])
+        except Exception as exc:
+            raise ArtifactError("artifact.unreadable", f"{path}: no howtransfer provenance ({exc!r})", demo=demo) from exc
+        if prov.get("key") != key:
+            raise ArtifactError("artifact.key_mismatch", f"{path} says key {prov.get('key')}", demo=demo)
+        return prov
+
+    def quarantine(self, demo: str, stage: str, key: str, error: ArtifactError) -> str | None:
+        """Move a damaged artifact aside (never delete it) with a JSON note of why; returns where
+        it went, None when it was gone already (e.g. another run moved it first)."""
+        import time
+
+        stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime()) + f"-{uuid.uuid4().hex[:6]}"
+        src = self.path(demo, stage, key)
+        dst = self._p(QUARANTINE_PATH.format(demo=demo, stage=stage, key=key, stamp=stamp))
+        self.fs.makedirs(dst.rsplit("/", 1)[0], exist_ok=True)
+        try:
+            if self.local:
+                os.replace(src, dst)  # atomic: the published name is gone before anyone reads the copy
+            else:
+                self.fs.mv(src, dst)
+        except FileNotFoundError:
+            return None
+        note = {"demo": demo, "stage": stage, "key": key, "code": error.code, "message": str(error), "from": src}
+        self._write_bytes_atomic(dst[: -len(".parquet")] + ".json", json.dumps(note, indent=1).encode())
+        return dst
 
     def remove(self, demo: str, stage: str, key: str) -> None:
         try:

@@ -11,6 +11,11 @@ demo has no object to bind, so its artifacts are empty): the compute function re
 ``with_note(table, code, message)``; run_stage moves the note into the artifact's provenance
 (key "note") and into ``StageResult.note``, a cache hit reads it back from there, and a
 downstream stage reads an upstream artifact's note with :meth:`StageContext.note`.
+
+A damaged artifact (a bad page checksum, truncated or foreign bytes, a wrong schema or key) is
+never trusted: the cache check reads all of it, and one found damaged there, or when a later
+stage loads it, is moved to ``<out>/quarantine/`` and recomputed in the same run (with the same
+key); the result lists it under ``repaired``.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import json
 import logging
 import time
 import traceback
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,7 +37,7 @@ from howtransfer import __version__
 from howtransfer.errors import ArtifactError, HowTransferError
 from howtransfer.geometry.camera import CameraModel
 from schemas.config import PipelineConfig, section_json
-from storage.store import ArtifactStore, artifact_key
+from storage.store import DAMAGED, ArtifactStore, artifact_key
 from storage.video import iter_frames, read_depth
 
 log = logging.getLogger("howtransfer.stage")
@@ -87,6 +92,7 @@ class StageResult:
     error: dict[str, str] | None = None
     uri: str | None = None
     note: dict[str, str] | None = None  # {"code", "message"}: a reportable outcome of a successful stage
+    repaired: list[dict[str, Any]] | None = None  # damaged artifacts quarantined and recomputed on the way
 
     def ok(self) -> bool:
         return self.status in (COMPUTED, CACHED)
@@ -104,6 +110,7 @@ class StageContext:
     store: ArtifactStore
     config: BaseModel | None
     upstream: dict[str, tuple[str, pa.Schema]]  # stage -> (key, schema)
+    repair: Callable[[str, str, ArtifactError], None] | None = None  # (stage, key, error): quarantine, recompute
     _tables: dict[str, pa.Table] = field(default_factory=dict)
     _notes: dict[str, dict[str, str] | None] = field(default_factory=dict)
 
@@ -118,8 +125,18 @@ class StageContext:
                                 demo=self.demo_id)
         if stage not in self._tables:
             key, schema = self.upstream[stage]
-            self._tables[stage] = self.store.load(self.demo_id, stage, key, schema)
+            self._tables[stage] = self._repaired(stage, lambda: self.store.load(self.demo_id, stage, key, schema))
         return self._tables[stage]
+
+    def _repaired(self, stage: str, read: Callable[[], Any]) -> Any:
+        """``read()`` of an upstream artifact; a damaged one is repaired once, then read again."""
+        try:
+            return read()
+        except ArtifactError as exc:
+            if self.repair is None or exc.code not in DAMAGED:
+                raise
+            self.repair(stage, self.upstream[stage][0], exc)
+            return read()
 
     def note(self, stage: str) -> dict[str, str] | None:
         """The note ({"code", "message"}) an upstream artifact was published with, or None
@@ -128,7 +145,8 @@ class StageContext:
             raise ArtifactError("artifact.undeclared_input", f"stage input {stage!r} is not declared",
                                 demo=self.demo_id)
         if stage not in self._notes:
-            self._notes[stage] = self.store.provenance(self.demo_id, stage, self.upstream[stage][0]).get("note")
+            key = self.upstream[stage][0]
+            self._notes[stage] = self._repaired(stage, lambda: self.store.provenance(self.demo_id, stage, key)).get("note")
         return self._notes[stage]
 
     def upstream_note(self) -> dict[str, str] | None:
@@ -142,7 +160,8 @@ class StageContext:
         if stage not in self.upstream:
             raise ArtifactError("artifact.undeclared_input", f"stage input {stage!r} is not declared",
                                 demo=self.demo_id)
-        prov = self.store.provenance(self.demo_id, stage, self.upstream[stage][0])
+        key = self.upstream[stage][0]
+        prov = self._repaired(stage, lambda: self.store.provenance(self.demo_id, stage, key))
         return model.model_validate(prov.get("config") or {})
 
     def cameras(self) -> dict[str, CameraModel]:
@@ -191,13 +210,47 @@ def _error(exc: BaseException) -> dict[str, str]:
     return {"code": "internal.error", "message": f"{type(exc).__name__}: {exc}"}
 
 
+def _repairer(demo_id: str, corpus: Path, store: ArtifactStore, config: PipelineConfig,
+              schemas: dict[str, pa.Schema], graph: Mapping[str, Stage], repairs: list[dict[str, Any]]
+              ) -> Callable[[str, str, ArtifactError], None]:
+    """For a StageContext: quarantine a damaged upstream artifact and recompute it (and whatever
+    of its own inputs needs it) with run_stage, which must give it the same key."""
+    memo: dict[str, StageResult] = {}
+
+    def resolve(name: str) -> StageResult:
+        if name not in memo:
+            st = graph[name]
+            memo[name] = run_stage(st, demo_id, corpus=corpus, store=store, config=config,
+                                   upstream={u: resolve(u) for u in st.inputs}, schemas=schemas, graph=graph)
+        return memo[name]
+
+    def repair(name: str, key: str, exc: ArtifactError) -> None:
+        repairs.append(_quarantined(store, demo_id, name, key, exc))
+        memo.pop(name, None)
+        r = resolve(name)
+        repairs.extend(r.repaired or [])
+        if not r.ok() or r.key != key:
+            raise ArtifactError("artifact.unrepairable", f"{name} {key} was damaged and recomputing it gave "
+                                f"{r.status} {r.key} ({(r.error or {}).get('code', '')})", demo=demo_id) from exc
+
+    return repair
+
+
+def _quarantined(store: ArtifactStore, demo_id: str, stage: str, key: str, exc: ArtifactError) -> dict[str, Any]:
+    moved = store.quarantine(demo_id, stage, key, exc)
+    log.warning("%s/%s: artifact %s is damaged (%s); moved to %s, recomputing", demo_id, stage, key, exc.code, moved)
+    return {"stage": stage, "key": key, "code": exc.code, "message": str(exc), "quarantined": moved}
+
+
 def run_stage(stage: Stage, demo_id: str, *, corpus: Path, store: ArtifactStore, config: PipelineConfig,
               upstream: dict[str, StageResult], schemas: dict[str, pa.Schema], force: bool = False,
-              cached_only: bool = False) -> StageResult:
+              cached_only: bool = False, graph: Mapping[str, Stage] | None = None) -> StageResult:
     """Compute (or find cached) one stage of one demo; returns its result, never raises for bad input.
 
     ``cached_only``: compute nothing; a result that is not a cache hit comes back ``STALE``
-    (planning a run: when every (demo, stage) is cached there is nothing to orchestrate)."""
+    (planning a run: when every (demo, stage) is cached there is nothing to orchestrate).
+    ``graph`` (stage name -> Stage): lets a damaged upstream artifact found at load time be
+    recomputed here; without it that is a failure (``artifact.unreadable``)."""
     t0 = time.perf_counter()
     if stage.reads is not None:  # a config that reads fewer inputs is neither blocked by nor keyed on the others
         used = set(stage.reads(getattr(config, stage.config_section) if stage.config_section else None))
@@ -208,10 +261,12 @@ def run_stage(stage: Stage, demo_id: str, *, corpus: Path, store: ArtifactStore,
                            error={"code": "upstream.failed", "message": f"blocked by {bad[0].stage} "
                                   f"({bad[0].error['code'] if bad[0].error else bad[0].status})"})
     key = None
+    repairs: list[dict[str, Any]] = []
     try:
         section = getattr(config, stage.config_section) if stage.config_section else None
+        repair = _repairer(demo_id, Path(corpus), store, config, schemas, graph, repairs) if graph else None
         ctx = StageContext(demo_id, Path(corpus), store, section,
-                           {s: (r.key, schemas[s]) for s, r in upstream.items()})
+                           {s: (r.key, schemas[s]) for s, r in upstream.items()}, repair=repair)
         upstream_keys = {s: r.key for s, r in sorted(upstream.items())}
         if stage.source is not None:
             upstream_keys["source"] = stage.source(ctx)
@@ -220,11 +275,14 @@ def run_stage(stage: Stage, demo_id: str, *, corpus: Path, store: ArtifactStore,
         key = artifact_key(stage.name, stage.version, cfg_json, backend, upstream_keys)
         uri = store.path(demo_id, stage.name, key)
         if not force and store.exists(demo_id, stage.name, key):
-            try:
-                note = store.provenance(demo_id, stage.name, key).get("note")
+            try:  # every byte checked: a damaged artifact is never reported cached
+                note = store.verify(demo_id, stage.name, key, stage.schema).get("note")
                 return StageResult(demo_id, stage.name, CACHED, key, time.perf_counter() - t0, uri=uri, note=note)
-            except ArtifactError:
-                log.warning("%s/%s: cached artifact %s is unreadable; recomputing", demo_id, stage.name, key)
+            except ArtifactError as exc:
+                if cached_only:
+                    return StageResult(demo_id, stage.name, STALE, key, time.perf_counter() - t0, uri=uri)
+                if exc.code in DAMAGED:
+                    repairs.append(_quarantined(store, demo_id, stage.name, key, exc))
         if cached_only:
             return StageResult(demo_id, stage.name, STALE, key, time.perf_counter() - t0, uri=uri)
         table, note = _take_note(stage.compute(ctx))
@@ -233,10 +291,12 @@ def run_stage(stage: Stage, demo_id: str, *, corpus: Path, store: ArtifactStore,
         if note is not None:  # only then: the provenance (and bytes) of artifacts without a note stay as they were
             provenance["note"] = note
         store.publish(demo_id, stage.name, key, table, stage.schema, provenance)
-        return StageResult(demo_id, stage.name, COMPUTED, key, time.perf_counter() - t0, uri=uri, note=note)
+        return StageResult(demo_id, stage.name, COMPUTED, key, time.perf_counter() - t0, uri=uri, note=note,
+                           repaired=repairs or None)
     except Exception as exc:  # one demo's failure must never stop the corpus
         if not isinstance(exc, HowTransferError):
             log.error("%s/%s failed unexpectedly:\n%s", demo_id, stage.name, traceback.format_exc())
         elif exc.demo is None:
             exc.located(demo=demo_id)
-        return StageResult(demo_id, stage.name, FAILED, key, time.perf_counter() - t0, error=_error(exc))
+        return StageResult(demo_id, stage.name, FAILED, key, time.perf_counter() - t0, error=_error(exc),
+                           repaired=repairs or None)

@@ -13,24 +13,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_runner import REPO, harness_env, howtransfer
 from corpus_factory import make_demo
 
-REPO = Path(__file__).resolve().parents[2]
 PROGRESS = re.compile(r"^(demos|stages) +━")
-
-
-def howtransfer(*args, env=None, timeout=600) -> subprocess.CompletedProcess:
-    """Run ``python -m flows.cli ARGS`` from the repository, as the console script does."""
-    full = {**os.environ, "PYTHONPATH": str(REPO), **(env or {})}
-    return subprocess.run([sys.executable, "-m", "flows.cli", *map(str, args)], cwd=REPO, env=full,
-                          capture_output=True, text=True, timeout=timeout)
-
-
-def harness_env() -> dict[str, str]:
-    """The session's Prefect server, so a subprocess need not start its own."""
-    from prefect.settings import get_current_settings
-
-    return {"PREFECT_API_URL": str(get_current_settings().api.url)}
 
 
 def only_progress(stderr: str) -> list[str]:
