@@ -147,7 +147,8 @@ class ArtifactStore:
 
         path = self.path(demo, stage, key)
         try:
-            table = pq.read_table(self._source(path), page_checksum_verification=True)
+            with pq.ParquetFile(self._source(path), page_checksum_verification=True) as f:  # not read_table:
+                table = f.read()  # that imports pyarrow.dataset and pandas, ~1 s of a cached convert's 2
         except FileNotFoundError as exc:
             raise ArtifactError("artifact.missing", f"{path} does not exist", demo=demo) from exc
         except Exception as exc:
