@@ -262,15 +262,26 @@ def _latest_run(out: str) -> dict:
 
 
 def cmd_status(args) -> int:
+    """The latest finished run, and any later run that is still running or was interrupted."""
+    from storage.runs import unfinished_runs
+    from storage.store import ArtifactStore
+
     record = _latest_run(args.out)
+    later = [{"run_id": r["run_id"], "status": r["status"], "command": r.get("command"),
+              "stages_done": sum(len(st) for st in r.get("demos", {}).values())}
+             for r in unfinished_runs(ArtifactStore(args.out))]
     if args.json:
         from flows.summary import repaired, without_segments
 
         print(json.dumps({"run_id": record["run_id"], "demos": record["demos"],
-                          "without_segments": without_segments(record), "repaired": repaired(record)},
-                         indent=1, sort_keys=True))
+                          "without_segments": without_segments(record), "repaired": repaired(record),
+                          "unfinished": later}, indent=1, sort_keys=True))
     else:
         _print_summary(record)
+        for r in later:
+            print(f"run {r['run_id']} ({r['command']}): {r['status']} after {r['stages_done']} finished stages"
+                  + ("; convert again to complete the rest (cached stages are not recomputed)"
+                     if r["status"] == "interrupted" else ""))
     return 0
 
 

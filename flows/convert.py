@@ -16,8 +16,8 @@ from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
 from prefect.futures import as_completed
 
-from flows.plan import record_if_cached, run_record, select_demos, status_entry  # noqa: F401 - old homes
-from flows.progress import notify
+from flows.plan import RunProgress, record_if_cached, run_record, select_demos, status_entry  # noqa: F401 - old homes
+from flows.progress import hooked, notify
 from flows.summary import demo_failed, summarize  # noqa: F401 - their old home; plain dicts, no Prefect
 from schemas.config import PipelineConfig
 from storage.runs import new_run_id, write_run
@@ -99,8 +99,12 @@ def convert(corpus: Path, out: str, *, config: PipelineConfig, demos: list[str] 
             return record
     tr = make_task_runner(runner, workers=workers, dask_address=dask_address)
     run_id = run_id or new_run_id()
+    config_json = config.model_dump(mode="json")
+    progress = RunProgress(out, run_id=run_id, command=command, corpus=str(corpus), until=until,
+                           stages=stages_until(until), config_json=config_json)  # before Prefect starts
     f = convert_flow.with_options(task_runner=tr, flow_run_name=f"{command}-{run_id}")
-    return f(str(corpus), out, chosen, until, config.model_dump(mode="json"), force_stage, run_id, command)
+    with hooked(progress.add):
+        return f(str(corpus), out, chosen, until, config_json, force_stage, run_id, command)
 
 
 @flow(name="howtransfer-scheduled-convert", validate_parameters=False, log_prints=False)

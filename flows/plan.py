@@ -16,7 +16,7 @@ from typing import Any
 
 from schemas.config import PipelineConfig
 from storage.corpus import list_demos
-from storage.runs import new_run_id, write_run
+from storage.runs import mark_interrupted, new_run_id, started_record, write_run
 from storage.store import ArtifactStore
 from tasks.base import CACHED, Stage, StageResult, run_stage
 from tasks.registry import SCHEMAS
@@ -75,5 +75,31 @@ def record_if_cached(corpus: Path, out: str, *, config: PipelineConfig, demos: l
     record = run_record(run_id=run_id, command=command, corpus=str(corpus), until=until, stages=stages,
                         config_json=config.model_dump(mode="json"), seconds=time.perf_counter() - t0,
                         demos=demos, results=results)
+    mark_interrupted(ArtifactStore(out))
     write_run(ArtifactStore(out), record)
     return record
+
+
+class RunProgress:
+    """The record of a run under way: written when it starts and, at most every ``every_s``, as
+    stages finish, so a killed run leaves a record of what had finished (storage/runs.py)."""
+
+    def __init__(self, out: str, *, run_id: str, command: str, corpus: str, until: str | None,
+                 stages: tuple[Stage, ...], config_json: dict[str, Any], every_s: float = 1.0):
+        self.store = ArtifactStore(out)
+        self.base = {"run_id": run_id, "command": command, "corpus": str(corpus), "until": until,
+                     "stages": [s.name for s in stages], "config": config_json, "seconds": 0.0}
+        self.every_s = every_s
+        self.t0 = self.last = time.perf_counter()
+        self.done: dict[str, dict[str, Any]] = {}
+        mark_interrupted(self.store)
+        self.write()
+
+    def add(self, r: StageResult) -> None:
+        self.done.setdefault(r.demo, {})[r.stage] = status_entry(r)
+        if time.perf_counter() - self.last >= self.every_s:
+            self.write()
+
+    def write(self) -> None:
+        self.last = time.perf_counter()
+        write_run(self.store, started_record({**self.base, "seconds": self.last - self.t0, "demos": self.done}))

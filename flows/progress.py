@@ -20,6 +20,16 @@ def notify(result) -> None:
 
 
 @contextmanager
+def hooked(hook):
+    """``hook(StageResult)`` hears of every result while the block runs."""
+    _HOOKS.append(hook)
+    try:
+        yield hook
+    finally:
+        _HOOKS.remove(hook)
+
+
+@contextmanager
 def progress_hook(n_demos: int, n_stages: int, *, enabled: bool = True):
     """Yield a hook(StageResult) that advances a demos bar and a stages bar."""
     progress = Progress(TextColumn("{task.description:8s}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

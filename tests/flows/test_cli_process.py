@@ -231,7 +231,7 @@ def test_an_internal_error_exits_3_with_its_traceback(tmp_path):
 
 # -- latency by design: what a no-op convert and status do not load (no timed tests) -----------
 
-HEAVY = ("prefect", "torch", "lerobot", "mediapipe", "sklearn", "scipy.signal")
+HEAVY = ("prefect", "torch", "lerobot", "mediapipe", "sklearn", "scipy.signal", "pandas")
 
 
 def _run_and_list_modules(*argv, env=None) -> tuple[subprocess.CompletedProcess, list[str]]:
@@ -264,3 +264,57 @@ def test_a_no_op_convert_needs_no_prefect_and_status_no_pyarrow(tiny, tmp_path):
     assert rec["demos"]["d0"]["ingest"]["key"] == json.loads(runs[0].read_text())["demos"]["d0"]["ingest"]["key"]
     r, loaded = _run_and_list_modules("status", out)
     assert r.returncode == 0 and "d0" in r.stdout and loaded == [], (loaded, r.stderr[-2000:])
+
+
+# -- kill safety: a killed run leaves a record of what it had done -------------------------------
+
+@pytest.mark.usefixtures("prefect_harness")
+def test_a_killed_convert_is_recorded_interrupted_and_the_next_run_completes(tmp_path):
+    import json
+    import signal
+    import time
+
+    corpus, out = tmp_path / "corpus", tmp_path / "out"
+    for i in range(3):
+        make_demo(corpus, f"d{i}", seed=i + 1)
+    env = {**os.environ, "PYTHONPATH": str(REPO), **harness_env()}
+    p = subprocess.Popen([sys.executable, "-m", "flows.cli", "convert", str(corpus), "--out", str(out), "--until",
+                          "calibration", "--quiet"], cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while not list((out / "runs").glob("*.json")) and time.monotonic() < deadline and p.poll() is None:
+        time.sleep(0.02)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    (rec_path,) = (out / "runs").glob("*.json")
+    rec = json.loads(rec_path.read_text())
+    assert rec["finished"] is False and rec["status"] == "running" and rec["pid"] == p.pid
+    r = howtransfer("status", out, "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    (u,) = json.loads(r.stdout)["unfinished"]
+    assert u["run_id"] == rec["run_id"] and u["status"] == "interrupted"
+    assert "interrupted after" in howtransfer("status", out).stdout
+    r = howtransfer("convert", corpus, "--out", out, "--until", "calibration", "--quiet", env=harness_env())
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads(rec_path.read_text())["status"] == "interrupted"  # marked so on disk by the next run
+    r = howtransfer("status", out, "--json")
+    st = json.loads(r.stdout)
+    assert st["unfinished"] == [] and set(st["demos"]) == {"d0", "d1", "d2"}
+    assert all(e["status"] in ("computed", "cached") for d in st["demos"].values() for e in d.values())
+
+
+def test_the_record_of_a_run_under_way_lists_what_has_finished(tmp_path):
+    from flows.plan import RunProgress
+    from storage.runs import run_state
+    from tasks.base import COMPUTED, StageResult
+    from tasks.registry import stages_until
+
+    prog = RunProgress(str(tmp_path), run_id="r1", command="convert", corpus="c", until="calibration",
+                       stages=stages_until("calibration"), config_json={}, every_s=0.0)
+    prog.add(StageResult("d0", "ingest", COMPUTED, "k" * 24))
+    import json
+
+    rec = json.loads((tmp_path / "runs" / "r1.json").read_text())
+    assert rec["demos"] == {"d0": {"ingest": {"status": "computed", "key": "k" * 24, "seconds": 0.0, "error": None,
+                                              "note": None}}}
+    assert run_state(rec) == "running" and run_state({**rec, "pid": 2**22 + 12345}) == "interrupted"

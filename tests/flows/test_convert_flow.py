@@ -40,7 +40,8 @@ def test_bad_inputs_are_reported_and_the_good_demo_converts(tmp_path, capsys):
     capsys.readouterr()
     assert main(["status", str(tmp_path / "out"), "--json"]) == 0
     status = json.loads(capsys.readouterr().out)
-    assert set(status) == {"run_id", "demos", "without_segments", "repaired"} and status["repaired"] == []
+    assert set(status) == {"run_id", "demos", "without_segments", "repaired", "unfinished"}
+    assert status["repaired"] == [] and status["unfinished"] == []
     assert status["without_segments"] == {"count": 0, "by_reason": {}, "demos": {}}  # failures are not notes
     demos = status["demos"]
     assert all(e["status"] == "computed" for e in demos["good"].values())
