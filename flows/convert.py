@@ -8,6 +8,10 @@ Prefect's result cache, decides what is stale (tasks use ``NO_CACHE``).
 
 from __future__ import annotations
 
+import functools
+import subprocess
+import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -62,6 +66,36 @@ def make_task_runner(runner: str, *, workers: int = 2, dask_address: str | None 
     raise ConfigError("config.bad_runner", f"unknown runner {runner!r}; use thread, process or dask")
 
 
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    import ctypes
+    import signal
+
+    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def start_server_that_dies_with_us() -> None:
+    """Start Prefect's temporary server now, from the main thread, so that the kernel kills it
+    when this process dies (Linux PR_SET_PDEATHSIG; a ``kill -9`` of a convert otherwise leaves a
+    ~240 MB orphan). Nothing to do with ``PREFECT_API_URL`` set, off Linux or off the main thread
+    (the signal follows the thread that started the server)."""
+    from prefect.settings import PREFECT_API_URL, PREFECT_SERVER_EPHEMERAL_ENABLED
+
+    if (PREFECT_API_URL.value() or not PREFECT_SERVER_EPHEMERAL_ENABLED.value() or not sys.platform.startswith("linux")
+            or threading.current_thread() is not threading.main_thread()):
+        return
+    from prefect.server.api.server import SubprocessASGIServer
+
+    server = SubprocessASGIServer()  # the instance Prefect's client uses when it finds no API URL
+    if server.running:
+        return
+    real = subprocess.Popen
+    subprocess.Popen = functools.partial(real, preexec_fn=_die_with_parent)  # Prefect's start() makes one Popen
+    try:
+        server.start()
+    finally:
+        subprocess.Popen = real
+
+
 @flow(name="howtransfer-convert", validate_parameters=False, log_prints=False)
 def convert_flow(corpus: str, out: str, demos: list[str], until: str | None, config_json: dict[str, Any],
                  force_stage: str | None = None, run_id: str | None = None, command: str = "convert"
@@ -103,6 +137,7 @@ def convert(corpus: Path, out: str, *, config: PipelineConfig, demos: list[str] 
     progress = RunProgress(out, run_id=run_id, command=command, corpus=str(corpus), until=until,
                            stages=stages_until(until), config_json=config_json)  # before Prefect starts
     f = convert_flow.with_options(task_runner=tr, flow_run_name=f"{command}-{run_id}")
+    start_server_that_dies_with_us()
     with hooked(progress.add):
         return f(str(corpus), out, chosen, until, config_json, force_stage, run_id, command)
 

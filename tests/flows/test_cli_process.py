@@ -318,3 +318,55 @@ def test_the_record_of_a_run_under_way_lists_what_has_finished(tmp_path):
     assert rec["demos"] == {"d0": {"ingest": {"status": "computed", "key": "k" * 24, "seconds": 0.0, "error": None,
                                               "note": None}}}
     assert run_state(rec) == "running" and run_state({**rec, "pid": 2**22 + 12345}) == "interrupted"
+
+
+def _children_running(ppid: int, word: str) -> list[int]:
+    """Pids of the processes whose parent is ``ppid`` and whose command line holds ``word``."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            ppid_of = int(next(ln for ln in (d / "status").read_text().splitlines() if ln.startswith("PPid:")).split()[1])
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except (OSError, StopIteration, ValueError):
+            continue
+        if ppid_of == ppid and word in cmd:
+            out.append(int(d.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        st = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return st.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_kill_9_of_a_convert_leaves_no_prefect_server_behind(tmp_path):
+    import signal
+    import time
+
+    corpus = tmp_path / "corpus"
+    make_demo(corpus, "d0", seed=1)
+    env = {**os.environ, "PYTHONPATH": str(REPO), "PREFECT_API_URL": ""}
+    p = subprocess.Popen([sys.executable, "-m", "flows.cli", "convert", str(corpus), "--out", str(tmp_path / "out"),
+                          "--until", "calibration", "--quiet"], cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    servers: list[int] = []
+    deadline = time.monotonic() + 300
+    while not servers and p.poll() is None and time.monotonic() < deadline:
+        servers = _children_running(p.pid, "uvicorn")
+        time.sleep(0.05)
+    assert servers, "the convert started no temporary Prefect server"
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    deadline = time.monotonic() + 30
+    while any(map(_alive, servers)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    orphans = [s for s in servers if _alive(s)]
+    for s in orphans:  # ours to clean up: this test started it
+        os.kill(s, signal.SIGKILL)
+    assert orphans == [], "Prefect's temporary server outlived the killed convert"
