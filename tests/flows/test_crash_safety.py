@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from corpus_factory import make_demo
 
-from storage.runs import list_runs
+from storage.runs import list_runs, run_state
 from storage.store import ArtifactStore
 from tasks.registry import SCHEMAS
 
@@ -57,7 +57,10 @@ def test_sigkill_mid_run_then_rerun_completes(corpus, tmp_path):
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
-    assert list_runs(ArtifactStore(out)) == [], "the killed run finished before it was killed"
+    store = ArtifactStore(out)
+    (rid,) = list_runs(store)  # the killed run's record, written when it started (issue 15 item 5)
+    assert not store.read_json(f"runs/{rid}.json")["finished"], "the killed run finished before it was killed"
+    assert run_state(store.read_json(f"runs/{rid}.json")) == "interrupted"
     done = len(list((out / "artifacts").glob("*/*/*.parquet")))
     assert 0 < done < 12
     _all_valid(out)
