@@ -61,7 +61,9 @@ def third_party_to_log(log_path: Path, *, keep: bool):
 
 
 def table_width(stream: TextIO) -> int:
-    """The terminal's width on a terminal (at least 100), else 100."""
+    """``COLUMNS`` when set, else the terminal's width on a terminal, else 100; never under 100."""
+    if os.environ.get("COLUMNS", "").isdigit():
+        return max(int(os.environ["COLUMNS"]), TABLE_WIDTH)
     try:
         if stream.isatty():
             return max(os.get_terminal_size(stream.fileno()).columns, TABLE_WIDTH)

@@ -48,8 +48,9 @@ def test_a_corpus_of_negatives_converts_with_exit_0_and_counts_them_by_reason(tm
         expected[demo.demo_id] = code
     conv = _cli("convert", str(corpus), "--out", str(out), "--quiet", "--set", "hands_2d.backend=precomputed")
     assert conv.returncode == 0, conv.stdout + conv.stderr
-    assert "demos without contact segments: 2 (contact.no_object 1, contacts.none 1)" in conv.stderr, conv.stderr
-    assert "note: contact.no_object — " in conv.stderr and "note: contacts.none — " in conv.stderr  # the demos' rows
+    # the summary is on stdout (issue 15 item 2)
+    assert "demos without contact segments: 2 (contact.no_object 1, contacts.none 1)" in conv.stdout, conv.stdout
+    assert "note: contact.no_object — " in conv.stdout and "note: contacts.none — " in conv.stdout  # the demos' rows
     status = _cli("status", str(out), "--json")
     assert status.returncode == 0, status.stderr
     rec = json.loads(status.stdout)
@@ -66,6 +67,6 @@ def test_a_corpus_of_negatives_converts_with_exit_0_and_counts_them_by_reason(tm
             assert noted == {"contacts"}, noted
     again = _cli("convert", str(corpus), "--out", str(out), "--quiet", "--set", "hands_2d.backend=precomputed")
     assert again.returncode == 0, again.stderr
-    assert "demos without contact segments: 2 (contact.no_object 1, contacts.none 1)" in again.stderr  # cached: same notes
+    assert "demos without contact segments: 2 (contact.no_object 1, contacts.none 1)" in again.stdout  # cached: same notes
     plain = _cli("status", str(out))
-    assert plain.returncode == 0 and "demos without contact segments: 2" in plain.stderr, plain.stderr
+    assert plain.returncode == 0 and "demos without contact segments: 2" in plain.stdout, plain.stdout
