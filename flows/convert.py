@@ -8,6 +8,10 @@ Prefect's result cache, decides what is stale (tasks use ``NO_CACHE``).
 
 from __future__ import annotations
 
+import functools
+import subprocess
+import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -16,13 +20,14 @@ from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
 from prefect.futures import as_completed
 
-from flows.progress import notify
+from flows.plan import RunProgress, record_if_cached, run_record, select_demos, status_entry  # noqa: F401 - old homes
+from flows.progress import hooked, notify
+from flows.summary import demo_failed, summarize  # noqa: F401 - their old home; plain dicts, no Prefect
 from schemas.config import PipelineConfig
-from storage.corpus import list_demos
 from storage.runs import new_run_id, write_run
 from storage.store import ArtifactStore
-from tasks.base import BLOCKED, CACHED, COMPUTED, FAILED, StageResult, run_stage
-from tasks.registry import SCHEMAS, STAGES, downstream_of, get_stage, stages_until
+from tasks.base import StageResult, run_stage
+from tasks.registry import SCHEMAS, STAGE_BY_NAME, STAGES, downstream_of, get_stage, stages_until
 
 
 def _stage_task_fn(stage_name: str, demo_id: str, corpus: str, out: str, config_json: dict,
@@ -30,7 +35,7 @@ def _stage_task_fn(stage_name: str, demo_id: str, corpus: str, out: str, config_
     stage = get_stage(stage_name)
     config = PipelineConfig.model_validate(config_json)
     return run_stage(stage, demo_id, corpus=Path(corpus), store=ArtifactStore(out), config=config,
-                     upstream=upstream, schemas=SCHEMAS, force=force)
+                     upstream=upstream, schemas=SCHEMAS, force=force, graph=STAGE_BY_NAME)
 
 
 STAGE_TASKS = {
@@ -61,6 +66,36 @@ def make_task_runner(runner: str, *, workers: int = 2, dask_address: str | None 
     raise ConfigError("config.bad_runner", f"unknown runner {runner!r}; use thread, process or dask")
 
 
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    import ctypes
+    import signal
+
+    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def start_server_that_dies_with_us() -> None:
+    """Start Prefect's temporary server now, from the main thread, so that the kernel kills it
+    when this process dies (Linux PR_SET_PDEATHSIG; a ``kill -9`` of a convert otherwise leaves a
+    ~240 MB orphan). Nothing to do with ``PREFECT_API_URL`` set, off Linux or off the main thread
+    (the signal follows the thread that started the server)."""
+    from prefect.settings import PREFECT_API_URL, PREFECT_SERVER_EPHEMERAL_ENABLED
+
+    if (PREFECT_API_URL.value() or not PREFECT_SERVER_EPHEMERAL_ENABLED.value() or not sys.platform.startswith("linux")
+            or threading.current_thread() is not threading.main_thread()):
+        return
+    from prefect.server.api.server import SubprocessASGIServer
+
+    server = SubprocessASGIServer()  # the instance Prefect's client uses when it finds no API URL
+    if server.running:
+        return
+    real = subprocess.Popen
+    subprocess.Popen = functools.partial(real, preexec_fn=_die_with_parent)  # Prefect's start() makes one Popen
+    try:
+        server.start()
+    finally:
+        subprocess.Popen = real
+
+
 @flow(name="howtransfer-convert", validate_parameters=False, log_prints=False)
 def convert_flow(corpus: str, out: str, demos: list[str], until: str | None, config_json: dict[str, Any],
                  force_stage: str | None = None, run_id: str | None = None, command: str = "convert"
@@ -78,48 +113,33 @@ def convert_flow(corpus: str, out: str, demos: list[str], until: str | None, con
             res: StageResult = fut.result()
             results[(res.demo, res.stage)] = res
             notify(res)
-    record = {
-        "run_id": run_id or new_run_id(), "command": command, "corpus": str(corpus), "until": until,
-        "stages": [s.name for s in stages], "config": config_json, "finished": True,
-        "seconds": time.perf_counter() - t0,
-        "demos": {d: {s.name: status_entry(results[(d, s.name)]) for s in stages} for d in demos},
-    }
+    record = run_record(run_id=run_id, command=command, corpus=corpus, until=until, stages=stages,
+                        config_json=config_json, seconds=time.perf_counter() - t0, demos=demos, results=results)
     write_run(ArtifactStore(out), record)
     return record
 
 
-def status_entry(r: StageResult) -> dict[str, Any]:
-    return {"status": r.status, "key": r.key, "seconds": round(r.seconds, 4), "error": r.error, "note": r.note}
-
-
-def select_demos(corpus: Path, demos: list[str] | None) -> list[str]:
-    """All demo folders of the corpus, or the named ones (a named demo that is absent is still
-    listed, and fails at ingest with ``demo.missing_json``)."""
-    return list(demos) if demos else list_demos(corpus)
-
-
 def convert(corpus: Path, out: str, *, config: PipelineConfig, demos: list[str] | None = None,
             until: str | None = None, runner: str = "thread", workers: int = 2, dask_address: str | None = None,
-            force_stage: str | None = None, command: str = "convert") -> dict[str, Any]:
-    """Convert a corpus (or rerun one stage) and return the run record."""
+            force_stage: str | None = None, command: str = "convert", run_id: str | None = None,
+            plan: bool = True) -> dict[str, Any]:
+    """Convert a corpus (or rerun one stage) and return the run record. ``plan``: first check
+    whether everything is cached, and then record the run without a flow (flows/plan.py)."""
     chosen = select_demos(corpus, demos)
+    if plan and force_stage is None:
+        record = record_if_cached(corpus, out, config=config, demos=chosen, stages=stages_until(until), until=until,
+                                  command=command, run_id=run_id)
+        if record is not None:
+            return record
     tr = make_task_runner(runner, workers=workers, dask_address=dask_address)
-    run_id = new_run_id()
+    run_id = run_id or new_run_id()
+    config_json = config.model_dump(mode="json")
+    progress = RunProgress(out, run_id=run_id, command=command, corpus=str(corpus), until=until,
+                           stages=stages_until(until), config_json=config_json)  # before Prefect starts
     f = convert_flow.with_options(task_runner=tr, flow_run_name=f"{command}-{run_id}")
-    return f(str(corpus), out, chosen, until, config.model_dump(mode="json"), force_stage, run_id, command)
-
-
-def summarize(record: dict[str, Any]) -> dict[str, int]:
-    counts = {COMPUTED: 0, CACHED: 0, FAILED: 0, BLOCKED: 0}
-    for stages in record["demos"].values():
-        for e in stages.values():
-            counts[e["status"]] += 1
-    return counts
-
-
-def demo_failed(stages: dict[str, Any]) -> bool:
-    """A stage failed or was blocked; a note (e.g. contact.no_object) is a result, not a failure."""
-    return any(e["status"] in (FAILED, BLOCKED) for e in stages.values())
+    start_server_that_dies_with_us()
+    with hooked(progress.add):
+        return f(str(corpus), out, chosen, until, config_json, force_stage, run_id, command)
 
 
 @flow(name="howtransfer-scheduled-convert", validate_parameters=False, log_prints=False)
