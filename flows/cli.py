@@ -116,6 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("corpus", type=Path)
     p.add_argument("--out", required=True)
     p.add_argument("--cron", default="0 * * * *", help="schedule (default: hourly)")
+    p.add_argument("--interval", type=float, metavar="SECONDS", help="run every SECONDS instead of on --cron")
     p.add_argument("--name", default="howtransfer-corpus")
     p.add_argument("--config", type=Path)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="STAGE.PARAM=VALUE")
@@ -433,7 +434,10 @@ def cmd_serve(args) -> int:
                   "image_size": list(parse_size(args.image_size))}
     params = {"corpus": str(args.corpus.resolve()), "out": args.out, "config_json": config.model_dump(mode="json"),
               "until": args.until, "export": export}
-    scheduled_convert.serve(name=args.name, cron=args.cron, parameters=params)  # blocks until interrupted
+    if args.interval is not None and args.interval <= 0:
+        raise ConfigError("config.bad_option", f"--interval {args.interval:g}: expected a positive number of seconds")
+    when = {"interval": args.interval} if args.interval is not None else {"cron": args.cron}
+    scheduled_convert.serve(name=args.name, parameters=params, **when)  # blocks until interrupted
     return 0
 
 
