@@ -224,9 +224,10 @@ def summary_line(sel: Selection, what: str) -> str:
 
 
 def _say(msg: str) -> None:
-    import sys
+    """Our message to the terminal's stderr (also after a run pointed fd 2 at its log: make demo)."""
+    from flows.output import user_err
 
-    print(msg, file=sys.stderr)
+    print(msg, file=user_err())
 
 
 def export(fmt: str, out: str, *, dataset: Path | None = None, zarr_path: Path | None = None,

@@ -192,3 +192,18 @@ def test_a_scheduled_run_with_export_keeps_the_dataset_current_as_the_corpus_gro
     demos3, key3 = run()
     assert demos3 == set(with_verified)  # every demo with a verified episode, the new ones included
     assert (key3 != key1) == (len(with_verified) > 1)  # new verified episodes: a new dataset; none: left as it is
+
+
+def test_export_messages_reach_the_terminal_after_a_run_sent_fd2_to_its_log(tmp_path, capfd):
+    """`make demo` converts (third-party stderr goes to <out>/logs/…) and then exports in the same
+    process: the export's summary line must still reach the user's terminal, not the log."""
+    from flows import export as X
+    from flows.output import third_party_to_log
+
+    log = tmp_path / "logs" / "run.log"
+    with third_party_to_log(log, keep=False):
+        X._say("demos 2 -> dataset 3 episodes")
+        os.write(2, b"third-party noise\n")
+    err = capfd.readouterr().err
+    assert "demos 2 -> dataset 3 episodes" in err and "third-party noise" not in err
+    assert "third-party noise" in log.read_text() and "dataset 3 episodes" not in log.read_text()
