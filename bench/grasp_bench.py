@@ -3,7 +3,11 @@ per contact segment matched to a ground-truth contact, the distance of the mode-
 point to the manipulated object's centre, and how far the propagated gripper drifts against
 the carried object (range of that distance over the frames where the object has moved > 2 cm).
 
-    .venv/bin/python bench/grasp_bench.py OUT CORPUS      # e.g. out/demo .cache/corpora/synth-v3-seed0
+    .venv/bin/python bench/grasp_bench.py [OUT] [CORPUS]      # e.g. out/demo .cache/corpora/synth-v4-seed0
+
+Without arguments (``make bench``): OUT is /tmp/grasp_bench; when it holds no run with grasps,
+the default synthetic corpus (``howtransfer demo``'s, cached in .cache/corpora) is converted
+into it up to ``grasps`` with the simulated detector. CORPUS defaults to the run's corpus.
 """
 
 from __future__ import annotations
@@ -28,8 +32,27 @@ def _load(x):
     return ast.literal_eval(x) if isinstance(x, str) else x
 
 
+def _converted(out: Path) -> Path:
+    """OUT's corpus; converts the default corpus up to grasps first when OUT has no such run."""
+    try:
+        rec = latest_run(ArtifactStore(str(out)))
+        if any("grasps" in st for st in rec["demos"].values()):
+            return Path(rec["corpus"])
+    except Exception:  # no run yet  # noqa: BLE001
+        pass
+    from flows.convert import convert
+    from flows.sample_corpus import default_corpus
+    from schemas.config import build_config
+
+    corpus = default_corpus(REPO / ".cache" / "corpora")
+    convert(corpus, str(out), config=build_config({}, ["hands_2d.backend=precomputed"]), until="grasps")
+    return Path(corpus)
+
+
 def main() -> None:
-    out, corpus = Path(sys.argv[1]), Path(sys.argv[2])
+    out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path("/tmp/grasp_bench")
+    run_corpus = _converted(out)
+    corpus = Path(sys.argv[2]) if len(sys.argv) > 2 else run_corpus
     store = ArtifactStore(str(out))
     rec = latest_run(store)["demos"]
     rows, d0s, drifts = [], [], []

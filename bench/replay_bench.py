@@ -1,11 +1,13 @@
 """Replay figures (issue 12) on a converted corpus: the verdicts, why episodes fail, and the
 physics speed.
 
-    .venv/bin/python bench/replay_bench.py [--out /tmp/traj_bench/keypoints] [--corpus DIR]
+    .venv/bin/python bench/replay_bench.py [--out /tmp/replay_bench] [--corpus /tmp/contact_bench/corpus]
                                            [--speed-episodes 20] [--ablate] [--embodiment both]
 
-Reads the latest run record of ``--out`` (convert it first, up to ``replay``; the corpus is the
-run's unless ``--corpus``). Prints:
+Reads the latest run record of ``--out``. When ``--out`` holds no run through ``replay`` (a fresh
+machine: ``make bench``), the corpus (default: the contact benchmark's seed-9100 corpus, generated
+when absent with ``--demos`` / ``--seed``) is first converted with the simulated detector
+(``hands_2d.backend=precomputed``) through ``replay``. Prints:
 
 - verdicts: episodes by verdict / first failing check, per task family; the first failure
   when table collisions are set aside; how many episodes fail each check at any time; the
@@ -54,6 +56,27 @@ from tasks.replay import load_replay_inputs  # noqa: E402
 
 def _counter(c: collections.Counter) -> str:
     return ", ".join(f"{k} {v}" for k, v in c.most_common())
+
+
+def ensure_converted(args) -> None:
+    """Convert the corpus through ``replay`` into ``args.out`` unless its latest run has replay."""
+    try:
+        rec = latest_run(args.out)
+        if any("replay" in st for st in rec["demos"].values()):
+            return
+    except Exception:  # no run yet  # noqa: BLE001
+        pass
+    from flows.convert import convert
+    from flows.sample_corpus import sample_corpus
+    from schemas.config import build_config
+
+    corpus = args.corpus or Path("/tmp/contact_bench/corpus")
+    if not any(corpus.glob("*/demo.json")):
+        print(f"generating {args.demos} demos (seed {args.seed}) into {corpus}")
+        sample_corpus(corpus, demos=args.demos, seed=args.seed, workers=2)
+    t0 = time.perf_counter()
+    convert(corpus, str(args.out), config=build_config({}, ["hands_2d.backend=precomputed"]))
+    print(f"converted {corpus} through replay into {args.out} in {time.perf_counter() - t0:.0f} s")
 
 
 def replay_meta(out: Path) -> tuple[dict, list[tuple[str, dict]]]:
@@ -260,13 +283,16 @@ def ablate(rec: dict, out: Path, corpus: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("/tmp/traj_bench/keypoints"))
-    ap.add_argument("--corpus", type=Path, default=None)
+    ap.add_argument("--out", type=Path, default=Path("/tmp/replay_bench"))
+    ap.add_argument("--corpus", type=Path, default=None, help="default: the run's, else /tmp/contact_bench/corpus")
+    ap.add_argument("--demos", type=int, default=44, help="demos of a generated corpus")
+    ap.add_argument("--seed", type=int, default=9100, help="seed of a generated corpus")
     ap.add_argument("--speed-episodes", type=int, default=20)
     ap.add_argument("--ablate", action="store_true")
     ap.add_argument("--embodiment", choices=("floating", "panda", "both"), default="both",
                     help="which embodiment's speed to time (both: floating, then panda)")
     args = ap.parse_args(argv)
+    ensure_converted(args)
     rec, metas = replay_meta(args.out)
     corpus = args.corpus or Path(rec["corpus"])
     print(f"replay verdicts ({args.out}, run {rec['run_id']}):")
