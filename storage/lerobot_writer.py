@@ -55,6 +55,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from howtransfer.errors import HowTransferError
+from storage.runs import pid_alive
 
 log = logging.getLogger(__name__)
 
@@ -212,16 +213,6 @@ def temp_path_beside(dataset_dir: Path, role: str) -> Path:
 ACTIVE_TEMP_PATHS: set[Path] = set()  # temp folders of exports running in this process
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def recover_and_clean(dataset_dir: Path, is_ours: Callable[[Path], bool] | None = None) -> None:
     """Undo what a killed export left beside ``dataset_dir``.
 
@@ -236,7 +227,7 @@ def recover_and_clean(dataset_dir: Path, is_ours: Callable[[Path], bool] | None 
     pattern = re.compile(rf"{re.escape(TMP_PREFIX + dataset_dir.name)}-(new|old)-(\d+)-[0-9a-f]{{8}}")
     for p in sorted(parent.iterdir()):
         m = pattern.fullmatch(p.name)
-        if not m or p in ACTIVE_TEMP_PATHS or (int(m.group(2)) != os.getpid() and _pid_alive(int(m.group(2)))):
+        if not m or p in ACTIVE_TEMP_PATHS or (int(m.group(2)) != os.getpid() and pid_alive(int(m.group(2)))):
             continue
         if m.group(1) == "old" and not dataset_dir.exists() and is_ours(p):
             log.warning("restoring %s from %s (an export was killed while publishing)", dataset_dir, p.name)

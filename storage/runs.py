@@ -43,7 +43,8 @@ def latest_run(store_or_url: ArtifactStore | str) -> dict[str, Any]:
     return store.read_json(RUN_PATH.format(run_id=(finished or runs)[-1]))
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this id exists on this host (one we may not signal counts)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -62,7 +63,7 @@ def run_state(record: dict[str, Any]) -> str:
     pid, host = record.get("pid"), record.get("host")
     if pid is None or (host is not None and host != socket.gethostname()):
         return "running"
-    return "running" if _alive(int(pid)) else "interrupted"
+    return "running" if pid_alive(int(pid)) else "interrupted"
 
 
 def unfinished_runs(store: ArtifactStore) -> list[dict[str, Any]]:

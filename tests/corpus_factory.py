@@ -134,3 +134,10 @@ def make_bad_corpus(corpus: Path, *, n_frames: int = 6, size=(64, 48)) -> dict[s
     (d / "left.mp4").symlink_to(outside)
     expected["symlink_escape"] = "demo.symlink_escape"
     return expected
+
+
+def two_demo_corpus(root: Path) -> Path:
+    """A valid two-demo corpus at root: d0 with mp4 videos, d1 with PNG frame folders."""
+    make_demo(root, "d0", kind="mp4", seed=1)
+    make_demo(root, "d1", kind="png", seed=2)
+    return root

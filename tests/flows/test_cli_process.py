@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 from cli_runner import REPO, harness_env, howtransfer
-from corpus_factory import make_demo
+from corpus_factory import make_demo, two_demo_corpus
 
 PROGRESS = re.compile(r"^(demos|stages) +━")
 
@@ -26,10 +26,7 @@ def only_progress(stderr: str) -> list[str]:
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    root = tmp_path_factory.mktemp("cli") / "corpus"
-    make_demo(root, "d0", kind="mp4", seed=1)
-    make_demo(root, "d1", kind="png", seed=2)
-    return root
+    return two_demo_corpus(tmp_path_factory.mktemp("cli") / "corpus")
 
 
 def test_a_successful_convert_prints_progress_and_summary_and_logs_the_rest(tiny, tmp_path):

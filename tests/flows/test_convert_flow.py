@@ -10,7 +10,7 @@ import json
 
 import pyarrow.parquet as pq
 import pytest
-from corpus_factory import make_bad_corpus, make_demo
+from corpus_factory import make_bad_corpus, make_demo, two_demo_corpus
 
 from flows.cli import main
 from storage.runs import latest_run
@@ -22,10 +22,7 @@ UNTIL = ["--until", "calibration"]
 
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory):
-    root = tmp_path_factory.mktemp("flow") / "corpus"
-    make_demo(root, "d0", kind="mp4", seed=1)
-    make_demo(root, "d1", kind="png", seed=2)
-    return root
+    return two_demo_corpus(tmp_path_factory.mktemp("flow") / "corpus")
 
 
 def _statuses(out):
