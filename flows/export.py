@@ -142,7 +142,9 @@ def verified_episodes(sel: Selection) -> Iterator[Verified]:
         pos, quat = I.rows(rep, "position", 3), I.rows(rep, "quat_xyzw", 4)
         opening = np.asarray(rep.column("gripper").to_numpy(), float)
         objs_flat = rep.column("objects").to_pylist()
-        joints_col = rep.column("joints") if "joints" in rep.column_names else None
+        # replay.embodiment=panda fills every row's joints; the floating gripper none (older artifacts: no column)
+        has_joints = "joints" in rep.column_names and rep.column("joints").null_count == 0 and rep.num_rows > 0
+        joints_all = I.rows(rep, "joints", 7) if has_joints else None
         for e in meta["episodes"]:
             if e.get("verdict") != "verified":
                 continue
@@ -156,10 +158,7 @@ def verified_episodes(sel: Selection) -> Iterator[Verified]:
             lineage = {"demo": demo, "episode": k, "choice": list(map(list, cmd.choice)),
                        "metrics": e.get("metrics", {}), "replay_key": sel.keys[demo]["replay"],
                        "episodes_key": sel.keys[demo]["episodes"], "calibration_key": sel.keys[demo]["calibration"]}
-            joints = None
-            if joints_col is not None and joints_col.null_count < len(joints_col):
-                jj = [joints_col[int(r)].as_py() for r in rows]
-                joints = np.array(jj, float) if all(j is not None for j in jj) else None
+            joints = joints_all[rows] if joints_all is not None else None
             yield Verified(demo, k, info["task"] or "", cmd.rate_hz, state, action, pos[rows], quat[rows], opening[rows],
                            poses, objects, cams, normal, height, lineage, joints)
 
