@@ -23,7 +23,7 @@ from pathlib import Path
 
 from flows.output import console, third_party_to_log, user_err
 from howtransfer.errors import ConfigError, HowTransferError
-from storage.outdir import check_out, is_local, local_path
+from storage.outdir import check_corpus, check_out, is_local, local_path
 
 PREFECT_DEFAULTS = {
     "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("convert", help="convert a corpus into artifacts (cached, idempotent)")
-    p.add_argument("corpus", type=Path)
+    p.add_argument("corpus", help="a local corpus folder")
     p.add_argument("--out", required=True)
     p.add_argument("--until", help="last stage to run (default: all)")
     _add_run_options(p)
@@ -68,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("rerun", help="recompute one stage even when cached, then what changes downstream")
     p.add_argument("stage")
     p.add_argument("--out", required=True)
-    p.add_argument("--corpus", type=Path, help="default: the corpus of the latest run")
+    p.add_argument("--corpus", help="default: the corpus of the latest run")
     _add_run_options(p)
 
     p = sub.add_parser("status", help="the latest run's status per demo and stage")
@@ -98,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="score the latest run against the corpus annotations")
     p.add_argument("what", choices=["hands", "contacts", "replay"])
     p.add_argument("out")
-    p.add_argument("--corpus", type=Path, help="default: the corpus of the latest run")
+    p.add_argument("--corpus", help="default: the corpus of the latest run")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plots", type=Path, help="contacts: write a diagnostic PNG per demo here")
     p.add_argument("--no-clips", action="store_true", help="replay: do not render diagnostics/<demo>/replay_<episode>.mp4")
@@ -113,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--image-size", default="256x192", help="lerobot: WIDTHxHEIGHT of the rendered camera images")
 
     p = sub.add_parser("serve", help="serve a Prefect deployment that converts CORPUS on a cron schedule")
-    p.add_argument("corpus", type=Path)
+    p.add_argument("corpus", help="a local corpus folder")
     p.add_argument("--out", required=True)
     p.add_argument("--cron", default="0 * * * *", help="schedule (default: hourly)")
     p.add_argument("--interval", type=float, metavar="SECONDS", help="run every SECONDS instead of on --cron")
@@ -138,9 +138,27 @@ RUN_COMMANDS = ("convert", "rerun", "demo")
 
 
 def log_path(out: str, run_id: str) -> Path:
-    """``<out>/logs/<run_id>.log``; a remote ``--out`` logs to the local temp folder."""
+    """``<out>/logs/<run_id>.log``; a remote ``--out`` logs to the local temp folder first, and the
+    log is copied to ``<out>/logs/<run_id>.log`` when the command ends (:func:`remote_log`)."""
     base = local_path(out) if is_local(out) else Path(tempfile.gettempdir()) / "howtransfer"
     return base / "logs" / f"{run_id}.log"
+
+
+def remote_log(out: str, run_id: str) -> str | None:
+    """Where a remote ``--out`` keeps the run's log (None for a local one: it is written there)."""
+    return None if is_local(out) else f"{out.rstrip('/')}/logs/{run_id}.log"
+
+
+def _upload_log(out: str, run_id: str, path: Path) -> None:
+    from storage.store import ArtifactStore
+
+    try:
+        sys.stderr.flush()
+        ArtifactStore(out).write_bytes(f"logs/{run_id}.log", path.read_bytes())
+        path.unlink()  # what is printed after this (Prefect's exit-time noise) is not kept
+    except Exception as exc:  # noqa: BLE001 - the run's result stands; say where the log stayed
+        print(f"howtransfer: could not copy the log to {remote_log(out, run_id)} ({type(exc).__name__}: {exc}); "
+              f"it is at {path}", file=user_err())
 
 
 @contextmanager
@@ -150,6 +168,8 @@ def _run_output(args, *, keep: bool):
     if args.command not in RUN_COMMANDS:
         yield
         return
+    if getattr(args, "corpus", None):
+        check_corpus(args.corpus)  # a URL: config.bad_corpus before --out is probed (s3fs/botocore imports)
     check_out(args.out)
     from storage.runs import new_run_id
 
@@ -157,10 +177,15 @@ def _run_output(args, *, keep: bool):
     if args.verbose:
         yield
         return
-    args.log = log_path(args.out, args.run_id)
-    with third_party_to_log(args.log, keep=keep):
+    local_log = log_path(args.out, args.run_id)
+    args.log = remote_log(args.out, args.run_id) or local_log
+    with third_party_to_log(local_log, keep=keep):
         print(f"howtransfer {args.command} run {args.run_id}: third-party output follows", file=sys.stderr)
-        yield
+        try:
+            yield
+        finally:
+            if not is_local(args.out):
+                _upload_log(args.out, args.run_id, local_log)
 
 
 def _run(args, config, corpus: Path, *, until, force_stage, command) -> int:
@@ -169,7 +194,8 @@ def _run(args, config, corpus: Path, *, until, force_stage, command) -> int:
     from flows.summary import demo_failed
     from tasks.registry import stages_until
 
-    if not Path(corpus).is_dir():
+    corpus = check_corpus(corpus)
+    if not corpus.is_dir():
         raise ConfigError("config.no_corpus", f"corpus folder {corpus} does not exist")
     demos = select_demos(corpus, _csv(args.demos))
     stages = stages_until(until)
@@ -251,7 +277,7 @@ def cmd_rerun(args) -> int:
 
         data = merge_config(data, read_config_file(args.config))
     config = build_config(data, args.overrides)
-    corpus = args.corpus or Path(last["corpus"])
+    corpus = check_corpus(args.corpus or last["corpus"])
     return _run(args, config, corpus, until=last.get("until"), force_stage=args.stage, command="rerun")
 
 
@@ -345,7 +371,7 @@ def cmd_sample_corpus(args) -> int:
 
 def cmd_evaluate(args) -> int:
     """Exit 0: every demo scored; 1: some demo could not be (listed under "failed")."""
-    corpus = args.corpus or Path(_latest_run(args.out)["corpus"])
+    corpus = check_corpus(args.corpus or _latest_run(args.out)["corpus"])
     if args.plots:
         check_out(args.plots)
     if args.what == "hands":
@@ -432,7 +458,7 @@ def cmd_serve(args) -> int:
             raise ConfigError("config.bad_option", "serve --export needs the whole pipeline: drop --until")
         export = {"dataset": str(args.export.resolve()), "repo_id": args.repo_id,
                   "image_size": list(parse_size(args.image_size))}
-    params = {"corpus": str(args.corpus.resolve()), "out": args.out, "config_json": config.model_dump(mode="json"),
+    params = {"corpus": str(check_corpus(args.corpus).resolve()), "out": args.out, "config_json": config.model_dump(mode="json"),
               "until": args.until, "export": export}
     if args.interval is not None and args.interval <= 0:
         raise ConfigError("config.bad_option", f"--interval {args.interval:g}: expected a positive number of seconds")
@@ -447,7 +473,10 @@ def cmd_export(args) -> int:
         raise ConfigError("config.missing_option", "export lerobot needs --dataset DIR")
     if args.format == "dp3" and not args.zarr:
         raise ConfigError("config.missing_option", "export dp3 needs --zarr PATH")
-    if not (Path(args.out) / "runs").is_dir():
+    from storage.runs import list_runs
+    from storage.store import ArtifactStore
+
+    if not list_runs(ArtifactStore(args.out)):
         raise ConfigError("config.no_previous_run", f"{args.out} holds no run: convert a corpus into it first")
     target = args.dataset if args.format == "lerobot" else args.zarr
     check_out(Path(target).resolve().parent)
@@ -464,6 +493,9 @@ def cmd_export(args) -> int:
 
 
 def cmd_demo(args) -> int:
+    if not is_local(args.out):
+        raise ConfigError("config.bad_out", f"demo --out {args.out}: demo writes its datasets into --out, "
+                          "use a local folder (convert takes a URL)")
     from flows.sample_corpus import default_corpus
     from schemas.config import load_config
 

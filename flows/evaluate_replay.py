@@ -23,7 +23,9 @@ first failed episode of each demo when ``clips`` is true, with the verdict writt
 from __future__ import annotations
 
 import json
+import shutil
 import statistics
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -148,9 +150,11 @@ def _clips(store: ArtifactStore, run: dict, demo: str, stages: dict, meta: dict)
         rows = np.flatnonzero(idx == k)
         objects = [RenderObject(o["name"], o["type"], tuple(o["size_m"])) for o in e.get("objects", [])]
         label = "verified" if e.get("verdict") == "verified" else f"failed: {e.get('reason')}"
-        path = store.root + "/" + DIAGNOSTIC_PATH.format(demo=demo, name=f"replay_{k}.mp4")
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        with make_renderer([rc], objects, normal, height, pos[rows]) as r, av.open(path + ".tmp.mp4", "w") as box:
+        rel = DIAGNOSTIC_PATH.format(demo=demo, name=f"replay_{k}.mp4")
+        path = store.root + "/" + rel  # a remote store: encoded into a local temp file, then uploaded
+        local = Path(path) if store.local else Path(tempfile.mkdtemp(prefix="howtransfer-clip-")) / f"replay_{k}.mp4"
+        local.parent.mkdir(parents=True, exist_ok=True)
+        with make_renderer([rc], objects, normal, height, pos[rows]) as r, av.open(str(local) + ".tmp.mp4", "w") as box:
             dt = np.diff(tsec[rows])
             s = box.add_stream("libx264", rate=max(1, int(round(1.0 / np.median(dt)))) if len(dt) else 30)
             s.width, s.height, s.pix_fmt = CLIP_SIZE[0], CLIP_SIZE[1], "yuv420p"
@@ -163,6 +167,10 @@ def _clips(store: ArtifactStore, run: dict, demo: str, stages: dict, meta: dict)
                     box.mux(pkt)
             for pkt in s.encode():
                 box.mux(pkt)
-        Path(path + ".tmp.mp4").replace(path)
+        Path(str(local) + ".tmp.mp4").replace(local)
+        if not store.local:
+            store.write_bytes(rel, local.read_bytes())
+            shutil.rmtree(local.parent, ignore_errors=True)
+            path = f"{store.url.rstrip('/')}/{rel}"
         written.append(path)
     return written

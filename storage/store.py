@@ -3,11 +3,13 @@
 pyarrow is imported where artifacts are read or written, not with this module: ``status``
 reads only run records (JSON) and stays fast.
 
-Layout under the output URL (local path by default, any fsspec URL otherwise)::
+Layout under the output URL (a local path, or an fsspec URL such as ``s3://bucket/prefix``
+through s3fs, credentials and endpoint from the standard ``AWS_*`` variables)::
 
     <out>/
       artifacts/<demo>/<stage>/<key>.parquet   one artifact; its Parquet metadata explains it
       runs/<run_id>.json                       one run record per convert/rerun
+      logs/<run_id>.log                        what third-party code printed during the run
       diagnostics/<demo>/<name>.png            human-facing plots (not inputs of any stage)
       quarantine/<demo>/<stage>/<key>.<stamp>.parquet (+ .json: why)  damaged artifacts moved aside
 
@@ -60,8 +62,10 @@ class ArtifactStore:
     def __init__(self, url: str | os.PathLike):
         self.url = str(url)
         self.fs, root = fsspec.core.url_to_fs(self.url)
-        self.root = root.rstrip("/")
         self.local = isinstance(self.fs, LocalFileSystem)
+        if not self.local:  # listings go stale when other processes (dask workers) write: never cache them
+            self.fs, root = fsspec.core.url_to_fs(self.url, use_listings_cache=False)
+        self.root = root.rstrip("/")
 
     def _p(self, rel: str) -> str:
         return f"{self.root}/{rel}"
@@ -217,6 +221,9 @@ class ArtifactStore:
         target = self._p(rel)
         self._write_bytes_atomic(target, data)
         return target
+
+    def read_bytes(self, rel: str) -> bytes:
+        return self.fs.cat_file(self._p(rel))
 
     def glob(self, pattern: str) -> list[str]:
         return sorted(self.fs.glob(self._p(pattern)))
