@@ -110,8 +110,8 @@ def compute_episodes(ctx: StageContext) -> pa.Table:
     return tab
 
 
-TRAJECTORIES = Stage("trajectories", "6", ("calibration", "contacts", "grasps", "scene_geometry"), TRAJECTORIES_SCHEMA,
+TRAJECTORIES = Stage("trajectories", "7", ("calibration", "contacts", "grasps", "scene_geometry"), TRAJECTORIES_SCHEMA,
                      compute_trajectories, config_section="trajectories")
-EPISODES = Stage("episodes", "3", ("calibration", "wrist_track", "contacts", "trajectories", "scene_geometry"),
+EPISODES = Stage("episodes", "4", ("calibration", "wrist_track", "contacts", "trajectories", "scene_geometry"),
                  EPISODES_SCHEMA, compute_episodes, config_section="episodes")
 TRAJECTORY_STAGES = (TRAJECTORIES, EPISODES)

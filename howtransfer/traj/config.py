@@ -27,6 +27,9 @@ class TrajectoriesConfig(BaseModel):
     approach_correction: bool = True  # design: also move the onset along the approach axis to the object's centre depth (replay: TCPs 2.9 cm past the object centre)
     approach_max_m: float = Field(0.05, ge=0)  # design: at most this far along the approach axis
     min_cloud_points: int = Field(3, ge=1)  # design: fewer object points between the jaws is no usable cloud
+    table_turn: bool = True  # design: turn a mode about the table normal through its object's centre when its gripper would go under the table during the segment (replay: lay_down 0 of 40, all lifted 4-8 cm off the demonstrated path)
+    table_turn_step_deg: float = Field(15.0, gt=0, le=180)  # design: the turns tried, in steps of this many degrees
+    table_turn_min_lift_m: float = Field(0.005, ge=0)  # design: a mode that needs no more lift than this over the segment keeps the demonstrated grasp
     augment: bool = True  # paper App. D: collision-aware augmentation of each refined trajectory
     aug_r_min: float = Field(lte.AUG_R_MIN, gt=0)  # paper App. D: r ~ U(0.15 D, 0.25 D)
     aug_r_max: float = Field(lte.AUG_R_MAX, gt=0)  # paper App. D
@@ -58,8 +61,14 @@ class EpisodesConfig(BaseModel):
     gripper_stroke_m: float = Field(0.08, gt=0)  # Franka hand: 2 × 40 mm finger travel
     min_tcp_height_m: float = Field(0.005, ge=0)  # design: TCP steps are kept at least this far above the table plane ...
     keep_gripper_above_table: bool = True  # design: lift steps so the gripper's box clears the table (off: only the TCP's own minimum height)
-    gripper_half_extent_m: tuple[float, float] = (0.03, 0.105)  # Franka hand: half its depth (x) and width (y, the closing axis) [m]
-    gripper_z_range_m: tuple[float, float] = (-0.115, 0.012)  # Franka hand: from its back (−z) to the fingertips past the pads (+z), TCP frame [m]
+    # the Franka hand as two boxes in the TCP frame, the extents of robosuite's panda_gripper.xml collision
+    # geoms (tests/replay/test_gripper.py checks they hold them): the hand body, and the fingers, whose
+    # outer faces sit finger_outer_m beyond the pad faces (half the commanded opening from the TCP)
+    gripper_half_extent_m: tuple[float, float] = (0.032, 0.104)  # Franka hand body: half its depth (x) and width (y, the closing axis) [m]
+    gripper_z_range_m: tuple[float, float] = (-0.119, -0.027)  # Franka hand body: from its back to where the fingers start (+z approach), TCP frame [m]
+    finger_half_depth_m: float = Field(0.010, ge=0)  # Franka fingers: half their depth (x) [m]
+    finger_outer_m: float = Field(0.026, ge=0)  # Franka fingers: outer face beyond the pad face along y [m]
+    finger_z_range_m: tuple[float, float] = (-0.041, 0.013)  # Franka fingers: from the hand to the fingertips, TCP frame [m]
     min_gripper_height_m: float = Field(0.003, ge=0)  # design: ... and so is every corner of that box (replay: the hand body hit the table in 68 % of episodes)
     start_end: Literal["demo", "home"] = "home"  # design: episodes start and end at a robot home pose above the work area (a fixed robot start, as robot datasets have; replay: Panda 4 -> 27 of 240 verified, floating 41 -> 39), or where the person's hand did
     home_height_m: float = Field(0.3, gt=0)  # design: the home pose's TCP height above the table (pointing down)

@@ -15,8 +15,9 @@ and ends where the person's hand did).
 Frames and units: T_world_tcp as position [m] and quat_xyzw; time [s]; the gripper command
 is the opening width [m] (object extent along the closing axis + clearance, clipped to the
 stroke). Every TCP step is kept at least ``min_tcp_height_m`` above the table plane, and the
-gripper's bounding box (the Franka hand: 21 cm wide along the closing axis, 13 cm from its back
-to the fingertips) at least ``min_gripper_height_m``: a step that would put it lower is lifted
+gripper (the Franka hand as two boxes: its 21 cm wide body, 12 cm behind the TCP to 3 cm
+behind it, and the fingers around the opening, to 1.3 cm past the TCP) at least
+``min_gripper_height_m``: a step that would put it lower is lifted
 along the table normal.
 
 Which candidates (design): per segment, each mode's refined trajectory (its base when it
@@ -37,6 +38,7 @@ import numpy as np
 from howtransfer.geometry import se3
 from howtransfer.geometry.so3 import quat_angle, quat_normalize, quat_to_matrix, slerp
 from howtransfer.traj.config import EpisodesConfig
+from howtransfer.traj.gripper_box import lowest_corner_height
 from howtransfer.traj.trajectories import AUGMENTED, BASE, REFINED, Candidate
 
 TRANSIT, PREGRASP, APPROACH, CLOSE, CONTACT, OPEN, RETREAT = ("transit", "pregrasp", "approach", "close", "contact",
@@ -178,18 +180,6 @@ def _carried_tcp(T_world_wrist_seq: np.ndarray, frame: int, c: Candidate, at: in
     return se3.to_pos_quat(T)
 
 
-def lowest_corner_height(pos: np.ndarray, quat_xyzw: np.ndarray, normal: np.ndarray, height_m: float,
-                         cfg: EpisodesConfig) -> np.ndarray:
-    """(n,) height [m] over the table of the lowest corner of the gripper's bounding box (TCP
-    frame: ±x, ±y half extents, z over gripper_z_range_m) at each TCP pose (n, 3) / (n, 4)."""
-    hx, hy = cfg.gripper_half_extent_m
-    z0, z1 = cfg.gripper_z_range_m
-    corners = np.array([[sx * hx, sy * hy, z] for sx in (-1, 1) for sy in (-1, 1) for z in (z0, z1)])  # (8, 3)
-    R = quat_to_matrix(quat_xyzw)  # (n, 3, 3)
-    off = np.einsum("nij,cj->nci", R, corners) @ normal  # (n, 8) along the normal
-    return pos @ normal - height_m + off.min(axis=1)
-
-
 def home_pose(chosen: list[Candidate], inputs: EpisodesInputs, cfg: EpisodesConfig) -> tuple[np.ndarray, np.ndarray]:
     """The robot's home TCP pose (design, ``start_end="home"``): ``home_height_m`` above the table
     over the middle of the episode's grasp and release positions, approaching straight down (+z =
@@ -213,11 +203,12 @@ def home_pose(chosen: list[Candidate], inputs: EpisodesInputs, cfg: EpisodesConf
 def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cfg: EpisodesConfig) -> Episode:
     """The steps of one episode through the chosen candidates (one per segment, time order)."""
     rate = cfg.control_hz or inputs.fps
-    parts: list[tuple[str, int, int, int, np.ndarray, np.ndarray, np.ndarray]] = []
+    parts: list[tuple[str, int, int, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
-    def add(phase, c, pos, quat, grip):
+    def add(phase, c, pos, quat, grip):  # + the fingers' extent: a closed command stops them at the object (≤ the open width)
         seg, mode, var = (c.segment, c.mode, c.variant) if c is not None else (-1, -1, -1)
-        parts.append((phase, seg, mode, var, pos, quat, np.broadcast_to(np.asarray(grip, float), (len(pos),))))
+        g = np.broadcast_to(np.asarray(grip, float), (len(pos),))
+        parts.append((phase, seg, mode, var, pos, quat, g, g if c is None else np.full(len(pos), open_width(c, cfg))))
 
     first, last = chosen[0], chosen[-1]
     if cfg.start_end == "home":
@@ -255,7 +246,8 @@ def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cf
     n = n / np.linalg.norm(n)
     lift = cfg.min_tcp_height_m - (pos @ n - inputs.table_height_m)
     if cfg.keep_gripper_above_table:
-        lift = np.maximum(lift, cfg.min_gripper_height_m - lowest_corner_height(pos, quats, n, inputs.table_height_m, cfg))
+        fingers = np.concatenate([x[7] for x in parts])
+        lift = np.maximum(lift, cfg.min_gripper_height_m - lowest_corner_height(pos, quats, n, inputs.table_height_m, cfg, fingers))
     low = lift > 0
     pos = pos + np.where(low, lift, 0.0)[:, None] * n
     counts = [len(x[4]) for x in parts]

@@ -24,7 +24,8 @@ import numpy as np
 
 from howtransfer.geometry.so3 import quat_from_matrix, quat_normalize, quat_to_matrix
 from howtransfer.traj import lte
-from howtransfer.traj.config import TrajectoriesConfig
+from howtransfer.traj.config import EpisodesConfig, TrajectoriesConfig
+from howtransfer.traj.gripper_box import lowest_corner_height
 
 BASE, REFINED, AUGMENTED = "base", "refined", "augmented"
 NO_GRASP = "traj.no_grasp"  # the grasps stage gave this segment no mode (no hand, or a wrist gap)
@@ -105,6 +106,7 @@ class SegmentReport:
     correction: tuple[str, ...] = ()  # per mode: "jaws", "centre" (onset_correction) or "" (none)
     clearance_counts: tuple[int, ...] = ()
     accepted: tuple[bool, ...] = ()
+    table_turn_deg: tuple[float, ...] = ()  # per mode: its turn about the table normal (table_turn), 0 kept as demonstrated
 
     def to_json(self) -> dict:
         return {"segment": self.segment, "onset": self.onset, "release": self.release, "modes": self.modes,
@@ -112,7 +114,8 @@ class SegmentReport:
                 "object_grasp_frame": self.object_grasp_frame, "correction": list(self.correction),
                 "augmentations_accepted": int(sum(self.accepted)),
                 "augmentations_rejected": int(len(self.accepted) - sum(self.accepted)),
-                "clearance_counts": list(self.clearance_counts), "accepted": list(self.accepted)}
+                "clearance_counts": list(self.clearance_counts), "accepted": list(self.accepted),
+                "table_turn_deg": list(self.table_turn_deg)}
 
 
 @dataclass(frozen=True)
@@ -142,6 +145,51 @@ def level_closing_axis(g: GraspTrack, table_normal: np.ndarray, min_tilt: float 
     Rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
     R = quat_to_matrix(g.quat_xyzw) @ Rz
     return GraspTrack(g.mode, g.support, g.frames, g.position_m, quat_normalize(quat_from_matrix(R)))
+
+
+def gripper_lift_needed(g: GraspTrack, table_normal: np.ndarray, table_height_m: float) -> float:
+    """How far [m] the mode's gripper (the episodes' two Franka boxes, fingers at the full
+    stroke) must be lifted at its worst frame to stay ``min_gripper_height_m`` over the table."""
+    box = EpisodesConfig()
+    n = np.asarray(table_normal, float) / np.linalg.norm(table_normal)
+    low = lowest_corner_height(g.position_m, g.quat_xyzw, n, table_height_m, box)
+    return float(max(0.0, box.min_gripper_height_m - low.min())) if len(low) else 0.0
+
+
+def turned(g: GraspTrack, centre_m: np.ndarray, table_normal: np.ndarray, theta: float) -> GraspTrack:
+    """The mode with its onset grasp turned by theta [rad] about the table normal through
+    centre_m (world [m]), carried with the wrist as the mode is: T'(t) = T(t) D with
+    D = T(onset)⁻¹ T'(onset), so the object it holds still follows the demonstrated path."""
+    n = np.asarray(table_normal, float) / np.linalg.norm(table_normal)
+    K = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
+    Rt = np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * K @ K  # Rodrigues
+    R0, x0 = quat_to_matrix(g.quat_xyzw[0]), g.position_m[0]
+    R_D = R0.T @ Rt @ R0
+    p_D = R0.T @ (centre_m + Rt @ (x0 - centre_m) - x0)
+    R = quat_to_matrix(g.quat_xyzw)
+    return GraspTrack(g.mode, g.support, g.frames, g.position_m + R @ p_D, quat_normalize(quat_from_matrix(R @ R_D)))
+
+
+def table_turn(g: GraspTrack, centre_m: np.ndarray, inputs: TrajectoriesInputs, cfg: TrajectoriesConfig
+               ) -> tuple[GraspTrack, float]:
+    """(the mode, turn [deg]) (design, ``table_turn``): a parallel-jaw grasp of an object is
+    as good turned about the vertical through the object's centre (the replay's objects are
+    upright cylinders), but not every turn survives the demonstrated motion: a person who lays a
+    cup down rolls the wrist, and a gripper holding it the way the hand did would sweep its
+    21 cm wide body through the table. When the mode needs more than ``table_turn_min_lift_m``
+    of lift over the segment, the turns in steps of ``table_turn_step_deg`` (nearest first) are
+    tried and the one that needs the least lift is kept (the demonstrated grasp on a tie)."""
+    need = gripper_lift_needed(g, inputs.table_normal, inputs.table_height_m)
+    if need <= cfg.table_turn_min_lift_m:
+        return g, 0.0
+    best, best_need, best_deg = g, need, 0.0
+    k = int(round(180.0 / cfg.table_turn_step_deg))
+    for deg in sorted({round(i * cfg.table_turn_step_deg, 6) for i in range(-k + 1, k + 1) if i}, key=lambda d: (abs(d), d)):
+        t = turned(g, centre_m, inputs.table_normal, np.radians(deg))
+        nd = gripper_lift_needed(t, inputs.table_normal, inputs.table_height_m)
+        if nd < best_need - 1e-3:
+            best, best_need, best_deg = t, nd, deg
+    return best, best_deg
 
 
 def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesConfig
@@ -192,6 +240,11 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
         seg = SegmentGrasps(seg.segment, seg.onset, seg.release,
                             tuple(level_closing_axis(g, inputs.table_normal) for g in seg.modes))
     obj = segment_cloud(seg, inputs.object_clouds, cfg)
+    turns: tuple[float, ...] = ()
+    if cfg.table_turn:
+        tt = [table_turn(g, obj.centroid_m if obj is not None else g.position_m[0], inputs, cfg) for g in seg.modes]
+        seg = SegmentGrasps(seg.segment, seg.onset, seg.release, tuple(t[0] for t in tt))
+        turns = tuple(t[1] for t in tt)
     corr = [onset_correction(g, obj, cfg) for g in seg.modes]
     deltas = [c[0] for c in corr if c is not None]
     delta_bar = np.mean(deltas, axis=0) if deltas and cfg.refine else None  # App. D: δ̄ = mean over the modes
@@ -227,7 +280,7 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
     db = None if delta_bar is None else tuple(float(v) for v in delta_bar)
     return out, SegmentReport(seg.segment, seg.onset, seg.release, len(seg.modes), db, reason,
                               None if obj is None else obj.grasp_frame, tuple(c[2] if c else "" for c in corr),
-                              tuple(counts), tuple(accepted))
+                              tuple(counts), tuple(accepted), turns)
 
 
 def run(inputs: TrajectoriesInputs, config: TrajectoriesConfig) -> TrajectoriesResult:

@@ -327,3 +327,37 @@ def test_rollout_matches_stepping(assets):
     b.set_state(states[-1])
     assert np.allclose(a.object_pose("obj")[0], b.object_pose("obj")[0], atol=1e-9)
     assert a.object_pose("obj")[0][2] > 0.06  # lifted in both
+
+
+@pytest.mark.parametrize("opening", [0.0, 0.04, 0.08])
+def test_the_episodes_two_box_gripper_holds_every_collision_vertex_of_the_model(assets, opening):
+    """The episodes stage keeps the gripper over the table with two boxes (hand body, fingers at
+    the opening; howtransfer/traj/episodes.lowest_corner_height): every collision vertex of the
+    MJCF lies inside them (1 mm tolerance), so a plan that clears the table with the boxes
+    clears it in the simulation too — and the boxes are no more than 5 mm larger than the model."""
+    import mujoco
+
+    from howtransfer.replay.scene import GripperGeometry
+    from howtransfer.traj.config import EpisodesConfig
+
+    cfg = EpisodesConfig()
+    sc = G.compile_scene(G.scene_spec(assets))
+    gg = GripperGeometry(sc)
+    sc.place(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), opening)
+    mujoco.mj_kinematics(sc.model, sc.data)
+    P, R = sc.data.site_xpos[sc._tcp], sc.data.site_xmat[sc._tcp].reshape(3, 3)
+    hx, hy = cfg.gripper_half_extent_m
+    lo_hand, hi_hand = np.array([-hx, -hy, cfg.gripper_z_range_m[0]]), np.array([hx, hy, cfg.gripper_z_range_m[1]])
+    fy = opening / 2 + cfg.finger_outer_m
+    lo_f, hi_f = np.array([-cfg.finger_half_depth_m, -fy, cfg.finger_z_range_m[0]]), \
+        np.array([cfg.finger_half_depth_m, fy, cfg.finger_z_range_m[1]])
+    allv = []
+    for g, v in zip(gg.geoms, gg.verts):
+        local = (sc.data.geom_xpos[g] + v @ sc.data.geom_xmat[g].reshape(3, 3).T - P) @ R  # TCP frame
+        inside = (((local >= lo_hand - 1e-3) & (local <= hi_hand + 1e-3)).all(axis=1)
+                  | ((local >= lo_f - 1e-3) & (local <= hi_f + 1e-3)).all(axis=1))
+        assert inside.all(), (sc.model.geom(g).name, local[~inside][:3])
+        allv.append(local)
+    allv = np.concatenate(allv)
+    assert np.all(allv.min(axis=0) <= np.minimum(lo_hand, lo_f) + 5e-3)
+    assert np.all(allv.max(axis=0) >= np.maximum(hi_hand, hi_f) - 5e-3)

@@ -198,7 +198,7 @@ def test_the_gripper_body_is_kept_over_the_table_not_only_its_tcp():
     assert h[0] == pytest.approx(0.02 - cfg.gripper_half_extent_m[1])
     top = quat_from_matrix(np.stack([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]], axis=1))
     h2 = E.lowest_corner_height(np.array([[0.0, 0.0, 0.02]]), top[None], np.array([0.0, 0.0, 1.0]), 0.0, cfg)
-    assert h2[0] == pytest.approx(0.02 - cfg.gripper_z_range_m[1])  # top-down: the fingertips are lowest
+    assert h2[0] == pytest.approx(0.02 - cfg.finger_z_range_m[1])  # top-down: the fingertips are lowest
 
 
 def test_a_tcp_below_the_table_is_lifted_to_the_minimum_height():
