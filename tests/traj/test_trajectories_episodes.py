@@ -351,3 +351,50 @@ def test_episodes_from_home_start_and_end_above_the_work_area_pointing_down():
     ph_d, ph_h = np.array(demo.phase), np.array(home.phase)
     np.testing.assert_allclose(home.position_m[ph_h == E.CONTACT], demo.position_m[ph_d == E.CONTACT])
     assert not np.allclose(home.position_m[0], demo.position_m[0])
+
+
+def _lay_down_track(roll_deg: float, n: int = 40):
+    """A side grasp of an upright cup (approach world +x, closing world y, TCP 5 cm over the
+    table, 4 cm in front of the cup's axis at x = 0.34) whose wrist then rolls about the approach
+    axis by ``roll_deg`` (lays the cup down), rigidly: the TCP stays on the roll axis."""
+    R0 = np.stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], axis=1)  # x = −world z, y = world y, z = world x
+    a = np.radians(np.linspace(0.0, roll_deg, n))
+    Rx = [np.array([[1, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]]) for t in a]
+    R = np.stack([r @ R0 for r in Rx])
+    return TR.GraspTrack(0, 4, np.arange(n), np.tile([0.3, 0.0, 0.05], (n, 1)), quat_from_matrix(R))
+
+
+@pytest.mark.parametrize("roll_deg", [80.0, 90.0, -90.0])
+def test_a_mode_whose_hand_would_sweep_the_table_is_turned_about_its_object_and_still_carries_it(roll_deg):
+    """Rolling the wrist 90° with the jaws closing horizontally puts the 21 cm wide hand through
+    the table (it needs ≥ 4 cm of lift). Turned about the vertical through the cup's centre, the
+    mode needs (almost) none, and the object it holds — carried rigidly from the onset, as the
+    replay's demonstrated path is — follows exactly the same path."""
+    g = _lay_down_track(roll_deg)
+    cup = np.array([0.34, 0.0, 0.05])
+    inputs = TR.TrajectoriesInputs((), (), np.zeros((0, 3)), UP, 0.0)
+    cfg = TrajectoriesConfig()
+    assert TR.gripper_lift_needed(g, UP, 0.0) > 0.04
+    t, deg = TR.table_turn(g, cup, inputs, cfg)
+    assert deg != 0.0
+    assert TR.gripper_lift_needed(t, UP, 0.0) <= cfg.table_turn_min_lift_m
+    T = lambda trk, i: se3.make(quat_to_matrix(trk.quat_xyzw[i]), trk.position_m[i])  # noqa: E731
+    obj0 = se3.make(np.eye(3), cup)
+    for i in range(len(g.frames)):  # the object carried by either grasp from the onset is the same object pose
+        carried_g = T(g, i) @ se3.inverse(T(g, 0)) @ obj0
+        carried_t = T(t, i) @ se3.inverse(T(t, 0)) @ obj0
+        np.testing.assert_allclose(carried_t, carried_g, atol=1e-9)
+    assert abs(np.linalg.norm(t.position_m[0] - cup) - np.linalg.norm(g.position_m[0] - cup)) < 1e-9  # same grasp, turned
+
+
+def test_a_mode_that_clears_the_table_keeps_the_demonstrated_grasp():
+    g = _lay_down_track(0.0)
+    t, deg = TR.table_turn(g, np.array([0.34, 0.0, 0.05]), TR.TrajectoriesInputs((), (), np.zeros((0, 3)), UP, 0.0),
+                           TrajectoriesConfig())
+    assert deg == 0.0 and t is g
+    res = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 0, 39, (_lay_down_track(90.0),)),), (), np.zeros((0, 3)), UP, 0.0),
+                 TrajectoriesConfig(augment=False))
+    assert res.segments[0].table_turn_deg[0] != 0.0
+    off = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 0, 39, (_lay_down_track(90.0),)),), (), np.zeros((0, 3)), UP, 0.0),
+                 TrajectoriesConfig(augment=False, table_turn=False))
+    assert off.segments[0].table_turn_deg == ()
