@@ -370,11 +370,16 @@ def cmd_evaluate(args) -> int:
 def _print_report(what: str, report: dict) -> None:
     from rich.table import Table
 
-    rows = {"overall": report.get("overall", {}), **report.get("demos", {})}
-    for fam, m in sorted(report.get("families", {}).items()):
-        rows[f"family:{fam}"] = m
-    flat = {name: {k: v for k, v in _flatten(m).items() if isinstance(v, (int, float))} for name, m in rows.items()}
+    if what == "replay":
+        flat = _replay_rows(report)
+    else:
+        rows = {"overall": report.get("overall", {}), **report.get("demos", {})}
+        for fam, m in sorted(report.get("families", {}).items()):
+            rows[f"family:{fam}"] = m
+        flat = {name: {k: v for k, v in _flatten(m).items() if isinstance(v, (int, float))} for name, m in rows.items()}
     cols = sorted({k for m in flat.values() for k in m})
+    if what == "replay":  # counts first, then the failure reasons
+        cols = [c for c in ("episodes", "verified", "rate") if c in cols] + [c for c in cols if c not in ("episodes", "verified", "rate")]
     cells = {name: {c: f"{m[c]:.3g}" for c in m} for name, m in flat.items()}
     con = console()
     name_w = max(map(len, flat), default=1)
@@ -390,6 +395,28 @@ def _print_report(what: str, report: dict) -> None:
     for demo, code in sorted(report.get("failed", {}).items()):
         con.print(f"failed: {demo}: {code}" + (f" — {report['errors'][demo]}" if demo in report.get("errors", {})
                                               else ""), highlight=False, soft_wrap=True)
+
+
+def _replay_rows(report: dict) -> dict[str, dict[str, float]]:
+    """Rows of the replay table: overall, per family, per demo — episodes, verified, their
+    rate (``rate``), and each failure reason's count (``replay.`` left off the column name)."""
+    def row(eps: list[dict]) -> dict[str, float]:
+        r: dict[str, float] = {"episodes": len(eps), "verified": sum(bool(e["verified"]) for e in eps)}
+        r["rate"] = r["verified"] / len(eps) if eps else float("nan")
+        for e in eps:
+            if not e["verified"]:
+                k = str(e.get("reason") or "unknown").removeprefix("replay.")
+                r[k] = r.get(k, 0) + 1
+        return r
+
+    demos = {d: m.get("episodes", []) for d, m in report.get("demos", {}).items()}
+    fams: dict[str, list[dict]] = {}
+    for d, m in report.get("demos", {}).items():
+        fams.setdefault(str(m.get("family") or "unknown"), []).extend(demos[d])
+    rows = {"overall": row([e for eps in demos.values() for e in eps])}
+    rows.update({f"family:{f}": row(eps) for f, eps in sorted(fams.items())} if len(fams) > 1 else {})
+    rows.update({d: row(eps) for d, eps in demos.items()})
+    return rows
 
 
 def column_chunks(cols: list[str], cells: dict[str, dict[str, str]], name_w: int, width: int) -> list[list[str]]:

@@ -6,7 +6,8 @@ Report::
     {"overall": {"episodes": N, "verified": V, "success_rate": V / N, "reasons": {code: count},
                  "object_final_error_m_median": m | null},
      "families": {task_family: {"episodes", "verified", "success_rate"}},
-     "demos": {demo: {"episodes": [{"episode", "verified", "reason", "metrics", "object_final_error_m"}]}},
+     "demos": {demo: {"family": task_family, "episodes": [{"episode", "verified", "reason", "metrics",
+                                                           "object_final_error_m"}]}},
      "run_id": ..., "clips": [paths], "failed": {demo: code}, "errors": {demo: message}}
 
 A demo whose annotations.json is malformed is left out, under "failed" (``annotations.malformed``).
@@ -107,7 +108,7 @@ def evaluate_replay(out_dir: str | Path, corpus_dir: str | Path | None = None, c
                 errors.append(err)
             out.append({"episode": k, "verified": ok, "reason": e.get("reason") or None, "metrics": e.get("metrics", {}),
                         "object_final_error_m": err})
-        demos[demo] = {"episodes": out}
+        demos[demo] = {"family": fam, "episodes": out}
         if clips:
             written += _clips(store, run, demo, stages, meta)
     for f in fams.values():

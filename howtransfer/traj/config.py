@@ -21,7 +21,7 @@ class TrajectoriesConfig(BaseModel):
     lambda_e: float = Field(lte.LAMBDA_E, gt=0)  # paper App. D: segment end constraint weight λe
     lambda_p: float = Field(lte.LAMBDA_P, ge=0)  # paper App. D: regularisation towards the propagated trajectory λp
     jaw_radial_m: float = Field(lte.JAW_RADIAL_M, gt=0)  # design: cloud points this close to the jaw axis are between the jaws
-    jaw_half_opening_m: float = Field(lte.JAW_HALF_OPENING_M, gt=0)  # design: ... and this far along it (half a 10 cm stroke)
+    jaw_half_opening_m: float = Field(lte.JAW_HALF_OPENING_M, gt=0)  # design: ... and this far along it (the whole chord of a hand-sized object)
     object_match_m: float = Field(0.1, gt=0)  # design: a segment's object cloud is the nearest one whose centre is this close to the onset grasp
     level_closing_axis: bool = True  # design: turn each mode about its approach axis so the jaws close parallel to the table (replay: 39 % of closing axes were near vertical)
     approach_correction: bool = True  # design: also move the onset along the approach axis to the object's centre depth (replay: TCPs 2.9 cm past the object centre)

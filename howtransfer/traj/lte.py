@@ -41,7 +41,7 @@ CLEARANCE_RADIUS_M = 0.05  # paper App. D: obstacle points counted within this o
 CLEARANCE_MAX_POINTS = 30  # paper App. D: N_max
 AUG_KEEP = 5  # paper App. D: accepted augmentations per refined base trajectory
 JAW_RADIAL_M = 0.02  # design: cloud points within this of the jaw axis count for the contact centre
-JAW_HALF_OPENING_M = 0.05  # design: ... and within this along it (half the stroke of a parallel-jaw gripper)
+JAW_HALF_OPENING_M = 0.10  # design: ... and within this along it: the whole chord of a hand-sized object (clipped at half the stroke, a surface cloud kept one side only and moved the TCP the wrong way)
 
 
 def laplacian(T: int) -> np.ndarray:

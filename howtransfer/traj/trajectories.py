@@ -12,8 +12,10 @@ contact centre on the closing axis, δ = c − x (:func:`onset_correction`); δ�
 over the segment's modes (App. D). ``refine_end="carried"`` (default, design) moves every frame by
 δ̄ carried rigidly with the gripper (R_t R_onsetᵀ δ̄: the grasped object keeps the demonstrated
 object path to where the demo sets it down); ``"fixed"`` is App. D as written: LTE moves the onset
-by δ̄ and keeps the release. Augmentation deforms the refined trajectory by LTE either way. The extent of those points along the
-closing axis is the object's width at the grasp (the episodes' gripper opening).
+by δ̄ and keeps the release. Augmentation deforms the refined trajectory by LTE either way. The extent along the
+closing axis of the points between the jaws once the TCP has moved by its δ (the chord where
+the jaws close, not where the hand was) is the object's width at the grasp (the episodes'
+gripper opening).
 """
 
 from __future__ import annotations
@@ -212,7 +214,10 @@ def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesCo
     depth = float(np.clip((obj.centroid_m - x) @ z, -cfg.approach_max_m, cfg.approach_max_m)) * z if cfg.approach_correction \
         else np.zeros(3)  # design: the pads close at the object's centre depth, not at the fingertips' (which wrap past it)
     if span is not None and span[2] >= cfg.min_cloud_points:
-        return 0.5 * (span[0] + span[1]) * y + depth, float(span[1] - span[0]), "jaws"
+        delta = 0.5 * (span[0] + span[1]) * y + depth
+        moved = lte.jaw_span(obj.points_m, x + delta, y, cfg.jaw_radial_m, cfg.jaw_half_opening_m)
+        span = moved if moved is not None and moved[2] >= cfg.min_cloud_points else span  # the chord where the jaws close
+        return delta, float(span[1] - span[0]), "jaws"
     s_c = float((obj.centroid_m - x) @ y)
     if abs(s_c) > cfg.jaw_half_opening_m:
         return None

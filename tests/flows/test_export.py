@@ -57,6 +57,30 @@ def test_evaluate_replay_reports_every_episode_with_a_verdict(converted):
         assert clip.endswith(".mp4") and os.path.getsize(clip) > 1000
 
 
+def test_the_replay_table_has_a_row_per_demo_with_its_counts(converted):
+    """Without --json: one row per demo that was replayed (full id), per family and overall,
+    with its episode and verified counts and a column per failure reason (the codes without
+    ``replay.``), fitting 100 columns."""
+    root, report = converted
+    env_cols = dict(os.environ, COLUMNS="100")
+    from prefect.settings import get_current_settings
+
+    env_cols.update(PREFECT_API_URL=str(get_current_settings().api.url))
+    r = subprocess.run([sys.executable, "-m", "flows.cli", "evaluate", "replay", str(root / "out"), "--no-clips"],
+                       env=env_cols, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    lines = r.stdout.splitlines()
+    assert max(map(len, lines)) <= 100
+    header = next(ln for ln in lines if "episodes" in ln)
+    assert "verified" in header and "rate" in header
+    for demo, d in report["demos"].items():
+        row = next(ln for ln in lines if f" {demo} " in ln)
+        cells = [c.strip() for c in row.split("│")[2:-1]]
+        assert cells[:2] == [str(len(d["episodes"])), str(sum(e["verified"] for e in d["episodes"]))], row
+    for reason in report["overall"]["reasons"]:
+        assert reason.removeprefix("replay.") in r.stdout
+
+
 def test_lerobot_export_holds_exactly_the_verified_episodes(converted):
     root, report = converted
     out, ds_dir = root / "out", root / "dataset"

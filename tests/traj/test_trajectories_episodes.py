@@ -398,3 +398,23 @@ def test_a_mode_that_clears_the_table_keeps_the_demonstrated_grasp():
     off = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 0, 39, (_lay_down_track(90.0),)),), (), np.zeros((0, 3)), UP, 0.0),
                  TrajectoriesConfig(augment=False, table_turn=False))
     assert off.segments[0].table_turn_deg == ()
+
+
+@pytest.mark.parametrize("along", [-0.013, 0.0, 0.013])
+def test_a_surface_cloud_wider_than_the_stroke_moves_the_tcp_to_its_centre_not_to_one_side(along):
+    """The capsule's object clouds are spheres' surfaces, often wider than the 8 cm stroke: with
+    the closing line 2.5 cm off the centre, the points between the jaws are the two ends of a
+    chord; both count, so the TCP moves to the chord's middle (the centre's projection on the
+    closing axis) and the width is the whole chord (before: the points were cut at half the
+    stroke, one end was left, and the TCP moved 3-5 cm the wrong way)."""
+    rng = np.random.default_rng(5)
+    g = _grasp_track(rng)  # closing axis world x, approach −z
+    x0 = g.position_m[0]
+    centre = x0 + np.array([along, 0.025, 0.0])  # along the closing axis, and 2.5 cm across it
+    d = rng.normal(size=(3000, 3))
+    shell = centre + 0.06 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    cloud = TR.ObjectCloud(20, centre, shell)
+    delta, width, how = TR.onset_correction(g, cloud, TrajectoriesConfig(approach_correction=False))
+    assert how == "jaws"
+    assert abs(delta[0] - along) < 0.004 and abs(delta[1]) < 1e-9 and abs(delta[2]) < 1e-9
+    assert 2 * np.sqrt(0.06**2 - 0.025**2) - 0.003 <= width <= 0.12  # the chord within the jaws' 2 cm band, not one end
