@@ -50,6 +50,8 @@ class EpisodesConfig(BaseModel):
     pregrasp_m: float = Field(0.08, gt=0)  # paper App. E: pre-grasp 8 cm behind the grasp along the approach axis
     retreat_m: float = Field(0.08, gt=0)  # design: retreat as far as the pre-grasp, along −approach
     transit_speed_mps: float = Field(0.5, gt=0)  # design: peak TCP speed of free-space moves (robosuite OSC-like)
+    transit: Literal["over", "direct"] = "over"  # design: free-space moves rise to transit_height_m, cross over, and come down ("direct": one straight move; replay: the final transit home swept through the object just set down)
+    transit_height_m: float = Field(0.25, ge=0)  # design: the TCP height over the table that free-space moves cross at (above the tallest household objects, ~25 cm bottles), unless both ends are higher
     approach_speed_mps: float = Field(0.1, gt=0)  # design: peak TCP speed of the straight approach and retreat
     angular_speed_radps: float = Field(1.5, gt=0)  # design: peak TCP angular speed of free-space moves
     min_move_s: float = Field(0.3, ge=0)  # design: shortest free-space move (a near-zero move still gets a smooth profile)

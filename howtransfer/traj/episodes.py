@@ -109,6 +109,33 @@ def min_jerk_move(p0, q0, p1, q1, rate_hz: float, v_max: float, w_max: float, mi
     return p0 + s[:, None] * (p1 - p0), slerp(np.broadcast_to(q0, (n, 4)), np.broadcast_to(q1, (n, 4)), s)
 
 
+def transit_move(p0, q0, p1, q1, normal: np.ndarray, table_height_m: float, cfg: EpisodesConfig, rate_hz: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """A free-space move from (p0 [m], q0 xyzw) to (p1, q1) (design, ``transit``): ``direct``
+    is one minimum-jerk move; ``over`` rises along the table normal to h = max(height of p0,
+    height of p1, ``transit_height_m``), crosses at h (turning to q1 on the way) and comes down
+    onto p1, each part a minimum-jerk move (a part shorter than 5 mm is left out), so a move
+    never sweeps through what stands on the table between its ends."""
+    free = (rate_hz, cfg.transit_speed_mps, cfg.angular_speed_radps, cfg.min_move_s)
+    if cfg.transit == "direct":
+        return min_jerk_move(p0, q0, p1, q1, *free)
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    h0, h1 = p0 @ n - table_height_m, p1 @ n - table_height_m
+    h = max(h0, h1, cfg.transit_height_m)
+    up, down = p0 + (h - h0) * n, p1 + (h - h1) * n
+    parts = []
+    if h - h0 > 0.005:
+        parts.append(min_jerk_move(p0, q0, up, q0, *free))
+    else:
+        up = p0
+    across_to = down if h - h1 > 0.005 else p1
+    parts.append(min_jerk_move(up, q0, across_to, q1, *free))
+    if h - h1 > 0.005:
+        parts.append(min_jerk_move(down, q1, p1, q1, *free))
+    return np.concatenate([a for a, _ in parts]), np.concatenate([b for _, b in parts])
+
+
 def hold(p, q, duration_s: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """The pose (p [m], q xyzw) repeated for duration_s at rate_hz: ((n, 3), (n, 4))."""
     n = max(1, math.ceil(duration_s * rate_hz - 1e-9))
@@ -217,14 +244,13 @@ def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cf
         p, q = _carried_tcp(inputs.T_world_wrist_seq, int(first.frames[0]), first, 0, True)
     p, q = np.asarray(p, float), quat_normalize(q)
     add(TRANSIT, None, p[None], q[None], open_width(first, cfg))
-    free = (rate, cfg.transit_speed_mps, cfg.angular_speed_radps, cfg.min_move_s)
     slow = (rate, cfg.approach_speed_mps, cfg.angular_speed_radps, cfg.min_move_s)
     for c in chosen:
         w = open_width(c, cfg)
         seg_p, seg_q = resample(c, inputs.fps, rate)
         z0 = quat_to_matrix(seg_q[0])[:, 2]
         pre = seg_p[0] - cfg.pregrasp_m * z0
-        add(TRANSIT, None, *min_jerk_move(p, q, pre, seg_q[0], *free), w)
+        add(TRANSIT, None, *transit_move(p, q, pre, seg_q[0], inputs.table_normal, inputs.table_height_m, cfg, rate), w)
         add(PREGRASP, c, *hold(pre, seg_q[0], cfg.pregrasp_hold_s, rate), w)
         add(APPROACH, c, *min_jerk_move(pre, seg_q[0], seg_p[0], seg_q[0], *slow), w)
         cp, cq = hold(seg_p[0], seg_q[0], cfg.close_s, rate)
@@ -238,7 +264,8 @@ def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cf
         p, q = rp[-1], rq[-1]
     ep, eq = (home_pose(chosen, inputs, cfg) if cfg.start_end == "home" else
               _carried_tcp(inputs.T_world_wrist_seq, int(last.frames[-1]), last, -1, False))
-    add(TRANSIT, None, *min_jerk_move(p, q, ep, quat_normalize(eq), *free), open_width(last, cfg))
+    add(TRANSIT, None, *transit_move(p, q, ep, quat_normalize(eq), inputs.table_normal, inputs.table_height_m, cfg, rate),
+        open_width(last, cfg))
 
     pos = np.concatenate([x[4] for x in parts])
     quats = quat_normalize(np.concatenate([x[5] for x in parts]))

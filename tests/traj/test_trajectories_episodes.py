@@ -418,3 +418,30 @@ def test_a_surface_cloud_wider_than_the_stroke_moves_the_tcp_to_its_centre_not_t
     assert how == "jaws"
     assert abs(delta[0] - along) < 0.004 and abs(delta[1]) < 1e-9 and abs(delta[2]) < 1e-9
     assert 2 * np.sqrt(0.06**2 - 0.025**2) - 0.003 <= width <= 0.12  # the chord within the jaws' 2 cm band, not one end
+
+
+def _transits(ep):
+    """(steps of each transit, height before it, height at its end) of an episode (table z = 0)."""
+    ph = np.array(ep.phase)
+    z = ep.position_m[:, 2]
+    runs = np.split(np.arange(len(ph)), np.flatnonzero(np.diff((ph == E.TRANSIT).astype(int))) + 1)
+    return [(r, z[r[0] - 1] if r[0] > 0 else z[r[0]], z[r[-1]]) for r in runs if ph[r[0]] == E.TRANSIT and len(r) > 1]
+
+
+@pytest.mark.parametrize("start_end", ["home", "demo"])
+def test_free_space_moves_go_over_what_stands_on_the_table_not_through_it(start_end):
+    """transit=over: every transit rises to transit_height_m (or the higher of its ends), crosses
+    there and comes down, so no transit step is lower than the lower of its two ends and each
+    transit reaches the crossing height; transit=direct is one straight move, which between two
+    low ends stays low."""
+    cfg = EpisodesConfig(start_end=start_end)
+    inputs, res = _episodes(np.random.default_rng(3), n_segments=2, cfg=cfg, moving_wrist=True)
+    for ep in res.episodes:
+        for r, z0, z1 in _transits(ep):
+            z = ep.position_m[r, 2]
+            assert z.min() >= min(z0, z1) - 1e-9
+            assert z.max() >= max(cfg.transit_height_m, z0, z1) - 1e-6
+    direct = E.run(inputs, EpisodesConfig(start_end=start_end, transit="direct"))
+    low = [ep.position_m[r, 2].max() for ep in direct.episodes for r, z0, z1 in _transits(ep)
+           if max(z0, z1) < cfg.transit_height_m - 0.05]
+    assert low and max(low) < cfg.transit_height_m - 0.05
