@@ -41,12 +41,29 @@ def replay_backend(config: ReplayConfig) -> tuple[str, str]:
     return f"mujoco-{mujoco.__version__}", digest
 
 
+def augmentation_offsets(candidates) -> dict:
+    """{(segment, mode, variant): (frames, offset (n, 3) [m])} of every augmented trajectory: its
+    TCP minus the refined (else base) trajectory of the same mode at the same frames."""
+    by = {(c.segment, c.mode, c.variant): c for c in candidates}
+    out = {}
+    for c in candidates:
+        if c.kind != "augmented":
+            continue
+        ref = by.get((c.segment, c.mode, 1)) or by.get((c.segment, c.mode, 0))
+        if ref is None:
+            continue
+        common, ia, ib = np.intersect1d(np.asarray(c.frames), np.asarray(ref.frames), return_indices=True)
+        out[(c.segment, c.mode, c.variant)] = (common, np.asarray(c.position_m)[ia] - np.asarray(ref.position_m)[ib])
+    return out
+
+
 def load_replay_inputs(ctx: StageContext) -> RP.ReplayInputs:
     normal, height = I.table_plane(ctx)
     segs = tuple((k, s, e) for k, (s, e) in enumerate(I.contact_segments(ctx)))
     _, clearance = I.point_clouds(ctx)
     return RP.ReplayInputs(I.episodes(ctx), I.fps(ctx), segs, I.T_world_wrist_seq(ctx), I.bound_object_clouds(ctx),
-                           clearance, normal, height, robot_models_dir())
+                           clearance, normal, height, robot_models_dir(),
+                           augmentation_offsets(I.trajectory_candidates(ctx)))
 
 
 def _json(x):
@@ -119,6 +136,6 @@ def compute_replay(ctx: StageContext) -> pa.Table:
     return with_note(tab, NO_SEGMENTS, "the episodes artifact has no episode")
 
 
-REPLAY = Stage("replay", "2", ("calibration", "wrist_track", "contacts", "scene_geometry", "episodes"), REPLAY_SCHEMA,
+REPLAY = Stage("replay", "3", ("calibration", "wrist_track", "contacts", "scene_geometry", "trajectories", "episodes"), REPLAY_SCHEMA,
                compute_replay, config_section="replay", backend=replay_backend)
 REPLAY_STAGES = (REPLAY,)

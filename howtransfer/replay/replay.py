@@ -23,7 +23,7 @@ episode order, so the schedule changes nothing.
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import mujoco
@@ -58,6 +58,9 @@ class ReplayInputs:
     table_normal: np.ndarray
     table_height_m: float
     asset_dir: Path | str
+    # (segment, mode, variant) of an augmented trajectory -> (frames (n,), offset (n, 3) [m], world): how far the
+    # variant moves the TCP from the refined trajectory it was made from at each frame (trajectories stage)
+    path_offsets: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -291,9 +294,32 @@ def arm_check(ep: E.Episode, inputs: ReplayInputs, cfg: ReplayConfig, tcp_offset
     return q, fails, metrics
 
 
+def planned_paths(ep: E.Episode, seg_objects: tuple[SegmentObject, ...], path_offsets: dict
+                  ) -> tuple[SegmentObject, ...]:
+    """The object path each segment of the episode plans (design): the demonstrated path, moved
+    at every frame by the offset of the episode's trajectory variant from the refined one (an
+    augmented variant deforms the carry on purpose; App. D). Positions only: augmentation keeps
+    the orientations."""
+    chosen = {s: (m, v) for s, m, v, _ in ep.choice}
+    out = []
+    for so in seg_objects:
+        off = path_offsets.get((so.segment, *chosen.get(so.segment, (-1, -1))))
+        if off is None or not len(so.demo_path):
+            out.append(so)
+            continue
+        frames, d = off
+        path = so.demo_path.copy()
+        at = np.asarray(frames, int) - so.onset
+        ok = (at >= 0) & (at < len(path))
+        path[at[ok], :3, 3] += np.asarray(d, float)[ok]
+        out.append(replace(so, demo_path=path))
+    return tuple(out)
+
+
 def replay_episode(ep: E.Episode, inputs: ReplayInputs, cfg: ReplayConfig) -> EpisodeReplay:
     """Build the episode's scene, replay it, check it (and, for ``panda``, the arm's reach)."""
     objects, seg_objects = episode_objects(ep, inputs, cfg)
+    seg_objects = planned_paths(ep, seg_objects, inputs.path_offsets)
     sc = build_scene(inputs, objects, ep, cfg)
     trace = simulate(sc, ep, objects, inputs, cfg)
     n = np.asarray(inputs.table_normal, float)

@@ -188,6 +188,24 @@ def test_a_demonstrated_path_5cm_away_is_off_path():
     assert ep.metrics["slip_max_m"] < 0.003 and ep.metrics["place_error_max_m"] < 0.005  # held, and put down right
 
 
+def test_an_augmented_variant_is_checked_against_the_path_it_plans_not_the_demonstrated_one():
+    """An augmented trajectory bends the carry on purpose (App. D, 0.15-0.25 of its length): the
+    same 5 cm bend is off the demonstrated path, but it is the variant's planned object path —
+    the demonstrated one moved by the variant's offset from the refined trajectory — and the
+    object follows that."""
+    def bump(s):
+        return np.c_[0.05 * np.sin(np.pi * s), np.zeros((len(s), 2))]
+
+    inputs = scenario(tcp_shift=bump)
+    assert replay(inputs).reason == C.OFF_PATH
+    (k, onset, release), = inputs.segments
+    frames = np.arange(onset, release + 1)
+    planned = replace(inputs, path_offsets={(0, 0, 1): (frames, bump(np.arange(len(frames)) / (len(frames) - 1)))})
+    ep = replay(planned)
+    assert ep.verdict == C.VERIFIED, ep.failures
+    assert ep.metrics["path_error_max_m"] < 0.01
+
+
 def test_placed_elsewhere_than_the_demo_is_misplaced():
     def drift(s):  # the demo ends 2.5 cm further along x: within the path tolerance, not the placement's
         return np.c_[0.025 * s, np.zeros((len(s), 2))]
