@@ -21,12 +21,15 @@ class TrajectoriesConfig(BaseModel):
     lambda_e: float = Field(lte.LAMBDA_E, gt=0)  # paper App. D: segment end constraint weight λe
     lambda_p: float = Field(lte.LAMBDA_P, ge=0)  # paper App. D: regularisation towards the propagated trajectory λp
     jaw_radial_m: float = Field(lte.JAW_RADIAL_M, gt=0)  # design: cloud points this close to the jaw axis are between the jaws
-    jaw_half_opening_m: float = Field(lte.JAW_HALF_OPENING_M, gt=0)  # design: ... and this far along it (half a 10 cm stroke)
+    jaw_half_opening_m: float = Field(lte.JAW_HALF_OPENING_M, gt=0)  # design: ... and this far along it (the whole chord of a hand-sized object)
     object_match_m: float = Field(0.1, gt=0)  # design: a segment's object cloud is the nearest one whose centre is this close to the onset grasp
     level_closing_axis: bool = True  # design: turn each mode about its approach axis so the jaws close parallel to the table (replay: 39 % of closing axes were near vertical)
     approach_correction: bool = True  # design: also move the onset along the approach axis to the object's centre depth (replay: TCPs 2.9 cm past the object centre)
     approach_max_m: float = Field(0.05, ge=0)  # design: at most this far along the approach axis
     min_cloud_points: int = Field(3, ge=1)  # design: fewer object points between the jaws is no usable cloud
+    table_turn: bool = True  # design: turn a mode about the table normal through its object's centre when its gripper would go under the table during the segment (replay: lay_down 0 of 40, all lifted 4-8 cm off the demonstrated path)
+    table_turn_step_deg: float = Field(15.0, gt=0, le=180)  # design: the turns tried, in steps of this many degrees
+    table_turn_min_lift_m: float = Field(0.005, ge=0)  # design: a mode that needs no more lift than this over the segment keeps the demonstrated grasp
     augment: bool = True  # paper App. D: collision-aware augmentation of each refined trajectory
     aug_r_min: float = Field(lte.AUG_R_MIN, gt=0)  # paper App. D: r ~ U(0.15 D, 0.25 D)
     aug_r_max: float = Field(lte.AUG_R_MAX, gt=0)  # paper App. D
@@ -47,6 +50,8 @@ class EpisodesConfig(BaseModel):
     pregrasp_m: float = Field(0.08, gt=0)  # paper App. E: pre-grasp 8 cm behind the grasp along the approach axis
     retreat_m: float = Field(0.08, gt=0)  # design: retreat as far as the pre-grasp, along −approach
     transit_speed_mps: float = Field(0.5, gt=0)  # design: peak TCP speed of free-space moves (robosuite OSC-like)
+    transit: Literal["over", "direct"] = "over"  # design: free-space moves rise to transit_height_m, cross over, and come down ("direct": one straight move; replay: the final transit home swept through the object just set down)
+    transit_height_m: float = Field(0.25, ge=0)  # design: the TCP height over the table that free-space moves cross at (above the tallest household objects, ~25 cm bottles), unless both ends are higher
     approach_speed_mps: float = Field(0.1, gt=0)  # design: peak TCP speed of the straight approach and retreat
     angular_speed_radps: float = Field(1.5, gt=0)  # design: peak TCP angular speed of free-space moves
     min_move_s: float = Field(0.3, ge=0)  # design: shortest free-space move (a near-zero move still gets a smooth profile)
@@ -58,8 +63,14 @@ class EpisodesConfig(BaseModel):
     gripper_stroke_m: float = Field(0.08, gt=0)  # Franka hand: 2 × 40 mm finger travel
     min_tcp_height_m: float = Field(0.005, ge=0)  # design: TCP steps are kept at least this far above the table plane ...
     keep_gripper_above_table: bool = True  # design: lift steps so the gripper's box clears the table (off: only the TCP's own minimum height)
-    gripper_half_extent_m: tuple[float, float] = (0.03, 0.105)  # Franka hand: half its depth (x) and width (y, the closing axis) [m]
-    gripper_z_range_m: tuple[float, float] = (-0.115, 0.012)  # Franka hand: from its back (−z) to the fingertips past the pads (+z), TCP frame [m]
+    # the Franka hand as two boxes in the TCP frame, the extents of robosuite's panda_gripper.xml collision
+    # geoms (tests/replay/test_gripper.py checks they hold them): the hand body, and the fingers, whose
+    # outer faces sit finger_outer_m beyond the pad faces (half the commanded opening from the TCP)
+    gripper_half_extent_m: tuple[float, float] = (0.032, 0.104)  # Franka hand body: half its depth (x) and width (y, the closing axis) [m]
+    gripper_z_range_m: tuple[float, float] = (-0.119, -0.027)  # Franka hand body: from its back to where the fingers start (+z approach), TCP frame [m]
+    finger_half_depth_m: float = Field(0.010, ge=0)  # Franka fingers: half their depth (x) [m]
+    finger_outer_m: float = Field(0.026, ge=0)  # Franka fingers: outer face beyond the pad face along y [m]
+    finger_z_range_m: tuple[float, float] = (-0.041, 0.013)  # Franka fingers: from the hand to the fingertips, TCP frame [m]
     min_gripper_height_m: float = Field(0.003, ge=0)  # design: ... and so is every corner of that box (replay: the hand body hit the table in 68 % of episodes)
     start_end: Literal["demo", "home"] = "home"  # design: episodes start and end at a robot home pose above the work area (a fixed robot start, as robot datasets have; replay: Panda 4 -> 27 of 240 verified, floating 41 -> 39), or where the person's hand did
     home_height_m: float = Field(0.3, gt=0)  # design: the home pose's TCP height above the table (pointing down)

@@ -15,8 +15,9 @@ and ends where the person's hand did).
 Frames and units: T_world_tcp as position [m] and quat_xyzw; time [s]; the gripper command
 is the opening width [m] (object extent along the closing axis + clearance, clipped to the
 stroke). Every TCP step is kept at least ``min_tcp_height_m`` above the table plane, and the
-gripper's bounding box (the Franka hand: 21 cm wide along the closing axis, 13 cm from its back
-to the fingertips) at least ``min_gripper_height_m``: a step that would put it lower is lifted
+gripper (the Franka hand as two boxes: its 21 cm wide body, 12 cm behind the TCP to 3 cm
+behind it, and the fingers around the opening, to 1.3 cm past the TCP) at least
+``min_gripper_height_m``: a step that would put it lower is lifted
 along the table normal.
 
 Which candidates (design): per segment, each mode's refined trajectory (its base when it
@@ -37,6 +38,7 @@ import numpy as np
 from howtransfer.geometry import se3
 from howtransfer.geometry.so3 import quat_angle, quat_normalize, quat_to_matrix, slerp
 from howtransfer.traj.config import EpisodesConfig
+from howtransfer.traj.gripper_box import lowest_corner_height
 from howtransfer.traj.trajectories import AUGMENTED, BASE, REFINED, Candidate
 
 TRANSIT, PREGRASP, APPROACH, CLOSE, CONTACT, OPEN, RETREAT = ("transit", "pregrasp", "approach", "close", "contact",
@@ -105,6 +107,33 @@ def min_jerk_move(p0, q0, p1, q1, rate_hz: float, v_max: float, w_max: float, mi
     tau = np.arange(1, n + 1) / n
     s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
     return p0 + s[:, None] * (p1 - p0), slerp(np.broadcast_to(q0, (n, 4)), np.broadcast_to(q1, (n, 4)), s)
+
+
+def transit_move(p0, q0, p1, q1, normal: np.ndarray, table_height_m: float, cfg: EpisodesConfig, rate_hz: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """A free-space move from (p0 [m], q0 xyzw) to (p1, q1) (design, ``transit``): ``direct``
+    is one minimum-jerk move; ``over`` rises along the table normal to h = max(height of p0,
+    height of p1, ``transit_height_m``), crosses at h (turning to q1 on the way) and comes down
+    onto p1, each part a minimum-jerk move (a part shorter than 5 mm is left out), so a move
+    never sweeps through what stands on the table between its ends."""
+    free = (rate_hz, cfg.transit_speed_mps, cfg.angular_speed_radps, cfg.min_move_s)
+    if cfg.transit == "direct":
+        return min_jerk_move(p0, q0, p1, q1, *free)
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    h0, h1 = p0 @ n - table_height_m, p1 @ n - table_height_m
+    h = max(h0, h1, cfg.transit_height_m)
+    up, down = p0 + (h - h0) * n, p1 + (h - h1) * n
+    parts = []
+    if h - h0 > 0.005:
+        parts.append(min_jerk_move(p0, q0, up, q0, *free))
+    else:
+        up = p0
+    across_to = down if h - h1 > 0.005 else p1
+    parts.append(min_jerk_move(up, q0, across_to, q1, *free))
+    if h - h1 > 0.005:
+        parts.append(min_jerk_move(down, q1, p1, q1, *free))
+    return np.concatenate([a for a, _ in parts]), np.concatenate([b for _, b in parts])
 
 
 def hold(p, q, duration_s: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
@@ -178,18 +207,6 @@ def _carried_tcp(T_world_wrist_seq: np.ndarray, frame: int, c: Candidate, at: in
     return se3.to_pos_quat(T)
 
 
-def lowest_corner_height(pos: np.ndarray, quat_xyzw: np.ndarray, normal: np.ndarray, height_m: float,
-                         cfg: EpisodesConfig) -> np.ndarray:
-    """(n,) height [m] over the table of the lowest corner of the gripper's bounding box (TCP
-    frame: ±x, ±y half extents, z over gripper_z_range_m) at each TCP pose (n, 3) / (n, 4)."""
-    hx, hy = cfg.gripper_half_extent_m
-    z0, z1 = cfg.gripper_z_range_m
-    corners = np.array([[sx * hx, sy * hy, z] for sx in (-1, 1) for sy in (-1, 1) for z in (z0, z1)])  # (8, 3)
-    R = quat_to_matrix(quat_xyzw)  # (n, 3, 3)
-    off = np.einsum("nij,cj->nci", R, corners) @ normal  # (n, 8) along the normal
-    return pos @ normal - height_m + off.min(axis=1)
-
-
 def home_pose(chosen: list[Candidate], inputs: EpisodesInputs, cfg: EpisodesConfig) -> tuple[np.ndarray, np.ndarray]:
     """The robot's home TCP pose (design, ``start_end="home"``): ``home_height_m`` above the table
     over the middle of the episode's grasp and release positions, approaching straight down (+z =
@@ -213,11 +230,12 @@ def home_pose(chosen: list[Candidate], inputs: EpisodesInputs, cfg: EpisodesConf
 def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cfg: EpisodesConfig) -> Episode:
     """The steps of one episode through the chosen candidates (one per segment, time order)."""
     rate = cfg.control_hz or inputs.fps
-    parts: list[tuple[str, int, int, int, np.ndarray, np.ndarray, np.ndarray]] = []
+    parts: list[tuple[str, int, int, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
-    def add(phase, c, pos, quat, grip):
+    def add(phase, c, pos, quat, grip):  # + the fingers' extent: a closed command stops them at the object (≤ the open width)
         seg, mode, var = (c.segment, c.mode, c.variant) if c is not None else (-1, -1, -1)
-        parts.append((phase, seg, mode, var, pos, quat, np.broadcast_to(np.asarray(grip, float), (len(pos),))))
+        g = np.broadcast_to(np.asarray(grip, float), (len(pos),))
+        parts.append((phase, seg, mode, var, pos, quat, g, g if c is None else np.full(len(pos), open_width(c, cfg))))
 
     first, last = chosen[0], chosen[-1]
     if cfg.start_end == "home":
@@ -226,14 +244,13 @@ def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cf
         p, q = _carried_tcp(inputs.T_world_wrist_seq, int(first.frames[0]), first, 0, True)
     p, q = np.asarray(p, float), quat_normalize(q)
     add(TRANSIT, None, p[None], q[None], open_width(first, cfg))
-    free = (rate, cfg.transit_speed_mps, cfg.angular_speed_radps, cfg.min_move_s)
     slow = (rate, cfg.approach_speed_mps, cfg.angular_speed_radps, cfg.min_move_s)
     for c in chosen:
         w = open_width(c, cfg)
         seg_p, seg_q = resample(c, inputs.fps, rate)
         z0 = quat_to_matrix(seg_q[0])[:, 2]
         pre = seg_p[0] - cfg.pregrasp_m * z0
-        add(TRANSIT, None, *min_jerk_move(p, q, pre, seg_q[0], *free), w)
+        add(TRANSIT, None, *transit_move(p, q, pre, seg_q[0], inputs.table_normal, inputs.table_height_m, cfg, rate), w)
         add(PREGRASP, c, *hold(pre, seg_q[0], cfg.pregrasp_hold_s, rate), w)
         add(APPROACH, c, *min_jerk_move(pre, seg_q[0], seg_p[0], seg_q[0], *slow), w)
         cp, cq = hold(seg_p[0], seg_q[0], cfg.close_s, rate)
@@ -247,7 +264,8 @@ def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cf
         p, q = rp[-1], rq[-1]
     ep, eq = (home_pose(chosen, inputs, cfg) if cfg.start_end == "home" else
               _carried_tcp(inputs.T_world_wrist_seq, int(last.frames[-1]), last, -1, False))
-    add(TRANSIT, None, *min_jerk_move(p, q, ep, quat_normalize(eq), *free), open_width(last, cfg))
+    add(TRANSIT, None, *transit_move(p, q, ep, quat_normalize(eq), inputs.table_normal, inputs.table_height_m, cfg, rate),
+        open_width(last, cfg))
 
     pos = np.concatenate([x[4] for x in parts])
     quats = quat_normalize(np.concatenate([x[5] for x in parts]))
@@ -255,7 +273,8 @@ def plan_episode(index: int, chosen: list[Candidate], inputs: EpisodesInputs, cf
     n = n / np.linalg.norm(n)
     lift = cfg.min_tcp_height_m - (pos @ n - inputs.table_height_m)
     if cfg.keep_gripper_above_table:
-        lift = np.maximum(lift, cfg.min_gripper_height_m - lowest_corner_height(pos, quats, n, inputs.table_height_m, cfg))
+        fingers = np.concatenate([x[7] for x in parts])
+        lift = np.maximum(lift, cfg.min_gripper_height_m - lowest_corner_height(pos, quats, n, inputs.table_height_m, cfg, fingers))
     low = lift > 0
     pos = pos + np.where(low, lift, 0.0)[:, None] * n
     counts = [len(x[4]) for x in parts]

@@ -198,7 +198,7 @@ def test_the_gripper_body_is_kept_over_the_table_not_only_its_tcp():
     assert h[0] == pytest.approx(0.02 - cfg.gripper_half_extent_m[1])
     top = quat_from_matrix(np.stack([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]], axis=1))
     h2 = E.lowest_corner_height(np.array([[0.0, 0.0, 0.02]]), top[None], np.array([0.0, 0.0, 1.0]), 0.0, cfg)
-    assert h2[0] == pytest.approx(0.02 - cfg.gripper_z_range_m[1])  # top-down: the fingertips are lowest
+    assert h2[0] == pytest.approx(0.02 - cfg.finger_z_range_m[1])  # top-down: the fingertips are lowest
 
 
 def test_a_tcp_below_the_table_is_lifted_to_the_minimum_height():
@@ -351,3 +351,97 @@ def test_episodes_from_home_start_and_end_above_the_work_area_pointing_down():
     ph_d, ph_h = np.array(demo.phase), np.array(home.phase)
     np.testing.assert_allclose(home.position_m[ph_h == E.CONTACT], demo.position_m[ph_d == E.CONTACT])
     assert not np.allclose(home.position_m[0], demo.position_m[0])
+
+
+def _lay_down_track(roll_deg: float, n: int = 40):
+    """A side grasp of an upright cup (approach world +x, closing world y, TCP 5 cm over the
+    table, 4 cm in front of the cup's axis at x = 0.34) whose wrist then rolls about the approach
+    axis by ``roll_deg`` (lays the cup down), rigidly: the TCP stays on the roll axis."""
+    R0 = np.stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], axis=1)  # x = −world z, y = world y, z = world x
+    a = np.radians(np.linspace(0.0, roll_deg, n))
+    Rx = [np.array([[1, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]]) for t in a]
+    R = np.stack([r @ R0 for r in Rx])
+    return TR.GraspTrack(0, 4, np.arange(n), np.tile([0.3, 0.0, 0.05], (n, 1)), quat_from_matrix(R))
+
+
+@pytest.mark.parametrize("roll_deg", [80.0, 90.0, -90.0])
+def test_a_mode_whose_hand_would_sweep_the_table_is_turned_about_its_object_and_still_carries_it(roll_deg):
+    """Rolling the wrist 90° with the jaws closing horizontally puts the 21 cm wide hand through
+    the table (it needs ≥ 4 cm of lift). Turned about the vertical through the cup's centre, the
+    mode needs (almost) none, and the object it holds — carried rigidly from the onset, as the
+    replay's demonstrated path is — follows exactly the same path."""
+    g = _lay_down_track(roll_deg)
+    cup = np.array([0.34, 0.0, 0.05])
+    inputs = TR.TrajectoriesInputs((), (), np.zeros((0, 3)), UP, 0.0)
+    cfg = TrajectoriesConfig()
+    assert TR.gripper_lift_needed(g, UP, 0.0) > 0.04
+    t, deg = TR.table_turn(g, cup, inputs, cfg)
+    assert deg != 0.0
+    assert TR.gripper_lift_needed(t, UP, 0.0) <= cfg.table_turn_min_lift_m
+    T = lambda trk, i: se3.make(quat_to_matrix(trk.quat_xyzw[i]), trk.position_m[i])  # noqa: E731
+    obj0 = se3.make(np.eye(3), cup)
+    for i in range(len(g.frames)):  # the object carried by either grasp from the onset is the same object pose
+        carried_g = T(g, i) @ se3.inverse(T(g, 0)) @ obj0
+        carried_t = T(t, i) @ se3.inverse(T(t, 0)) @ obj0
+        np.testing.assert_allclose(carried_t, carried_g, atol=1e-9)
+    assert abs(np.linalg.norm(t.position_m[0] - cup) - np.linalg.norm(g.position_m[0] - cup)) < 1e-9  # same grasp, turned
+
+
+def test_a_mode_that_clears_the_table_keeps_the_demonstrated_grasp():
+    g = _lay_down_track(0.0)
+    t, deg = TR.table_turn(g, np.array([0.34, 0.0, 0.05]), TR.TrajectoriesInputs((), (), np.zeros((0, 3)), UP, 0.0),
+                           TrajectoriesConfig())
+    assert deg == 0.0 and t is g
+    res = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 0, 39, (_lay_down_track(90.0),)),), (), np.zeros((0, 3)), UP, 0.0),
+                 TrajectoriesConfig(augment=False))
+    assert res.segments[0].table_turn_deg[0] != 0.0
+    off = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 0, 39, (_lay_down_track(90.0),)),), (), np.zeros((0, 3)), UP, 0.0),
+                 TrajectoriesConfig(augment=False, table_turn=False))
+    assert off.segments[0].table_turn_deg == ()
+
+
+@pytest.mark.parametrize("along", [-0.013, 0.0, 0.013])
+def test_a_surface_cloud_wider_than_the_stroke_moves_the_tcp_to_its_centre_not_to_one_side(along):
+    """The capsule's object clouds are spheres' surfaces, often wider than the 8 cm stroke: with
+    the closing line 2.5 cm off the centre, the points between the jaws are the two ends of a
+    chord; both count, so the TCP moves to the chord's middle (the centre's projection on the
+    closing axis) and the width is the whole chord (before: the points were cut at half the
+    stroke, one end was left, and the TCP moved 3-5 cm the wrong way)."""
+    rng = np.random.default_rng(5)
+    g = _grasp_track(rng)  # closing axis world x, approach −z
+    x0 = g.position_m[0]
+    centre = x0 + np.array([along, 0.025, 0.0])  # along the closing axis, and 2.5 cm across it
+    d = rng.normal(size=(3000, 3))
+    shell = centre + 0.06 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    cloud = TR.ObjectCloud(20, centre, shell)
+    delta, width, how = TR.onset_correction(g, cloud, TrajectoriesConfig(approach_correction=False))
+    assert how == "jaws"
+    assert abs(delta[0] - along) < 0.004 and abs(delta[1]) < 1e-9 and abs(delta[2]) < 1e-9
+    assert 2 * np.sqrt(0.06**2 - 0.025**2) - 0.003 <= width <= 0.12  # the chord within the jaws' 2 cm band, not one end
+
+
+def _transits(ep):
+    """(steps of each transit, height before it, height at its end) of an episode (table z = 0)."""
+    ph = np.array(ep.phase)
+    z = ep.position_m[:, 2]
+    runs = np.split(np.arange(len(ph)), np.flatnonzero(np.diff((ph == E.TRANSIT).astype(int))) + 1)
+    return [(r, z[r[0] - 1] if r[0] > 0 else z[r[0]], z[r[-1]]) for r in runs if ph[r[0]] == E.TRANSIT and len(r) > 1]
+
+
+@pytest.mark.parametrize("start_end", ["home", "demo"])
+def test_free_space_moves_go_over_what_stands_on_the_table_not_through_it(start_end):
+    """transit=over: every transit rises to transit_height_m (or the higher of its ends), crosses
+    there and comes down, so no transit step is lower than the lower of its two ends and each
+    transit reaches the crossing height; transit=direct is one straight move, which between two
+    low ends stays low."""
+    cfg = EpisodesConfig(start_end=start_end)
+    inputs, res = _episodes(np.random.default_rng(3), n_segments=2, cfg=cfg, moving_wrist=True)
+    for ep in res.episodes:
+        for r, z0, z1 in _transits(ep):
+            z = ep.position_m[r, 2]
+            assert z.min() >= min(z0, z1) - 1e-9
+            assert z.max() >= max(cfg.transit_height_m, z0, z1) - 1e-6
+    direct = E.run(inputs, EpisodesConfig(start_end=start_end, transit="direct"))
+    low = [ep.position_m[r, 2].max() for ep in direct.episodes for r, z0, z1 in _transits(ep)
+           if max(z0, z1) < cfg.transit_height_m - 0.05]
+    assert low and max(low) < cfg.transit_height_m - 0.05
