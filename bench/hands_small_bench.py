@@ -66,28 +66,32 @@ def main() -> None:
                                                       work_area=areas.get(v)))
                 ms[v] = 1000 * (time.perf_counter() - t0) / d.n_frames
             _, views = select_active_hand(dets, d.n_frames, "right", hc.track_gate_px, relabel_tracks=True)
+            _, views_x = select_active_hand(dets, d.n_frames, "right", hc.track_gate_px, relabel_tracks=True,
+                                            cameras=d.cameras)
             for v, vh in views.items():
                 vis = d.visible[v].mean(axis=1) >= 0.5
                 found = np.zeros(d.n_frames, bool)  # the hand found, whatever its label
                 for x in dets[v]:
                     e = np.median(np.linalg.norm(x.keypoints_2d - d.keypoints_2d_clean[v][x.frame], axis=-1))
                     found[x.frame] |= e < 15.0
-                row = (vis.sum(), (found & vis).sum(), (vh.detected & vis).sum(), ms[v] * d.n_frames, d.n_frames)
+                row = (vis.sum(), (found & vis).sum(), (vh.detected & vis).sum(), ms[v] * d.n_frames, d.n_frames,
+                       (views_x[v].detected & vis).sum())
                 tot.setdefault((mode, v), []).append(row)
                 print(f"{d.demo_id} {v:5s} palm {palm[v]:4.0f} px  roi={mode:4s}: hand found (within 15 px) in "
                       f"{row[1] / row[0]:.2f} of {row[0]} visible frames, as the right hand in {row[2] / row[0]:.2f}, "
-                      f"{ms[v]:.1f} ms/frame")
+                      f"{ms[v]:.1f} ms/frame; with labels across views (relabel_views) {row[5] / row[0]:.2f}")
     print(f"\n{args.demos} demos, {W}x{H}, cameras {lo}-{hi} m: share of the frames with the hand visible in which it is "
-          "found within 15 px (in brackets: kept as the active right hand after the label vote)\n")
+          "found within 15 px (in brackets: kept as the active right hand after the label vote per view's "
+          "tracks / after the vote across views, relabel_views)\n")
     print("| view | full frame (roi=off) | regions (roi=auto) | ms/frame off / auto |")
     print("|---|---|---|---|")
     for v in ("left", "right"):
         cells = []
         for mode in ("off", "auto"):
             a = np.sum(tot[(mode, v)], axis=0)
-            cells.append((a[1] / a[0], a[2] / a[0], a[3] / a[4]))
-        print(f"| {v} | {cells[0][0]:.2f} ({cells[0][1]:.2f}) | {cells[1][0]:.2f} ({cells[1][1]:.2f}) | "
-              f"{cells[0][2]:.1f} / {cells[1][2]:.1f} |")
+            cells.append((a[1] / a[0], a[2] / a[0], a[3] / a[4], a[5] / a[0]))
+        print(f"| {v} | {cells[0][0]:.2f} ({cells[0][1]:.2f} / {cells[0][3]:.2f}) | "
+              f"{cells[1][0]:.2f} ({cells[1][1]:.2f} / {cells[1][3]:.2f}) | {cells[0][2]:.1f} / {cells[1][2]:.1f} |")
 
 
 if __name__ == "__main__":

@@ -78,7 +78,8 @@ def compute_hands_2d(ctx: StageContext) -> pa.Table:
     areas = (work_area(ctx.cameras(), info["table_normal"], info["table_height"])
              if cfg.backend == "mediapipe" and cfg.roi == "auto" else {})
     dets = {view: _detect(ctx, view, fps, n, cfg, predictor, areas) for view in info["views"]}
-    label, views = select_active_hand(dets, n, cfg.hand, cfg.track_gate_px, cfg.relabel_tracks)
+    label, views = select_active_hand(dets, n, cfg.hand, cfg.track_gate_px, cfg.relabel_tracks,
+                                      cameras=ctx.cameras() if cfg.relabel_views else None)
     parts = []
     for view, vh in views.items():
         d = vh.detected
@@ -180,7 +181,7 @@ def hands_eval_input(hands: pa.Table, track: pa.Table, annotations: dict | None)
     )
 
 
-HANDS_2D = Stage("hands_2d", "5", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
+HANDS_2D = Stage("hands_2d", "6", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
                  config_section="hands_2d", backend=hands_2d_backend)
 WRIST_TRACK = Stage("wrist_track", "6", ("calibration", "hands_2d"), WRIST_TRACK_SCHEMA, compute_wrist_track,
                     config_section="wrist_track")

@@ -54,6 +54,9 @@ class Hands2DConfig(BaseModel):
     # design (issue 14): labels made consistent along each view's tracks before choosing the hand
     # (MediaPipe flips the label of a hand seen edge-on for a few frames); False: per detection
     relabel_tracks: bool = True
+    # design (issue 14): ... and across the views: tracks of two views that triangulate as one
+    # hand pool their votes (MediaPipe mislabels a small hand in one view; active_hand.py)
+    relabel_views: bool = True
 
 
 class WristTrackConfig(BaseModel):

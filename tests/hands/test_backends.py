@@ -155,3 +155,53 @@ def test_an_ambiguous_track_takes_the_configured_hand():
     dets = [_det(f, "right" if f in (3, 7) else "left", 100 + 5 * f) for f in range(12)]
     with pytest.raises(HandsError, match=r"\[hands\.none_detected\]"):
         select_active_hand({"a": dets}, 12, "right", 150.0, relabel_tracks=True)
+
+
+def _two_view_dets(scene, labels_b, other=None):
+    """View "left" labels the hand "right" in every frame; view "right" labels it per ``labels_b``;
+    ``other``: (T, 21, 3) a second hand seen only by view "right", labelled "left"."""
+    cams = {c.name: c for c in scene.cameras}
+    out = {"left": [], "right": []}
+    rng = np.random.default_rng(3)
+    for f, K in enumerate(scene.keypoints_world):
+        for v, lab in (("left", "right"), ("right", labels_b[f])):
+            uv = cams[v].project(K) + rng.normal(0, 1.0, (21, 2))
+            out[v].append(HandDetection(frame=f, score=0.9, handedness=lab, keypoints_2d=uv))
+        if other is not None:
+            uv = cams["right"].project(other[f]) + rng.normal(0, 1.0, (21, 2))
+            out["right"].append(HandDetection(frame=f, score=0.8, handedness="left", keypoints_2d=uv))
+    return out, cams
+
+
+def test_a_hand_mislabelled_in_one_view_takes_the_label_of_its_stereo_twin():
+    # MediaPipe on a small hand: view "right" calls the right hand "left" in 10 of 12 frames,
+    # decisively for its own track; view "left" calls it "right". The two views' detections
+    # triangulate as one hand, so they pool their votes (disagreement = ambiguous -> the configured hand)
+    from hands.hand_sim import trajectory
+
+    scene = trajectory(12)
+    labels_b = ["right" if f in (3, 7) else "left" for f in range(12)]
+    dets, cams = _two_view_dets(scene, labels_b)
+    _, per_view = select_active_hand(dets, 12, "right", 150.0, relabel_tracks=True)
+    assert not per_view["right"].detected.any()  # the per-view vote makes the whole track "left": view lost
+    label, views = select_active_hand(dets, 12, "right", 150.0, relabel_tracks=True, cameras=cams)
+    assert label == "right" and views["left"].detected.all() and views["right"].detected.all()
+    # with hand=auto the pooled majority (12 + 2 of 24 "right") decides
+    label, views = select_active_hand(dets, 12, "auto", 150.0, relabel_tracks=True, cameras=cams)
+    assert label == "right" and views["right"].detected.all()
+
+
+def test_a_hand_only_one_view_sees_keeps_its_own_label():
+    # view "right" also sees the person's other (left) hand 25 cm away along the baseline: in the
+    # epipolar plane of the right hand, so it triangulates with view "left"'s right hand without
+    # error, but as a 62 mm palm (36 mm true): not merged, it stays "left"
+    from hands.hand_sim import trajectory
+
+    scene = trajectory(12)
+    other = scene.keypoints_world + np.array([0.25, 0.0, 0.0])
+    dets, cams = _two_view_dets(scene, ["right"] * 12, other=other)
+    _, views = select_active_hand(dets, 12, "right", 150.0, relabel_tracks=True, cameras=cams)
+    true_uv = np.stack([cams["right"].project(K)[0] for K in scene.keypoints_world])
+    np.testing.assert_allclose(views["right"].keypoints_2d[:, 0], true_uv, atol=5.0)  # the right hand, never the other
+    _, left = select_active_hand(dets, 12, "left", 150.0, relabel_tracks=True, cameras=cams)
+    assert left["right"].detected.all() and not left["left"].detected.any()
