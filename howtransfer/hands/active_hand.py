@@ -6,7 +6,9 @@ is nearest, within ``gate_px`` or the previous hand box's diagonal; every detect
 takes the track's score-weighted majority label (an ambiguous track, under DECISIVE of the
 score, takes the configured hand). MediaPipe flips the label of a hand seen edge-on
 or from the back for a few frames (the caliscope recording: 7 frames of the left hand called
-"right" in one view), which would otherwise drop those frames or mix the hands.
+"right" in one view), which would otherwise drop those frames or mix the hands. With the
+cameras, tracks of two views that triangulate as one hand also pool their votes
+(:func:`relabel_across_views`): a small hand mislabelled in one view takes the pooled label.
 
 Rule: the active hand's label is the configured ``hand`` ("right"/"left"); with ``auto`` it is the
 label with the larger total detector score over all views and frames (ties: "right"). In each
