@@ -9,7 +9,8 @@ Renders synthetic demos (howtransfer.synth, seed 0, one per family in order) wit
 (right hand, labels made consistent along tracks). Per view: the share of frames in which the
 hand is visible (>= half of its keypoints unoccluded and inside the image) with a detection within
 15 px of it (median keypoint error against the true projection, any label), the share kept as
-the active right hand, and milliseconds per frame (one process, rendering excluded). Needs `make models`.
+the active right hand (labels voted along each view's tracks; and also across the views with the
+cameras, ``hands_2d.relabel_views``, the default), and milliseconds per frame (one process, rendering excluded). Needs `make models`.
 """
 
 from __future__ import annotations
