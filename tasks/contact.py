@@ -1,5 +1,5 @@
-"""Contact stages (DESIGN §2): hand_cues, object_proposals, object_capsule, scene_geometry,
-evidence, contacts. Each compute function loads its inputs, calls one function of
+"""Contact stages (DESIGN §2): hand_cues, object_proposals, object_capsule, evidence, contacts
+(scene_geometry: tasks/scene_geometry.py). Each compute function loads its inputs, calls one function of
 ``howtransfer.contact.pipeline`` and returns a table; the method lives there.
 
 No object bound is an outcome, not a failure: object_capsule then publishes an empty capsule
@@ -16,7 +16,6 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from howtransfer.contact import geometry as geo
 from howtransfer.contact import pipeline as P
 from howtransfer.contact import rle
 from howtransfer.contact.binding import Binding, PairScore
@@ -39,10 +38,10 @@ from schemas.contact import (
     HAND_CUES_SCHEMA,
     OBJECT_CAPSULE_SCHEMA,
     OBJECT_PROPOSALS_SCHEMA,
-    SCENE_GEOMETRY_SCHEMA,
 )
 from tasks import inputs as I
 from tasks.base import Stage, StageContext, with_note
+from tasks.scene_geometry import SCENE_GEOMETRY
 
 NO_OBJECT = "contact.no_object"  # no grasp candidate or proposal bound an object (note, not failure)
 NO_SEGMENT = ("contacts.none", "no contact segment found")  # the contacts stage found none (note)
@@ -259,38 +258,6 @@ def _capsule(ctx: StageContext) -> tuple[dict[str, ViewTrack], dict, np.ndarray,
     return tracks, meta, cent, gap, rad
 
 
-def compute_scene_geometry(ctx: StageContext) -> pa.Table:
-    cfg = ctx.config
-    if cfg.backend == "da3":
-        from howtransfer.contact.da3_backend import check_available
-
-        check_available(cfg)
-    capsule = _capsule(ctx)
-    if capsule is None:
-        return _empty(ctx, SCENE_GEOMETRY_SCHEMA, {"backend": cfg.backend, "bound": False})
-    wrist = _wrist(ctx)
-    _, meta, cent, gap, rad = capsule
-    normal, height = _table_plane(ctx)
-    g = P.scene_geometry(cent, gap, rad, wrist, ctx.demo_info()["fps"], normal, height, cfg,
-                         interaction_delta=meta["interaction_delta"])
-    T = len(cent)
-    bound = geo.bound_object_clouds(meta["interactions"], cfg)
-    n_obj, n_clr = len(g.object_cloud), len(g.clearance_cloud)
-    n_b = sum(len(b.points_m) for b in bound)
-    none = [None] * (n_obj + n_clr)
-    tab = pa.table({
-        "kind": ["frame"] * T + ["object_cloud"] * n_obj + ["clearance_cloud"] * n_clr + ["bound_object_cloud"] * n_b,
-        "frame": pa.array(list(range(T)) + none + [b.grasp_frame for b in bound for _ in b.points_m], pa.int32()),
-        "centroid_world": pa.array([c.tolist() for c in g.centroid_world] + none
-                                   + [b.centroid_m.tolist() for b in bound for _ in b.points_m], pa.list_(pa.float64(), 3)),
-        "radius_m": pa.array(g.radius_m.tolist() + none + [b.radius_m for b in bound for _ in b.points_m], pa.float64()),
-        **{k: pa.array(getattr(g, k).tolist() + none + [None] * n_b, pa.float64()) for k in ("z_depth", "z_compact", "z_motion", "z_reg", "delta")},
-        "point": pa.array([None] * T + [p.tolist() for p in g.object_cloud] + [p.tolist() for p in g.clearance_cloud]
-                          + [p.tolist() for b in bound for p in b.points_m], pa.list_(pa.float64(), 3)),
-    }, schema=SCENE_GEOMETRY_SCHEMA)
-    return _meta(tab, {"backend": g.backend, "rest_frame": g.rest_frame, "keyframes": g.keyframes})
-
-
 def compute_evidence_stage(ctx: StageContext) -> pa.Table:
     capsule = _capsule(ctx)
     if capsule is None:
@@ -353,10 +320,6 @@ def _sam_backend(section) -> tuple[str, str]:
     return "classical", ""
 
 
-def _geo_backend(section) -> tuple[str, str]:
-    return section.backend, str(section.da3_checkpoint or "")
-
-
 HAND_CUES = Stage("hand_cues", "5", ("calibration", "wrist_track"), HAND_CUES_SCHEMA, compute_hand_cues_stage,
                   config_section="hand_cues")
 OBJECT_PROPOSALS = Stage("object_proposals", "2", ("ingest", "calibration", "wrist_track", "hand_cues"),
@@ -364,8 +327,6 @@ OBJECT_PROPOSALS = Stage("object_proposals", "2", ("ingest", "calibration", "wri
                          backend=_sam_backend)
 OBJECT_CAPSULE = Stage("object_capsule", "9", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
                        OBJECT_CAPSULE_SCHEMA, compute_object_capsule, config_section="object_capsule")
-SCENE_GEOMETRY = Stage("scene_geometry", "4", ("ingest", "calibration", "wrist_track", "object_capsule"),
-                       SCENE_GEOMETRY_SCHEMA, compute_scene_geometry, config_section="scene_geometry", backend=_geo_backend)
 EVIDENCE = Stage("evidence", "3", ("calibration", "wrist_track", "hand_cues", "object_capsule", "scene_geometry"),
                  EVIDENCE_SCHEMA, compute_evidence_stage, config_section="evidence")
 def _contacts_reads(section) -> tuple[str, ...]:

@@ -8,16 +8,30 @@ the name. Tasks load their inputs here once, call one pure ``run`` and convert t
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 
 import numpy as np
 import pyarrow.compute as pc
 
 from howtransfer.contact.cues import JOINT_GAP_S, complete_joints
+from howtransfer.contact.scene_geometry import BoundCandidate
 from howtransfer.geometry import se3
 from howtransfer.replay.scene import BoundCloud
 from howtransfer.traj.episodes import Episode
 from howtransfer.traj.trajectories import Candidate, GraspTrack, ObjectCloud
 from tasks.base import StageContext
+
+
+@dataclass(frozen=True)
+class CapsuleTrack:
+    """The object capsule's per-frame object track, frames 0 … T−1: triangulated centroid
+    (T, 3) world [m], ray gap (T,) [m], mask-area radius (T,) [m] (NaN unknown) and the grasp
+    candidates' δ_int (T,)."""
+
+    centroid_world_m: np.ndarray
+    ray_gap_m: np.ndarray
+    radius_m: np.ndarray
+    interaction_delta: np.ndarray
 
 
 def rows(table, column: str, dim: int) -> np.ndarray:
@@ -171,4 +185,34 @@ def episodes(ctx: StageContext) -> tuple[Episode, ...]:
         choice = tuple((int(c["segment"]), int(c["mode"]), int(c["variant"]), str(c["kind"])) for c in e.get("choice", []))
         out.append(Episode(k, rate, tuple(phase[i] for i in sel), seg[sel], mode[sel], var[sel], pos[sel], quat[sel],
                            grip[sel], choice, int(e.get("clamped_steps", 0))))
+    return tuple(out)
+
+
+def _capsule_meta(ctx: StageContext) -> dict:
+    return json.loads((ctx.table("object_capsule").schema.metadata or {}).get(b"contact", b"{}"))
+
+
+def capsule_track(ctx: StageContext) -> CapsuleTrack | None:
+    """The object capsule's per-frame track (its per-frame columns, read from the last bound
+    view's rows), or None for the empty capsule (no object bound)."""
+    tab = ctx.table("object_capsule")
+    meta = _capsule_meta(ctx)
+    if not meta.get("bound") or tab.num_rows == 0:
+        return None
+    t = tab.filter(pc.equal(tab.column("view"), meta["views"][-1])).sort_by("frame")
+    return CapsuleTrack(rows(t, "centroid_world", 3), np.asarray(t.column("ray_gap").to_numpy(), float),
+                        np.asarray(t.column("radius_m").to_numpy(), float),
+                        np.asarray(t.column("interaction_delta").to_numpy(), float))
+
+
+def bound_candidates(ctx: StageContext) -> tuple[BoundCandidate, ...]:
+    """The object capsule's grasp candidates (its metadata), in its order: grasp frame, the
+    object bound at rest (centroid world [m], NaN unknown; radius [m]) and the reason it bound
+    none ("" when bound)."""
+    out = []
+    for it in _capsule_meta(ctx).get("interactions", []):
+        c = it.get("centroid_world") or [None] * 3
+        r = it.get("radius_m")
+        out.append(BoundCandidate(int(it["grasp_frame"]), np.array([np.nan if x is None else x for x in c], float),
+                                  float("nan") if r is None else float(r), str(it.get("reason") or "")))
     return tuple(out)

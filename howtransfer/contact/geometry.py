@@ -184,16 +184,15 @@ class BoundObjectCloud:
     points_m: np.ndarray
 
 
-def bound_object_clouds(interactions: list[dict], cfg: SceneGeometryConfig) -> list[BoundObjectCloud]:
-    """One cloud per bound grasp candidate (the capsule's interactions: JSON with grasp_frame,
-    centroid_world [m], radius_m and reason, "" when bound). Each manipulated object gets
-    its own cloud where it rested before its grasp, so a multi-object demo's later segments
-    are not refined against the first object's place."""
+def bound_object_clouds(candidates, cfg: SceneGeometryConfig) -> list[BoundObjectCloud]:
+    """One cloud per bound grasp candidate (objects with grasp_frame, centroid_world_m [m],
+    radius_m and reason, "" when bound; see howtransfer.contact.scene_geometry.BoundCandidate).
+    Each manipulated object gets its own cloud where it rested before its grasp, so a
+    multi-object demo's later segments are not refined against the first object's place."""
     out = []
-    for it in interactions:
-        c, r = it.get("centroid_world"), it.get("radius_m")
-        if it.get("reason") or c is None or r is None or any(x is None for x in c) or not np.isfinite(r) or r <= 0:
+    for it in candidates:
+        c, r = np.asarray(it.centroid_world_m, dtype=np.float64), float(it.radius_m)
+        if it.reason or not np.isfinite(c).all() or not np.isfinite(r) or r <= 0:
             continue
-        c = np.asarray(c, dtype=np.float64)
-        out.append(BoundObjectCloud(int(it["grasp_frame"]), c, float(r), sphere_points(c, float(r), cfg.cloud_points)))
+        out.append(BoundObjectCloud(int(it.grasp_frame), c, r, sphere_points(c, r, cfg.cloud_points)))
     return out
