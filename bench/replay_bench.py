@@ -23,7 +23,7 @@ when absent with ``--demos`` / ``--seed``) is first converted with the simulated
   core, simulated seconds per wall second (per episode: median; and in total), and the share
   of scene building, mujoco.rollout and the per-step readings + checks;
 - ``--ablate``: the verdict tally recomputed in this process with the table check relaxed to
-  1 cm and off, with ``object_radius=cloud``, and with ``embodiment=panda`` (the arm's reach).
+  1 cm and off, with ``object_model=cloud``, and with ``embodiment=panda`` (the arm's reach).
 """
 
 from __future__ import annotations
@@ -190,8 +190,8 @@ def diagnosis(rec: dict, out: Path, corpus: Path) -> None:
             vert.append(abs(R[2, 1]))
             opening.append(ep.gripper_m[close[0] - 1] - _width_along(obj, R_obj, R[:, 1]))
             so = next((x for x in seg_objs if x.segment == k), None)
-            if so is not None and so.object >= 0 and obj.prims[0].type in ("cylinder", "sphere"):
-                radius.append(models[so.object].radius_m / obj.prims[0].size[0])
+            if so is not None and so.object >= 0 and obj.prims[0].type in ("cylinder", "sphere") and models[so.object].kind == "cylinder":
+                radius.append(models[so.object].size_m[0] / obj.prims[0].size[0])
     if not depth:
         print("  no ground truth (not a synthetic corpus)")
         return
@@ -270,7 +270,7 @@ def speed(rec: dict, out: Path, corpus: Path, n_episodes: int, embodiment: str =
 
 def ablate(rec: dict, out: Path, corpus: Path) -> None:
     variants = {"default": ReplayConfig(), "table 1 cm": ReplayConfig(table_penetration_m=0.01),
-                "table check off": ReplayConfig(table_penetration_m=1.0), "object_radius=cloud": ReplayConfig(object_radius="cloud"),
+                "table check off": ReplayConfig(table_penetration_m=1.0), "object_model=cloud": ReplayConfig(object_model="cloud"),
                 "embodiment=panda": ReplayConfig(embodiment="panda")}
     inputs = [load_replay_inputs(ctx) for _, ctx in contexts(rec, out, corpus)]
     for name, cfg in variants.items():

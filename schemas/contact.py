@@ -65,7 +65,9 @@ OBJECT_CAPSULE_SCHEMA = artifact_schema("object_capsule", 3, [
 
 # kind "frame": one row per frame with the Φ_geo terms; kind "object_cloud" / "clearance_cloud":
 # one row per point (world [m]).
-SCENE_GEOMETRY_SCHEMA = artifact_schema("scene_geometry", 1, [
+# kind: "frame" | "object_cloud" | "clearance_cloud" | "bound_object_cloud" | "object_model" (a box:
+# centroid_world = its centre, half_extents_m, quat_xyzw box → world, volume_m3 of the carved hull)
+SCENE_GEOMETRY_SCHEMA = artifact_schema("scene_geometry", 2, [
     pa.field("kind", pa.string(), nullable=False),
     pa.field("frame", pa.int32(), nullable=True),
     pa.field("centroid_world", pa.list_(F64, 3), nullable=True),
@@ -76,6 +78,9 @@ SCENE_GEOMETRY_SCHEMA = artifact_schema("scene_geometry", 1, [
     pa.field("z_reg", F64, nullable=True),
     pa.field("delta", F64, nullable=True),
     pa.field("point", pa.list_(F64, 3), nullable=True),
+    pa.field("half_extents_m", pa.list_(F64, 3), nullable=True),
+    pa.field("quat_xyzw", pa.list_(F64, 4), nullable=True),
+    pa.field("volume_m3", F64, nullable=True),
 ])
 
 EVIDENCE_FIELDS = ("kappa", "nu", "alpha", "alpha_track", "mu", "delta", "xi", "z_release", "z_decouple", "z_actor", "z_incons",

@@ -13,10 +13,12 @@ from dataclasses import dataclass
 import numpy as np
 import pyarrow.compute as pc
 
+from howtransfer.contact import rle
 from howtransfer.contact.cues import JOINT_GAP_S, complete_joints
+from howtransfer.contact.hull import ObjectMasks
 from howtransfer.contact.scene_geometry import BoundCandidate
 from howtransfer.geometry import se3
-from howtransfer.replay.scene import BoundCloud
+from howtransfer.replay.scene import BoundCloud, HullBox
 from howtransfer.traj.episodes import Episode
 from howtransfer.traj.trajectories import Candidate, GraspTrack, ObjectCloud
 from tasks.base import StageContext
@@ -150,8 +152,13 @@ def trajectory_candidates(ctx: StageContext) -> tuple[Candidate, ...]:
 
 def bound_object_clouds(ctx: StageContext) -> tuple[BoundCloud, ...]:
     """scene_geometry's bound object clouds, one per bound grasp candidate in grasp-frame order:
-    the object's centroid at rest, its radius [m] and the sphere cloud, world [m]."""
+    the object's centroid at rest, its radius [m], the sphere cloud, world [m], and its
+    object model (the visual-hull box; None where scene_geometry fitted none)."""
     g = ctx.table("scene_geometry")
+    mt = g.filter(pc.equal(g.column("kind"), "object_model"))
+    boxes = {int(f): HullBox(np.asarray(c, float), np.asarray(q, float), np.asarray(h, float))
+             for f, c, q, h in zip(mt.column("frame").to_pylist(), mt.column("centroid_world").to_pylist(),
+                                   mt.column("quat_xyzw").to_pylist(), mt.column("half_extents_m").to_pylist())}
     b = g.filter(pc.equal(g.column("kind"), "bound_object_cloud"))
     frame = np.asarray(b.column("frame").to_numpy(zero_copy_only=False), int)
     pts, cen = rows(b, "point", 3), rows(b, "centroid_world", 3)
@@ -159,7 +166,7 @@ def bound_object_clouds(ctx: StageContext) -> tuple[BoundCloud, ...]:
     out = []
     for f in sorted(set(frame.tolist())):
         sel = np.flatnonzero(frame == f)
-        out.append(BoundCloud(f, cen[sel[0]], float(rad[sel[0]]), pts[sel]))
+        out.append(BoundCloud(f, cen[sel[0]], float(rad[sel[0]]), pts[sel], boxes.get(f)))
     return tuple(out)
 
 
@@ -215,4 +222,21 @@ def bound_candidates(ctx: StageContext) -> tuple[BoundCandidate, ...]:
         r = it.get("radius_m")
         out.append(BoundCandidate(int(it["grasp_frame"]), np.array([np.nan if x is None else x for x in c], float),
                                   float("nan") if r is None else float(r), str(it.get("reason") or "")))
+    return tuple(out)
+
+
+def load_object_masks(ctx: StageContext) -> tuple[ObjectMasks, ...]:
+    """Every grasp candidate's object masks at rest (object_capsule): per view the mask at the
+    candidate's reference frame, at the capsule's scale of the full image; candidates without
+    masks are left out. The one place that knows where the masks are stored."""
+    meta = _capsule_meta(ctx)
+    scale = float(meta.get("scale", 1.0))
+    out = []
+    for it in meta.get("interactions", []):
+        ms = it.get("masks") or {}
+        if not ms:
+            continue
+        ref = it.get("ref_frame") or {}
+        out.append(ObjectMasks(int(it["grasp_frame"]), {v: rle.decode(m["rle"], tuple(m["shape"])) for v, m in ms.items()},
+                               {v: int(ref.get(v, it["grasp_frame"])) for v in ms}, scale))
     return tuple(out)

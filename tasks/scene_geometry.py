@@ -1,8 +1,10 @@
 """scene_geometry stage (DESIGN §2, paper App. B.6): loads the object capsule, the wrist and
 the table plane once, calls :func:`howtransfer.contact.scene_geometry.run` and writes one
 table: per-frame rows (kind "frame": centroid, radius, Φ_geo terms, δ), the whole-demo
-track's object and clearance clouds, and one cloud per bound grasp candidate
-(``bound_object_cloud``, frame = its grasp frame).
+track's object and clearance clouds, one cloud per bound grasp candidate
+(``bound_object_cloud``, frame = its grasp frame) and its object model (``object_model``, one
+row: frame = the grasp frame, centroid_world = the box centre, half_extents_m, quat_xyzw,
+volume_m3 = the carved hull's volume; howtransfer/contact/hull.py).
 
 An empty object capsule (no object bound) gives an empty artifact carrying its root note.
 """
@@ -39,24 +41,35 @@ def load_inputs(ctx: StageContext) -> SG.SceneGeometryInputs | None:
         return None
     normal, height = I.table_plane(ctx)
     return SG.SceneGeometryInputs(track.centroid_world_m, track.ray_gap_m, track.radius_m, track.interaction_delta,
-                                  I.wrist_pose(ctx)[0], I.fps(ctx), normal, height, I.bound_candidates(ctx))
+                                  I.wrist_pose(ctx)[0], I.fps(ctx), normal, height, I.bound_candidates(ctx),
+                                  I.load_object_masks(ctx), ctx.cameras())
 
 
 def to_table(res: SG.SceneGeometryResult) -> pa.Table:
-    g, bound = res.geometry, res.bound
+    g, bound, models = res.geometry, res.bound, res.models
     T = len(g.centroid_world)
     n_obj, n_clr = len(g.object_cloud), len(g.clearance_cloud)
-    n_b = sum(len(b.points_m) for b in bound)
+    n_b, n_m = sum(len(b.points_m) for b in bound), len(models)
     none = [None] * (n_obj + n_clr)
+    tail = [None] * (n_b + n_m)
     tab = pa.table({
-        "kind": ["frame"] * T + ["object_cloud"] * n_obj + ["clearance_cloud"] * n_clr + ["bound_object_cloud"] * n_b,
-        "frame": pa.array(list(range(T)) + none + [b.grasp_frame for b in bound for _ in b.points_m], pa.int32()),
+        "kind": ["frame"] * T + ["object_cloud"] * n_obj + ["clearance_cloud"] * n_clr + ["bound_object_cloud"] * n_b
+                + ["object_model"] * n_m,
+        "frame": pa.array(list(range(T)) + none + [b.grasp_frame for b in bound for _ in b.points_m]
+                          + [m.grasp_frame for m in models], pa.int32()),
         "centroid_world": pa.array([c.tolist() for c in g.centroid_world] + none
-                                   + [b.centroid_m.tolist() for b in bound for _ in b.points_m], pa.list_(pa.float64(), 3)),
-        "radius_m": pa.array(g.radius_m.tolist() + none + [b.radius_m for b in bound for _ in b.points_m], pa.float64()),
-        **{k: pa.array(getattr(g, k).tolist() + none + [None] * n_b, pa.float64()) for k in ("z_depth", "z_compact", "z_motion", "z_reg", "delta")},
+                                   + [b.centroid_m.tolist() for b in bound for _ in b.points_m]
+                                   + [m.centre_world_m.tolist() for m in models], pa.list_(pa.float64(), 3)),
+        "radius_m": pa.array(g.radius_m.tolist() + none + [b.radius_m for b in bound for _ in b.points_m] + [None] * n_m,
+                             pa.float64()),
+        **{k: pa.array(getattr(g, k).tolist() + none + tail, pa.float64()) for k in ("z_depth", "z_compact", "z_motion", "z_reg", "delta")},
         "point": pa.array([None] * T + [p.tolist() for p in g.object_cloud] + [p.tolist() for p in g.clearance_cloud]
-                          + [p.tolist() for b in bound for p in b.points_m], pa.list_(pa.float64(), 3)),
+                          + [p.tolist() for b in bound for p in b.points_m] + [None] * n_m, pa.list_(pa.float64(), 3)),
+        "half_extents_m": pa.array([None] * (T + n_obj + n_clr + n_b) + [m.half_extents_m.tolist() for m in models],
+                                   pa.list_(pa.float64(), 3)),
+        "quat_xyzw": pa.array([None] * (T + n_obj + n_clr + n_b) + [m.quat_xyzw.tolist() for m in models],
+                              pa.list_(pa.float64(), 4)),
+        "volume_m3": pa.array([None] * (T + n_obj + n_clr + n_b) + [m.hull_volume_m3 for m in models], pa.float64()),
     }, schema=SCENE_GEOMETRY_SCHEMA)
     return _meta(tab, {"backend": g.backend, "rest_frame": g.rest_frame, "keyframes": g.keyframes})
 
@@ -77,5 +90,5 @@ def _geo_backend(section) -> tuple[str, str]:
     return section.backend, str(section.da3_checkpoint or "")
 
 
-SCENE_GEOMETRY = Stage("scene_geometry", "4", ("ingest", "calibration", "wrist_track", "object_capsule"),
+SCENE_GEOMETRY = Stage("scene_geometry", "5", ("ingest", "calibration", "wrist_track", "object_capsule"),
                        SCENE_GEOMETRY_SCHEMA, compute_scene_geometry, config_section="scene_geometry", backend=_geo_backend)

@@ -12,6 +12,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict
 
+from howtransfer.contact.hull import HullParams
+
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -145,6 +147,19 @@ class SceneGeometryConfig(_Section):
     coupling_sigma_m: float = 0.02  # design: Z_reg = exp(-(Δ offset / σ)²), wrist-to-object offset drift
     compact_sigma: float = 0.35  # design: Z_compact = exp(-(log extent ratio / σ)²)
     ray_sigma_rel: float = 0.6  # design: Z_depth for triangulated capsules, ray gap / radius scale
+    # object models: the two-view visual hull and its box (howtransfer/contact/hull.py)
+    hull_voxel_m: float = 0.003  # design: carving grid pitch (a 3 mm error on 2-8 cm objects)
+    hull_extent_m: float = 0.15  # design: grid half-width in the table plane around the centroid (the longest tool is 16 cm)
+    hull_height_m: float = 0.3  # design: grid height above the table (the tallest object is 17 cm; the cones' wedges go higher)
+    hull_fill_holes: bool = True  # design: a silhouette has no holes; the classical masks of textured objects do
+    hull_close_px: int = 0  # design: masks closed by this many pixels (at the capsule scale) before carving (0: off)
+    hull_erode_px: int = 0  # design: masks eroded by this many pixels after filling (0: off; 1 px loses 80 % of a 2 cm object's hull on the benchmark)
+    hull_top_area_frac: float = 0.5  # design: the box top where a hull layer's area falls under this × the median of the layers below
+
+    def hull_params(self) -> HullParams:
+        """The visual-hull parameters (howtransfer.contact.hull.HullParams)."""
+        return HullParams(self.hull_voxel_m, self.hull_extent_m, self.hull_height_m, self.hull_erode_px,
+                          self.hull_close_px, self.hull_fill_holes, self.hull_top_area_frac)
 
 
 class EvidenceConfig(_Section):

@@ -18,7 +18,7 @@ class ReplayConfig(BaseModel):
 
     # object models (howtransfer/replay/scene.py)
     object_match_m: float = Field(0.1, gt=0)  # design: as trajectories.object_match_m, a segment's object is the nearest cloud within 10 cm of its first contact TCP
-    object_radius: Literal["volume", "cloud"] = "volume"  # design: the cylinder keeps the cloud sphere's volume (radius sqrt(2 r³ / 3 h)); "cloud": r itself (44 demos: median 1.11 vs 1.41 x the true radius)
+    object_model: Literal["auto", "hull", "volume", "cloud"] = "auto"  # design (44-demo benchmark, docs/RESULTS.md: auto 39 / 240 verified, hull 23, volume 39 with 22 more no_object_model): "hull" the box fitted to scene_geometry's two-view visual hull; "volume" / "cloud": the upright cylinder of the mask-area radius r and the centroid height h, radius sqrt(2 r³ / 3 h) (keeps the sphere's volume) / r itself; "auto": the "volume" cylinder, the hull box where the cylinder is degenerate (flat and lying objects)
     object_match_s: float = Field(0.5, ge=0)  # design: a cloud bound by a grasp candidate this close to the segment's onset comes first (44 demos: all within 0.4 s)
     min_object_size_m: float = Field(0.005, gt=0)  # design: a cloud radius or centroid height above the table under 5 mm is no object model
     density_kg_m3: float = Field(G.DEFAULT_DENSITY, gt=0)  # design (gripper.DEFAULT_DENSITY): water, a household object's order of magnitude

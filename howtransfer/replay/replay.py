@@ -34,7 +34,14 @@ from howtransfer.replay import arm as A
 from howtransfer.replay import checks as C
 from howtransfer.replay import gripper as G
 from howtransfer.replay.config import ReplayConfig
-from howtransfer.replay.scene import BoundCloud, GripperGeometry, ObjectModel, SegmentObject, match_objects
+from howtransfer.replay.scene import (
+    BOX,
+    BoundCloud,
+    GripperGeometry,
+    ObjectModel,
+    SegmentObject,
+    match_objects,
+)
 from howtransfer.traj import episodes as E
 
 GRIPPER_MODEL = f"robosuite 1.5.2 {G.GRIPPER_XML} (MIT)"
@@ -136,8 +143,12 @@ def build_scene(inputs: ReplayInputs, objects: tuple[ObjectModel, ...], ep: E.Ep
                         table_height_m=inputs.table_height_m, table_normal=n,
                         table_center=known.mean(axis=0) if len(known) else None)
     for o in objects:
-        G.add_cylinder(spec, o.name, o.radius_m, o.half_height_m, o.rest_position_m, o.rest_quat_xyzw,
-                       density=cfg.density_kg_m3, friction=cfg.object_friction)
+        if o.kind == BOX:
+            G.add_box(spec, o.name, o.size_m, o.rest_position_m, o.rest_quat_xyzw,
+                      density=cfg.density_kg_m3, friction=cfg.object_friction)
+        else:
+            G.add_cylinder(spec, o.name, *o.size_m, o.rest_position_m, o.rest_quat_xyzw,
+                           density=cfg.density_kg_m3, friction=cfg.object_friction)
     return G.compile_scene(spec)
 
 

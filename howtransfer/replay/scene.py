@@ -2,21 +2,27 @@
 contact segments, the demonstrated object path, and the gripper's convex collision geometry
 for the table and clearance checks. Pure numpy (+ mujoco / scipy for the gripper geometry).
 
-Object model (design). The only shape evidence per object is scene_geometry's
-``bound_object_cloud``: the centroid [m] of the object bound by a grasp candidate, at rest,
-and a radius r — the cloud itself is a sphere of that radius around the centroid. A sphere is
-not a usable model (it rolls away on the table), so every manipulated object becomes an
-**upright cylinder**: axis along the table normal, half-height h = the centroid's height
-above the table plane, so it stands on the table at its rest place with its centre at the
-centroid (body frame: the cylinder's centre, z = the table normal). Its radius
-(``object_radius``): ``volume`` (default) keeps the volume of the cloud's sphere,
-sqrt(2 r³ / (3 h)); ``cloud`` takes r itself. r is the radius of the disc with the object's
-mask area (howtransfer/contact/binding.radii_m), i.e. of its silhouette, which for an
-upright object is taller than wide: on the 44-demo synthetic benchmark r is a median 1.41×
-the true radius (p10–p90 1.06–1.72; wider than the 8 cm stroke for most cylinders), the
-volume fit 1.11× (0.83–1.53). Mass = volume × ``density_kg_m3``, friction ``object_friction``. A cloud whose centroid or
-radius is not finite, or whose radius or centroid height is below ``min_object_size_m``, is
-degenerate: no model (the segment then reports ``replay.no_object_model``).
+Object model (design; ``object_model``). scene_geometry keeps two kinds of evidence per bound
+object at rest: the ``bound_object_cloud`` (the centroid [m] triangulated from the masks and a
+radius r, the disc of the mask area — a sphere) and the ``object_model``, a box standing on
+the table fitted to the two-view visual hull of the object's masks (howtransfer/contact/hull.py:
+voxels above the table plane carved by both views' hole-filled silhouettes at the candidate's
+reference frame, the largest connected component; footprint axes by PCA of the voxels, half
+extents √3 × their standard deviation, top where a layer's area falls under half the median
+of the layers below). ``hull``: that box (body frame: its centre, z = the table
+normal, x its longer footprint axis), mass = its volume × ``density_kg_m3``; a cloud without
+a box, or a box thinner than ``min_object_size_m``, is no model. ``volume`` / ``cloud``: the
+previous model, an **upright cylinder** with half-height h = the centroid's height above the
+table, centred at the centroid, radius sqrt(2 r³ / (3 h)) (the sphere's volume) / r; a flat or
+lying object (a tool: centroid 4–5 cm below the table) gives h < ``min_object_size_m``: no
+model. ``auto`` (default): the ``volume`` cylinder, the hull box where that is degenerate
+(on the benchmark: 39 / 240 verified as with ``volume``, 22 fewer ``no_object_model``; ``hull``
+alone 23: its outliers move the fingers off the object, 54 missed grasps). Against the
+synthetic ground truth (44-demo benchmark, bench/object_model_bench.py) the box has a model for
+35 / 35 bound objects (cylinder 32, none for the 3 tools), sizes within a median 1.1–1.2 cm per
+extent (cylinder 0.9–1.2 cm), volume 1.4× the true one (cylinder 1.1×), centre 0.5 cm off
+(cylinder 0.4 cm): two views over-estimate (the cones' wedges), and the classical masks of
+textured objects are incomplete, which the carving cannot recover. Friction ``object_friction``.
 
 Which object (design). Per episode, the segments in time order; a segment's object is,
 among the candidates within ``object_match_m`` of the episode's first ``contact`` TCP of that
@@ -52,40 +58,63 @@ from howtransfer.replay import gripper as G
 from howtransfer.replay.config import ReplayConfig
 
 CYLINDER = "cylinder"
+BOX = "box"
+
+
+@dataclass(frozen=True)
+class HullBox:
+    """scene_geometry's ``object_model`` of a bound object: the box standing on the table fitted
+    to its two-view visual hull (howtransfer/contact/hull.py): centre (3,) world [m], quat_xyzw
+    (box → world, box z = the table normal), half extents (3,) [m]."""
+
+    centre_world_m: np.ndarray
+    quat_xyzw: np.ndarray
+    half_extents_m: np.ndarray
 
 
 @dataclass(frozen=True)
 class BoundCloud:
     """An object a grasp candidate bound at its rest place (scene_geometry ``bound_object_cloud``):
-    the candidate's grasp frame, the object's centroid (3,) at rest and radius [m], and the
-    cloud (n, 3), world [m]."""
+    the candidate's grasp frame, the object's centroid (3,) at rest and radius [m], the
+    cloud (n, 3), world [m], and its visual-hull box (None when scene_geometry fitted none)."""
 
     grasp_frame: int
     centroid_m: np.ndarray
     radius_m: float
     points_m: np.ndarray
+    box: HullBox | None = None
 
 
 @dataclass(frozen=True)
 class ObjectModel:
-    """One simulated object: an upright cylinder (radius, half-height [m], mass [kg]) whose body
-    frame (its centre; z along the table normal) starts at T_world_object = rest pose
-    (position [m], quat_xyzw); made from the bound cloud of ``cloud_grasp_frame``; the
-    episode's segments that manipulate it."""
+    """One simulated object: a box (``size_m`` = half extents x, y, z [m]) or an upright
+    cylinder (radius, half-height [m]), mass [kg], whose body frame (its centre; z along the
+    table normal) starts at T_world_object = rest pose (position [m], quat_xyzw); made from
+    the bound cloud of ``cloud_grasp_frame``; the episode's segments that manipulate it."""
 
     name: str
     kind: str
-    radius_m: float
-    half_height_m: float
+    size_m: tuple[float, ...]
     mass_kg: float
     rest_position_m: np.ndarray
     rest_quat_xyzw: np.ndarray
     cloud_grasp_frame: int
     segments: tuple[int, ...] = ()
 
+    @property
+    def half_height_m(self) -> float:
+        """Half its extent along the table normal [m] (the centre's height above the table at rest)."""
+        return float(self.size_m[2] if self.kind == BOX else self.size_m[1])
+
+    @property
+    def footprint_radius_m(self) -> float:
+        """Its footprint's reach [m] from the centre: a cylinder's radius, a box's larger half extent."""
+        return float(max(self.size_m[:2]) if self.kind == BOX else self.size_m[0])
+
     def to_json(self) -> dict:
-        return {"name": self.name, "type": self.kind, "size_m": [self.radius_m, self.half_height_m],
-                "size": "radius, half-height [m]", "mass_kg": self.mass_kg,
+        return {"name": self.name, "type": self.kind, "size_m": [float(x) for x in self.size_m],
+                "size": "half extents x, y, z [m]" if self.kind == BOX else "radius, half-height [m]",
+                "mass_kg": self.mass_kg,
                 "rest_position_m": self.rest_position_m.tolist(), "rest_quat_xyzw": self.rest_quat_xyzw.tolist(),
                 "cloud_grasp_frame": self.cloud_grasp_frame, "segments": list(self.segments)}
 
@@ -107,12 +136,30 @@ class SegmentObject:
 
 
 def table_rotation(normal) -> np.ndarray:
-    """The rotation (3x3) taking +z to the table normal (the upright objects' orientation)."""
+    """The rotation (3x3) taking +z to the table normal (the upright cylinders' orientation)."""
     return G.rotation_z_to(normal)
 
 
 def cloud_problem(c: BoundCloud, normal, height_m: float, cfg: ReplayConfig) -> str:
-    """Why the cloud gives no object model ("" when it does)."""
+    """Why the cloud gives no object model ("" when it does): with ``object_model=hull`` a
+    missing or non-finite box, or one thinner than ``min_object_size_m``; else the cylinder's
+    (``auto``: the box's when the cylinder's is degenerate)."""
+    if cfg.object_model == "auto":
+        cyl = cloud_problem(c, normal, height_m, cfg.model_copy(update={"object_model": "volume"}))
+        if not cyl:
+            return ""
+        box = cloud_problem(c, normal, height_m, cfg.model_copy(update={"object_model": "hull"}))
+        return f"{cyl}; {box}" if box else ""
+    if cfg.object_model == "hull":
+        b = c.box
+        if b is None:
+            return f"scene_geometry fitted no object model to grasp frame {c.grasp_frame} (no visual hull)"
+        if not all(np.isfinite(x).all() for x in (b.centre_world_m, b.quat_xyzw, b.half_extents_m)):
+            return f"the object model of grasp frame {c.grasp_frame} is not finite"
+        if 2 * float(np.min(b.half_extents_m)) < cfg.min_object_size_m:
+            return (f"the object model of grasp frame {c.grasp_frame} is "
+                    f"{2 * float(np.min(b.half_extents_m)) * 100:.1f} cm thin")
+        return ""
     if not (np.isfinite(c.centroid_m).all() and np.isfinite(c.radius_m)):
         return f"the object cloud of grasp frame {c.grasp_frame} is not finite"
     if c.radius_m < cfg.min_object_size_m:
@@ -133,12 +180,32 @@ def cylinder_radius(cloud_radius_m: float, half_height_m: float, how: str) -> fl
 
 def fit_cylinder(c: BoundCloud, name: str, normal, height_m: float, cfg: ReplayConfig) -> ObjectModel:
     """The upright cylinder of a usable cloud (module docstring): half-height = the centroid's
-    height above the table, centred at the centroid, radius by ``object_radius``."""
+    height above the table, centred at the centroid, radius by ``object_model`` (volume / cloud)."""
     hh = float(np.asarray(c.centroid_m) @ normal - height_m)
-    r = cylinder_radius(c.radius_m, hh, cfg.object_radius)
+    r = cylinder_radius(c.radius_m, hh, "cloud" if cfg.object_model == "cloud" else "volume")
     mass = math.pi * r**2 * 2 * hh * cfg.density_kg_m3
     q = so3.quat_from_matrix(table_rotation(normal))
-    return ObjectModel(name, CYLINDER, r, hh, mass, np.asarray(c.centroid_m, float).copy(), q, int(c.grasp_frame))
+    return ObjectModel(name, CYLINDER, (r, hh), mass, np.asarray(c.centroid_m, float).copy(), q, int(c.grasp_frame))
+
+
+def box_model(c: BoundCloud, name: str, cfg: ReplayConfig) -> ObjectModel:
+    """The object model of a cloud with a usable hull box (``object_model=hull``): that box,
+    mass = its volume × ``density_kg_m3``."""
+    h = np.asarray(c.box.half_extents_m, float)
+    mass = float(8 * np.prod(h) * cfg.density_kg_m3)
+    return ObjectModel(name, BOX, tuple(float(x) for x in h), mass, np.asarray(c.box.centre_world_m, float).copy(),
+                       np.asarray(c.box.quat_xyzw, float).copy(), int(c.grasp_frame))
+
+
+def object_model(c: BoundCloud, name: str, normal, height_m: float, cfg: ReplayConfig) -> ObjectModel:
+    """The model of a usable cloud by ``object_model``: the hull box, or the upright cylinder
+    (``auto``: the cylinder unless it is degenerate, then the box)."""
+    if cfg.object_model == "auto":
+        cyl = cfg.model_copy(update={"object_model": "volume"})
+        hull = cfg.model_copy(update={"object_model": "hull"})
+        use = cyl if not cloud_problem(c, normal, height_m, cyl) else hull
+        return object_model(c, name, normal, height_m, use)
+    return box_model(c, name, cfg) if cfg.object_model == "hull" else fit_cylinder(c, name, normal, height_m, cfg)
 
 
 def demonstrated_path(T_world_wrist_seq: np.ndarray, onset: int, release: int, T_world_object_rest: np.ndarray
@@ -205,11 +272,11 @@ def match_objects(first_tcp: list[tuple[int, np.ndarray]], segments: dict[int, t
             c = clouds[idx]
             claimed.add(idx)
             same = sorted((_horizontal(c.centroid_m - current[j][:3, 3], normal), j) for j in range(len(current))
-                          if _horizontal(c.centroid_m - current[j][:3, 3], normal) < max(c.radius_m, models[j].radius_m))
+                          if _horizontal(c.centroid_m - current[j][:3, 3], normal) < max(c.radius_m, models[j].footprint_radius_m))
             if same:
                 j = same[0][1]
             else:
-                models.append(fit_cylinder(c, f"obj{len(models)}", normal, height_m, cfg))
+                models.append(object_model(c, f"obj{len(models)}", normal, height_m, cfg))
                 current.append(se3.from_pos_quat(models[-1].rest_position_m, models[-1].rest_quat_xyzw))
                 uses.append([])
                 j = len(models) - 1
@@ -221,7 +288,7 @@ def match_objects(first_tcp: list[tuple[int, np.ndarray]], segments: dict[int, t
             current[j] = _on_table(path[known[-1]], models[j].half_height_m, normal, height_m)
         uses[j].append(k)
         out.append(SegmentObject(k, onset, release, j, "", d, path))
-    objs = tuple(ObjectModel(m.name, m.kind, m.radius_m, m.half_height_m, m.mass_kg, m.rest_position_m, m.rest_quat_xyzw,
+    objs = tuple(ObjectModel(m.name, m.kind, m.size_m, m.mass_kg, m.rest_position_m, m.rest_quat_xyzw,
                              m.cloud_grasp_frame, tuple(u)) for m, u in zip(models, uses))
     return objs, tuple(out)
 

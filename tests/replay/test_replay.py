@@ -22,7 +22,7 @@ from howtransfer.replay import checks as C
 from howtransfer.replay import gripper as G
 from howtransfer.replay import replay as RP
 from howtransfer.replay.config import ReplayConfig
-from howtransfer.replay.scene import BoundCloud, demonstrated_path
+from howtransfer.replay.scene import BoundCloud, HullBox, demonstrated_path
 from howtransfer.traj import episodes as E
 from howtransfer.traj import trajectories as TR
 from howtransfer.traj.config import EpisodesConfig
@@ -111,8 +111,8 @@ def scenario(objects=((0.1, 0.0, 0.025, 0.04),), picks=None, clouds=None, demo_o
 
 
 def replay(inputs, **cfg) -> RP.EpisodeReplay:
-    """The one episode replayed; the crafted clouds have the cylinders' radius (object_radius=cloud)."""
-    res = RP.run(inputs, ReplayConfig(**{"object_radius": "cloud", **cfg}))
+    """The one episode replayed; the crafted clouds have the cylinders' radius (object_model=cloud)."""
+    res = RP.run(inputs, ReplayConfig(**{"object_model": "cloud", **cfg}))
     assert len(res.episodes) == 1
     return res.episodes[0]
 
@@ -137,7 +137,7 @@ def test_a_faithful_pick_and_place_is_verified(radius, hh, grasp):
     assert m["path_error_max_m"] < 0.015 and m["place_error_max_m"] < 0.01
     assert m["table_clearance_min_m"] > -0.002 and m["obstacle_contact_steps"] == 0  # a 3 cm side grasp: the palm grazes
     o = ep.objects[0]
-    assert (o.kind, o.radius_m, o.half_height_m) == ("cylinder", radius, hh)
+    assert (o.kind, *o.size_m) == ("cylinder", radius, hh)
     assert o.mass_kg == pytest.approx(np.pi * radius**2 * 2 * hh * 1000.0)
     # the readings: the object ends 20 cm along y, both pads on it while carried
     np.testing.assert_allclose(ep.object_position_m[-1, 0], [0.1, 0.2, hh], atol=0.01)  # a 7 cm side grasp: the palm pushes it 7 mm
@@ -221,6 +221,51 @@ def test_a_segment_without_a_usable_object_cloud_has_no_object_model(clouds):
     assert ep.segments[0]["object"] is None and ep.segments[0]["message"]
     assert ep.metrics["segments_without_object"] == 1
     assert np.isfinite(ep.metrics["table_clearance_min_m"])  # the rest is still measured
+
+
+@pytest.mark.parametrize("half, yaw_deg, grasp", [((0.025, 0.02, 0.03), 0.0, "side"),   # an upright box
+                                                   ((0.06, 0.018, 0.012), 0.0, "top")])  # a flat bar, closed across its 3.6 cm width
+def test_a_faithful_pick_of_the_hull_box_is_verified(half, yaw_deg, grasp):
+    """object_model=hull: the scene's object is scene_geometry's box (its size, orientation,
+    place; mass = its volume × density), not the cloud's cylinder."""
+    x, y = 0.1, 0.0
+    h = np.asarray(half)
+    q = quat_from_matrix(np.array([[np.cos(np.deg2rad(yaw_deg)), -np.sin(np.deg2rad(yaw_deg)), 0],
+                                   [np.sin(np.deg2rad(yaw_deg)), np.cos(np.deg2rad(yaw_deg)), 0], [0, 0, 1]]))
+    centre = np.array([x, y, h[2]])
+    # the cloud itself is the degenerate sphere of a flat object (its centre below the table)
+    clouds = (BoundCloud(10, centre - [0, 0, 0.02], 0.03, sphere_points(centre, 0.03, 64), HullBox(centre, q, h)),)
+    ep = RP.run(scenario(objects=((x, y, h[1], h[2]),), picks=[dict(obj=0, grasp=grasp)], clouds=clouds),
+                ReplayConfig(object_model="hull")).episodes[0]
+    assert ep.verdict == C.VERIFIED, ep.failures
+    o = ep.objects[0]
+    assert o.kind == "box" and o.size_m == pytest.approx(tuple(h))
+    np.testing.assert_allclose(o.rest_position_m, centre)
+    np.testing.assert_allclose(o.rest_quat_xyzw, q)
+    assert o.mass_kg == pytest.approx(8 * np.prod(h) * 1000.0)
+    assert ep.segments[0]["grasp_fingers"] == 2
+    # without a hull box the hull model has none: no object model, the message says why
+    bare = (replace(clouds[0], box=None),)
+    ep = RP.run(scenario(objects=((x, y, h[1], h[2]),), picks=[dict(obj=0, grasp=grasp)], clouds=bare),
+                ReplayConfig(object_model="hull")).episodes[0]
+    assert ep.reason == C.NO_OBJECT_MODEL and "visual hull" in ep.segments[0]["message"]
+
+
+def test_auto_takes_the_cylinder_and_the_hull_box_where_the_cylinder_is_degenerate():
+    """object_model=auto (the default): an upright object's cloud gives the cylinder; a flat one
+    (the mask-area sphere's centre below the table) the box; neither: no model, both reasons."""
+    from howtransfer.replay.scene import cloud_problem, object_model
+
+    box = HullBox(np.array([0.1, 0.0, 0.006]), np.array([0.0, 0.0, 0.0, 1.0]), np.array([0.03, 0.018, 0.006]))
+    cfg = ReplayConfig()
+    upright = BoundCloud(10, np.array([0.1, 0.0, 0.04]), 0.03, np.zeros((0, 3)), box)
+    flat = BoundCloud(10, np.array([0.1, 0.0, -0.01]), 0.03, np.zeros((0, 3)), box)
+    assert cfg.object_model == "auto" and not cloud_problem(upright, UP, 0.0, cfg) and not cloud_problem(flat, UP, 0.0, cfg)
+    assert object_model(upright, "o", UP, 0.0, cfg).kind == "cylinder"
+    o = object_model(flat, "o", UP, 0.0, cfg)
+    assert o.kind == "box" and o.size_m == pytest.approx((0.03, 0.018, 0.006)) and o.half_height_m == pytest.approx(0.006)
+    msg = cloud_problem(replace(flat, box=None), UP, 0.0, cfg)
+    assert "above the table" in msg and "visual hull" in msg
 
 
 def test_a_weak_grip_on_a_heavy_object_slips_and_is_not_lifted():
@@ -346,9 +391,9 @@ def test_the_default_cylinder_keeps_the_cloud_spheres_volume():
 
     c = BoundCloud(10, np.array([0.1, 0.0, 0.08]), 0.06, np.zeros((0, 3)))
     o = fit_cylinder(c, "obj0", UP, 0.0, ReplayConfig())
-    assert o.half_height_m == pytest.approx(0.08) and o.radius_m == pytest.approx(np.sqrt(2 * 0.06**3 / (3 * 0.08)))
+    assert o.half_height_m == pytest.approx(0.08) and o.size_m[0] == pytest.approx(np.sqrt(2 * 0.06**3 / (3 * 0.08)))
     assert o.mass_kg == pytest.approx(4 / 3 * np.pi * 0.06**3 * 1000.0)
-    assert fit_cylinder(c, "obj0", UP, 0.0, ReplayConfig(object_radius="cloud")).radius_m == 0.06
+    assert fit_cylinder(c, "obj0", UP, 0.0, ReplayConfig(object_model="cloud")).size_m[0] == 0.06
     np.testing.assert_allclose(o.rest_position_m, c.centroid_m)
 
 
