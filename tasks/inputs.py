@@ -8,16 +8,32 @@ the name. Tasks load their inputs here once, call one pure ``run`` and convert t
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 
 import numpy as np
 import pyarrow.compute as pc
 
+from howtransfer.contact import rle
 from howtransfer.contact.cues import JOINT_GAP_S, complete_joints
+from howtransfer.contact.hull import ObjectMasks
+from howtransfer.contact.scene_geometry import BoundCandidate
 from howtransfer.geometry import se3
-from howtransfer.replay.scene import BoundCloud
+from howtransfer.replay.scene import BoundCloud, HullBox
 from howtransfer.traj.episodes import Episode
 from howtransfer.traj.trajectories import Candidate, GraspTrack, ObjectCloud
 from tasks.base import StageContext
+
+
+@dataclass(frozen=True)
+class CapsuleTrack:
+    """The object capsule's per-frame object track, frames 0 … T−1: triangulated centroid
+    (T, 3) world [m], ray gap (T,) [m], mask-area radius (T,) [m] (NaN unknown) and the grasp
+    candidates' δ_int (T,)."""
+
+    centroid_world_m: np.ndarray
+    ray_gap_m: np.ndarray
+    radius_m: np.ndarray
+    interaction_delta: np.ndarray
 
 
 def rows(table, column: str, dim: int) -> np.ndarray:
@@ -136,8 +152,13 @@ def trajectory_candidates(ctx: StageContext) -> tuple[Candidate, ...]:
 
 def bound_object_clouds(ctx: StageContext) -> tuple[BoundCloud, ...]:
     """scene_geometry's bound object clouds, one per bound grasp candidate in grasp-frame order:
-    the object's centroid at rest, its radius [m] and the sphere cloud, world [m]."""
+    the object's centroid at rest, its radius [m], the sphere cloud, world [m], and its
+    object model (the visual-hull box; None where scene_geometry fitted none)."""
     g = ctx.table("scene_geometry")
+    mt = g.filter(pc.equal(g.column("kind"), "object_model"))
+    boxes = {int(f): HullBox(np.asarray(c, float), np.asarray(q, float), np.asarray(h, float))
+             for f, c, q, h in zip(mt.column("frame").to_pylist(), mt.column("centroid_world").to_pylist(),
+                                   mt.column("quat_xyzw").to_pylist(), mt.column("half_extents_m").to_pylist())}
     b = g.filter(pc.equal(g.column("kind"), "bound_object_cloud"))
     frame = np.asarray(b.column("frame").to_numpy(zero_copy_only=False), int)
     pts, cen = rows(b, "point", 3), rows(b, "centroid_world", 3)
@@ -145,7 +166,7 @@ def bound_object_clouds(ctx: StageContext) -> tuple[BoundCloud, ...]:
     out = []
     for f in sorted(set(frame.tolist())):
         sel = np.flatnonzero(frame == f)
-        out.append(BoundCloud(f, cen[sel[0]], float(rad[sel[0]]), pts[sel]))
+        out.append(BoundCloud(f, cen[sel[0]], float(rad[sel[0]]), pts[sel], boxes.get(f)))
     return tuple(out)
 
 
@@ -171,4 +192,51 @@ def episodes(ctx: StageContext) -> tuple[Episode, ...]:
         choice = tuple((int(c["segment"]), int(c["mode"]), int(c["variant"]), str(c["kind"])) for c in e.get("choice", []))
         out.append(Episode(k, rate, tuple(phase[i] for i in sel), seg[sel], mode[sel], var[sel], pos[sel], quat[sel],
                            grip[sel], choice, int(e.get("clamped_steps", 0))))
+    return tuple(out)
+
+
+def _capsule_meta(ctx: StageContext) -> dict:
+    return json.loads((ctx.table("object_capsule").schema.metadata or {}).get(b"contact", b"{}"))
+
+
+def capsule_track(ctx: StageContext) -> CapsuleTrack | None:
+    """The object capsule's per-frame track (its per-frame columns, read from the last bound
+    view's rows), or None for the empty capsule (no object bound)."""
+    tab = ctx.table("object_capsule")
+    meta = _capsule_meta(ctx)
+    if not meta.get("bound") or tab.num_rows == 0:
+        return None
+    t = tab.filter(pc.equal(tab.column("view"), meta["views"][-1])).sort_by("frame")
+    return CapsuleTrack(rows(t, "centroid_world", 3), np.asarray(t.column("ray_gap").to_numpy(), float),
+                        np.asarray(t.column("radius_m").to_numpy(), float),
+                        np.asarray(t.column("interaction_delta").to_numpy(), float))
+
+
+def bound_candidates(ctx: StageContext) -> tuple[BoundCandidate, ...]:
+    """The object capsule's grasp candidates (its metadata), in its order: grasp frame, the
+    object bound at rest (centroid world [m], NaN unknown; radius [m]) and the reason it bound
+    none ("" when bound)."""
+    out = []
+    for it in _capsule_meta(ctx).get("interactions", []):
+        c = it.get("centroid_world") or [None] * 3
+        r = it.get("radius_m")
+        out.append(BoundCandidate(int(it["grasp_frame"]), np.array([np.nan if x is None else x for x in c], float),
+                                  float("nan") if r is None else float(r), str(it.get("reason") or "")))
+    return tuple(out)
+
+
+def load_object_masks(ctx: StageContext) -> tuple[ObjectMasks, ...]:
+    """Every grasp candidate's object masks at rest (object_capsule): per view the mask at the
+    candidate's reference frame, at the capsule's scale of the full image; candidates without
+    masks are left out. The one place that knows where the masks are stored."""
+    meta = _capsule_meta(ctx)
+    scale = float(meta.get("scale", 1.0))
+    out = []
+    for it in meta.get("interactions", []):
+        ms = it.get("masks") or {}
+        if not ms:
+            continue
+        ref = it.get("ref_frame") or {}
+        out.append(ObjectMasks(int(it["grasp_frame"]), {v: rle.decode(m["rle"], tuple(m["shape"])) for v, m in ms.items()},
+                               {v: int(ref.get(v, it["grasp_frame"])) for v in ms}, scale))
     return tuple(out)
