@@ -7,8 +7,8 @@ evaluate, print a markdown table and write it to ``bench/out/contact_table.md``.
 Rows: Threshold, ours w/o geometry, ours w/o motion, ours (default corpus: default detector
 noise 2.5 px, dropout 0.05) and "ours (2x noise+dropout)" on a second corpus of the same
 seeds generated with ``--robust-noise`` / ``--robust-dropout`` (default 5 px, 0.10). Rows
-of one corpus share every artifact up to ``evidence``; only the contacts stage reruns per
-row. Hands come from the corpus's precomputed detections (``hands_2d.backend=precomputed``).
+of one corpus share every artifact up to ``scene_geometry``; evidence (which fuses χ with the
+ablation switches, issue 16) and contacts rerun per row. Hands come from the corpus's precomputed detections (``hands_2d.backend=precomputed``).
 Also reported: negatives without a segment, failure codes, the real handpose3d recording
 (when available: must yield no segment) and seconds per demo per stage from the run record.
 """
@@ -33,8 +33,8 @@ for _k, _v in {"PREFECT_SERVER_ANALYTICS_ENABLED": "false", "PREFECT_LOGGING_LEV
 BASE = ["hands_2d.backend=precomputed"]
 ROWS = {
     "Threshold": ["contacts.method=threshold"],
-    "ours w/o geometry": ["contacts.use_geometry=false"],
-    "ours w/o motion": ["contacts.use_motion=false"],
+    "ours w/o geometry": ["evidence.use_geometry=false"],
+    "ours w/o motion": ["evidence.use_motion=false"],
     "ours": [],
 }
 CONTACT_STAGES = ("hand_cues", "object_proposals", "object_capsule", "scene_geometry", "evidence", "contacts")

@@ -17,6 +17,7 @@ contact method iterated on it in minutes.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -48,10 +49,10 @@ from howtransfer.contact.cues import (  # noqa: E402
 from howtransfer.errors import HowTransferError  # noqa: E402
 from howtransfer.evaluation.contacts import evaluate, format_table  # noqa: E402
 
-ROWS = {
-    "Threshold": {"method": "threshold"},
-    "ours w/o geometry": {"use_geometry": False},
-    "ours w/o motion": {"use_motion": False},
+ROWS = {  # row -> {config section: overrides}
+    "Threshold": {"contacts": {"method": "threshold"}},
+    "ours w/o geometry": {"evidence": {"use_geometry": False}},
+    "ours w/o motion": {"evidence": {"use_motion": False}},
     "ours": {},
 }
 
@@ -232,20 +233,27 @@ def run_demo(args):
     try:
         occ = _cfg(ObjectCapsuleConfig)
         wp = None if inp.get("wrist_quat") is None else WristPose(wrist, inp["wrist_quat"], [0, 0, 1])
-        cap = P.object_capsule(frames_small, actors, vms, props, cams, joints, cues.active_ranges, [0, 0, 1], 0.0, pc, occ, cues.closure, fps, cues.wrist_speed,
-                               wrist_pose=wp)
+        cap = P.object_capsule(frames_small=frames_small, actors=actors, vms=vms, proposals=props, cams=cams, joints_world=joints,
+                               active_ranges=cues.active_ranges, table_normal=[0, 0, 1], table_height=0.0, pcfg=pc, cfg=occ,
+                               kappa=cues.closure, fps=fps, wrist_speed=cues.wrist_speed, keypoints_px=None, wrist_pose=wp)
         d_int, coupled = P.interaction_support(cap.interactions, len(joints), occ)
         P.require_object_evidence(cap, coupled, [0, 0, 1], 0.0, occ)  # as the object_capsule stage
         g = P.scene_geometry(cap.centroid_world, cap.ray_gap, cap.radius, fill_nan_rows(wrist), fps, [0, 0, 1], 0.0, _cfg(SceneGeometryConfig), interaction_delta=d_int)
         ec = _cfg(EvidenceConfig)
-        ev = P.final_evidence(cues, cap.tracks, cap.ref_area_px, cap.scale, cams, joints, cap.centroid_world, cap.radius, cap.ray_gap, g.delta, g.z_motion, fps, ec, coupled)
+        ev = P.final_evidence(cues=cues, tracks=cap.tracks, ref_area_px=cap.ref_area_px, mask_scale=cap.scale, cams=cams,
+                              joints_world=joints, centroid_world=cap.centroid_world, radius=cap.radius, ray_gap=cap.ray_gap,
+                              delta=g.delta, object_motion=g.z_motion, fps=fps, cfg=ec, coupled=coupled)
         for name, over in ROWS.items():
-            cc = _cfg(ContactsConfig, over)
+            cc = _cfg(ContactsConfig, over.get("contacts"))
             if cc.method == "threshold":
                 dec, _ = P.threshold_baseline(joints, fps, cc)
             else:
+                ecr = _cfg(EvidenceConfig, over.get("evidence"))
+                f_hand, chi = P.decoded_chi(ev, fps, ecr)  # as the evidence stage stores it
                 placed = None if wp is None else carried_object(cap.interactions, wp, fps, occ)[1]
-                dec, _ = P.contacts(ev, fps, ec, cc, cues.wrist_speed, fill_nan_rows(wrist)[:, 2], placed)
+                dec = P.contacts(dataclasses.replace(ev, f_hand=f_hand, chi=chi), fps, cc, use_geometry=ecr.use_geometry,
+                                 use_motion=ecr.use_motion, wrist_speed=cues.wrist_speed, wrist_height=fill_nan_rows(wrist)[:, 2],
+                                 placed=placed)
             preds[name] = [list(iv) for iv in dec.contacts]
         out["bound"] = {"pair": [cap.binding.chosen.i, cap.binding.chosen.j], "score": cap.binding.chosen.score, "centroid": cap.binding.chosen.centroid_world, "n_props": {v: len(p) for v, p in props.items()}}
         out["trace"] = {k: np.round(getattr(ev, k), 3).tolist() for k in ("kappa", "alpha", "mu", "delta", "xi", "f_hand", "f_motion", "f_geo", "chi")}
@@ -254,7 +262,7 @@ def run_demo(args):
     except HowTransferError as e:
         out["error"] = e.code + ": " + e.reason
         for name, over in ROWS.items():
-            cc = _cfg(ContactsConfig, over)
+            cc = _cfg(ContactsConfig, over.get("contacts"))
             if cc.method == "threshold":
                 dec, _ = P.threshold_baseline(joints, fps, cc)
                 preds[name] = [list(iv) for iv in dec.contacts]

@@ -73,11 +73,31 @@ class Stage:
     version: str
     inputs: tuple[str, ...]
     schema: pa.Schema
-    compute: Callable[[StageContext], pa.Table]
+    compute: Callable[[StageContext], pa.Table | StageOutput]
     config_section: str | None = None
     backend: Callable[[Any], tuple[str, str]] | None = None  # (config section) -> (name, model checksum)
     source: Callable[[StageContext], str] | None = None  # digest of raw inputs (ingest only)
     reads: Callable[[Any], tuple[str, ...]] | None = None  # (config section) -> the inputs read under it (default: all)
+    extras: tuple[tuple[str, pa.Schema], ...] = ()  # (name, schema) of further tables published with the same key
+
+    def extra_artifacts(self) -> tuple[tuple[str, pa.Schema], ...]:
+        """(artifact name, schema) of each extra table: ``<stage>.<name>`` (see :func:`extra_name`)."""
+        return tuple((extra_name(self.name, n), s) for n, s in self.extras)
+
+
+def extra_name(stage: str, name: str) -> str:
+    """The artifact name of a stage's extra table (``object_capsule.interactions``)."""
+    return f"{stage}.{name}"
+
+
+@dataclass(frozen=True)
+class StageOutput:
+    """What a stage with extra tables returns: its main table (which may carry a note) and one
+    table per declared extra. The extras are published before the main table, so a main
+    artifact on disk means its extras are there too."""
+
+    table: pa.Table
+    extras: Mapping[str, pa.Table]
 
 
 @dataclass(frozen=True)
@@ -127,6 +147,17 @@ class StageContext:
             key, schema = self.upstream[stage]
             self._tables[stage] = self._repaired(stage, lambda: self.store.load(self.demo_id, stage, key, schema))
         return self._tables[stage]
+
+    def extra(self, stage: str, name: str, schema: pa.Schema) -> pa.Table:
+        """An extra table of an upstream stage (``Stage.extras``), validated against ``schema``."""
+        if stage not in self.upstream:
+            raise ArtifactError("artifact.undeclared_input", f"stage input {stage!r} is not declared",
+                                demo=self.demo_id)
+        art = extra_name(stage, name)
+        if art not in self._tables:
+            key = self.upstream[stage][0]
+            self._tables[art] = self._repaired(stage, lambda: self.store.load(self.demo_id, art, key, schema))
+        return self._tables[art]
 
     def _repaired(self, stage: str, read: Callable[[], Any]) -> Any:
         """``read()`` of an upstream artifact; a damaged one is repaired once, then read again."""
@@ -275,21 +306,32 @@ def run_stage(stage: Stage, demo_id: str, *, corpus: Path, store: ArtifactStore,
         key = artifact_key(stage.name, stage.version, cfg_json, backend, upstream_keys)
         uri = store.path(demo_id, stage.name, key)
         if not force and store.exists(demo_id, stage.name, key):
-            try:  # every byte checked: a damaged artifact is never reported cached
+            art = stage.name
+            try:  # every byte checked, extras too: a damaged artifact is never reported cached
+                for art, schema in stage.extra_artifacts():
+                    store.verify(demo_id, art, key, schema)
+                art = stage.name
                 note = store.verify(demo_id, stage.name, key, stage.schema).get("note")
                 return StageResult(demo_id, stage.name, CACHED, key, time.perf_counter() - t0, uri=uri, note=note)
             except ArtifactError as exc:
                 if cached_only:
                     return StageResult(demo_id, stage.name, STALE, key, time.perf_counter() - t0, uri=uri)
                 if exc.code in DAMAGED:
-                    repairs.append(_quarantined(store, demo_id, stage.name, key, exc))
+                    repairs.append(_quarantined(store, demo_id, art, key, exc))
         if cached_only:
             return StageResult(demo_id, stage.name, STALE, key, time.perf_counter() - t0, uri=uri)
-        table, note = _take_note(stage.compute(ctx))
+        out = stage.compute(ctx)
+        main, extras = (out.table, dict(out.extras)) if isinstance(out, StageOutput) else (out, {})
+        if set(extras) != {n for n, _ in stage.extras}:
+            raise ArtifactError("artifact.extras_mismatch", f"{stage.name} returned extra tables {sorted(extras)}, "
+                                f"declares {sorted(n for n, _ in stage.extras)}", demo=demo_id)
+        table, note = _take_note(main)
         provenance = {"version": stage.version, "config": cfg_json, "backend": list(backend) if backend else None,
                       "upstream": upstream_keys, "howtransfer": __version__}
         if note is not None:  # only then: the provenance (and bytes) of artifacts without a note stay as they were
             provenance["note"] = note
+        for (name, _), (art, schema) in zip(stage.extras, stage.extra_artifacts()):  # before the main table (see StageOutput)
+            store.publish(demo_id, art, key, extras[name], schema, provenance)
         store.publish(demo_id, stage.name, key, table, stage.schema, provenance)
         return StageResult(demo_id, stage.name, COMPUTED, key, time.perf_counter() - t0, uri=uri, note=note,
                            repaired=repairs or None)

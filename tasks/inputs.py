@@ -12,11 +12,20 @@ import json
 import numpy as np
 import pyarrow.compute as pc
 
-from howtransfer.contact.cues import JOINT_GAP_S, complete_joints
+from howtransfer.contact import rle
+from howtransfer.contact.cues import JOINT_GAP_S, HandCues, complete_joints
+from howtransfer.contact.decode import mask_to_intervals
+from howtransfer.contact.evidence import Evidence
+from howtransfer.contact.interactions import Interaction
+from howtransfer.contact.pipeline import per_view
+from howtransfer.contact.proposals import Proposal
+from howtransfer.contact.stages.object_capsule import ObjectTrack
+from howtransfer.contact.tracking import ViewTrack
 from howtransfer.geometry import se3
 from howtransfer.replay.scene import BoundCloud
 from howtransfer.traj.episodes import Episode
 from howtransfer.traj.trajectories import Candidate, GraspTrack, ObjectCloud
+from schemas.contact import EVIDENCE_FIELDS, OBJECT_INTERACTIONS_SCHEMA, OBJECT_REFERENCE_MASKS_SCHEMA
 from tasks.base import StageContext
 
 
@@ -35,6 +44,19 @@ def table_plane(ctx: StageContext) -> tuple[np.ndarray, float]:
     info = ctx.demo_info()
     n = np.asarray(info["table_normal"] or [0.0, 0.0, 1.0], float)
     return n / np.linalg.norm(n), float(info["table_height"] or 0.0)
+
+
+def table_plane_calibrated(ctx: StageContext) -> tuple[np.ndarray, float]:
+    """(table normal (3,) world exactly as calibrated (not renormalised; +z when unknown), table
+    height [m]): the plane n·x = h the contact stages' image geometry uses."""
+    info = ctx.demo_info()
+    return np.asarray(info["table_normal"] or [0.0, 0.0, 1.0], float), float(info["table_height"] or 0.0)
+
+
+def frames_small(ctx: StageContext, scale: float) -> dict[str, list[np.ndarray]]:
+    """Every view's RGB frames (H·scale, W·scale, 3) uint8 at ``scale``, the views decoded in
+    parallel (ingest)."""
+    return per_view(lambda v: [rgb for _, rgb in ctx.frames(v, scale=scale)], ctx.demo_info()["views"])
 
 
 def wrist_pose(ctx: StageContext) -> tuple[np.ndarray, np.ndarray]:
@@ -172,3 +194,89 @@ def episodes(ctx: StageContext) -> tuple[Episode, ...]:
         out.append(Episode(k, rate, tuple(phase[i] for i in sel), seg[sel], mode[sel], var[sel], pos[sel], quat[sel],
                            grip[sel], choice, int(e.get("clamped_steps", 0))))
     return tuple(out)
+
+
+def _floats(values) -> np.ndarray:
+    return np.array([np.nan if x is None else x for x in values], float)
+
+
+def hand_cues(ctx: StageContext) -> HandCues:
+    """The per-frame hand cues (T,) of hand_cues; the active ranges are the runs of its
+    ``active`` column (hand_cues merges adjacent ranges, so runs and ranges are the same)."""
+    t = ctx.table("hand_cues").sort_by("frame").to_pydict()
+    enabled = t["closure_enabled"]
+    return HandCues(np.array(t["closure"]), _floats(t["closure_raw"]), np.array(t["visibility"]), np.array(t["valid"], bool),
+                    np.array(t["wrist_speed"]), np.array(t["activity"]), mask_to_intervals(np.array(t["active"], bool)),
+                    bool(enabled[0]) if enabled else False)
+
+
+def object_proposals(ctx: StageContext) -> dict[str, list[Proposal]]:
+    """Per view (every view of the demo, possibly empty) its object proposals in index order."""
+    out: dict[str, list[Proposal]] = {}
+    for r in ctx.table("object_proposals").to_pylist():
+        out.setdefault(r["view"], []).append(Proposal(
+            r["view"], r["index"], r["kind"], r["frame"], r["mask_rle"], (r["mask_h"], r["mask_w"]), tuple(r["box"]),
+            tuple(r["centroid_px"]), r["area_px"], r["solidity"], r["actor_overlap"], r["change"]))
+    for v in ctx.demo_info()["views"]:
+        out.setdefault(v, [])
+    return out
+
+
+def object_track(ctx: StageContext) -> ObjectTrack | None:
+    """The whole-demo object track of object_capsule: per view its masks (decoded, at
+    ``mask_scale``), states and flows, and the per-frame world quantities; None when no object
+    is bound (the artifact has zero rows and the note contact.no_object)."""
+    tab = ctx.table("object_capsule")
+    if tab.num_rows == 0:
+        return None
+    d = tab.to_pydict()
+    tracks, ref_area = {}, {}
+    for v in sorted(set(d["view"])):
+        idx = sorted((i for i, x in enumerate(d["view"]) if x == v), key=lambda i: d["frame"][i])
+        masks = [rle.decode(d["mask_rle"][i], (d["mask_h"][i], d["mask_w"][i])) for i in idx]
+        tracks[v] = ViewTrack(v, masks, [d["state"][i] for i in idx], np.array([d["hand_flow"][i] for i in idx]),
+                              np.array([d["obj_flow"][i] for i in idx]), np.array([d["obj_support"][i] for i in idx]),
+                              np.array([d["obj_visible"][i] for i in idx]), np.array([d["actor_overlap"][i] for i in idx]))
+        ref_area[v] = float(d["ref_area_px"][idx[0]])
+    idx = sorted((i for i, x in enumerate(d["view"]) if x == min(tracks)), key=lambda i: d["frame"][i])  # per-frame columns: one view's rows
+
+    def col(name: str, dtype=float) -> np.ndarray:
+        return np.array([d[name][i] for i in idx], dtype)
+
+    return ObjectTrack(tracks, float(d["mask_scale"][0]), ref_area, col("centroid_world"), col("ray_gap"), col("radius_m"),
+                       col("interaction_delta"), col("coupled", bool), col("carried_rise"), col("placed", bool))
+
+
+def object_interactions(ctx: StageContext) -> tuple[Interaction, ...]:
+    """object_capsule's grasp candidates in grasp-frame order, each with its reference frames and
+    masks per view (decoded, at the proposal scale) and its object at rest, world [m] (NaN
+    unknown); also when no object was bound (the candidates say why)."""
+    rows_ = ctx.extra("object_capsule", "interactions", OBJECT_INTERACTIONS_SCHEMA).sort_by("candidate").to_pylist()
+    refs: dict[int, dict[str, int]] = {}
+    masks: dict[int, dict[str, np.ndarray]] = {}
+    for r in ctx.extra("object_capsule", "reference_masks", OBJECT_REFERENCE_MASKS_SCHEMA).to_pylist():
+        refs.setdefault(r["candidate"], {})[r["view"]] = r["ref_frame"]
+        if r["mask_rle"] is not None:
+            masks.setdefault(r["candidate"], {})[r["view"]] = rle.decode(r["mask_rle"], (r["mask_h"], r["mask_w"]))
+    return tuple(Interaction((r["span_start"], r["span_end"]), r["grasp_frame"], refs.get(r["candidate"], {}),
+                             masks.get(r["candidate"], {}), np.array(r["centroid_world"], float), r["radius_m"], r["ray_gap_m"],
+                             r["proximity_m"], np.array(r["displaced"], float), r["reason"], r["airborne"]) for r in rows_)
+
+
+def object_placed(ctx: StageContext) -> np.ndarray:
+    """(T,) bool: the capsule's carried object arrives on the table (object_capsule)."""
+    tab = ctx.table("object_capsule").select(["view", "frame", "placed"]).to_pydict()
+    if not tab["view"]:
+        return np.zeros(0, bool)
+    first = min(tab["view"])  # a per-frame column: one view's rows
+    return np.array([r for _, r in sorted((f, r) for v, f, r in zip(tab["view"], tab["frame"], tab["placed"]) if v == first)], bool)
+
+
+def evidence(ctx: StageContext) -> Evidence | None:
+    """The per-frame evidence (T,) of the evidence stage, χ as decoded; None when it is empty
+    (no object bound upstream)."""
+    t = ctx.table("evidence")
+    if t.num_rows == 0:
+        return None
+    e = t.sort_by("frame").to_pydict()
+    return Evidence(**{k: np.array(e[k], float) for k in EVIDENCE_FIELDS})

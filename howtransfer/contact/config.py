@@ -168,14 +168,15 @@ class EvidenceConfig(_Section):
     breaker_lo: float = 0.7  # design: B(ξ)=0 below (smoothstep), so weak breakers never touch χ
     breaker_hi: float = 0.95  # design: B(ξ)=1 above
     chi_window_s: float = 0.1  # paper App. B.2: χ smoothed by a rolling window before decoding
+    use_geometry: bool = True  # paper Table 1: "w/o DA3" ablation drops F_geo (χ is fused here, so the contacts stage decodes this χ)
+    use_motion: bool = True  # design: "w/o motion" ablation drops F_motion
+    engaged_reach_s: float = 0.4  # design: with geometry, χ lives within this of a frame where an object was displaced (δ > 0); = contacts.hand_snap_s, the farthest a snapped boundary moves
 
 
 class ContactsConfig(_Section):
     """Decoding: hysteresis verifier, boundary refinement, Ψ_seg, phases Q (B.9)."""
 
     method: Literal["ours", "threshold"] = "ours"  # paper §4.1: Threshold is the baseline
-    use_geometry: bool = True  # paper Table 1: "w/o DA3" ablation drops F_geo
-    use_motion: bool = True  # design: "w/o motion" ablation drops F_motion
     tau_on: float = 0.55  # paper App. B.9: entry threshold (τ_on > τ_off)
     tau_off: float = 0.35  # paper App. B.9: exit threshold
     release_gap_s: float = 0.15  # paper App. B.9: χ must stay below τ_off this long to close

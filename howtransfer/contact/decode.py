@@ -110,89 +110,117 @@ def _runs(mask: np.ndarray, gap: int = 0) -> list[Interval]:
     return out
 
 
+HALF_LEVEL = 0.5  # design: a hand event is κ crossing half way between its base and the span's plateau (robust to κ noise)
+RELEASE_BASE_PERCENTILE = 10.0  # design: the release base is at most this κ percentile of the demo (a span may run to the video's end)
+GRASP_HEIGHT_FRAMES = 2  # design: the grasp height is the median wrist height within this many frames of the onset
+
+
+def _levels(k: np.ndarray, span: Interval, W: int) -> tuple[float, int, int]:
+    """(plateau = median κ inside the span, first and last frame of its reach ± W)."""
+    s, e = span
+    return float(np.median(k[s : e + 1])), max(0, s - W), min(len(k) - 1, e + W)
+
+
+def snap_onset(span: Interval, kappa: np.ndarray, rest: np.ndarray, fps: float, cfg: ContactsConfig) -> int:
+    """The onset of ``span`` snapped to the hand (design): the fingers meet the object late in
+    the closure, while the hand rests at the grasp pose. The estimate is the mean of (κ's rising
+    half-level crossing + ``onset_delay_s``) and the midpoint of the wrist rest (``rest`` (T,)
+    bool) around it, when that rest is shorter than ``rest_max_s``. Unchanged when κ rises less
+    than ``min_rise`` from its base (the minimum within ``hand_snap_s`` before the span). Not
+    yet clamped (:func:`refine_with_hand`)."""
+    s, _ = span
+    n = len(kappa)
+    W = frames(cfg.hand_snap_s, fps)
+    plateau, lo, _ = _levels(kappa, span, W)
+    base = float(kappa[lo : s + 1].min())
+    if plateau - base < cfg.min_rise:
+        return s
+    half = base + HALF_LEVEL * (plateau - base)
+    win = kappa[lo : min(n, s + W + 1)]
+    below = np.flatnonzero(win < half)
+    start = int(below[0]) if len(below) else 0
+    t = _first(win[start:] >= half)
+    if t is None:
+        return s
+    a = lo + start + t + frames(cfg.onset_delay_s, fps, 0)
+    a0 = max(0, a - W)
+    near = [(rs + a0, re + a0) for rs, re in _runs(rest[a0 : min(n, a + W + 1)]) if re - rs + 1 <= frames(cfg.rest_max_s, fps)]
+    if near:
+        rs, re = min(near, key=lambda r: 0 if r[0] <= a <= r[1] else min(abs(r[0] - a), abs(r[1] - a)))
+        a = int(round(0.5 * (a + 0.5 * (rs + re))))
+    return a
+
+
+def snap_release(span: Interval, onset: int, kappa: np.ndarray, rest: np.ndarray, fps: float, cfg: ContactsConfig,
+                 wrist_height: np.ndarray | None = None, placed: np.ndarray | None = None) -> int:
+    """The release of ``span`` (whose snapped onset is ``onset``) snapped to the hand (design).
+
+    With ``placed`` (T,) bool, the first frame in the span's reach where a carried object
+    arrived back on the table (:mod:`howtransfer.contact.carry`) gives it directly: arrival +
+    ``place_dwell_s`` (the hand sets the object down, then lets go). Else the object is let go
+    shortly after the hand came to rest at the place pose and before the fingers open: t_open
+    is the end of the last closed run (κ ≥ half level, ≥ ``open_min_s``) reaching the search
+    window; the last rest (``rest`` (T,) bool, gaps ≤ ``rest_gap_s`` merged) starting after the
+    hand left the grasp pose, within ``release_search_s`` before t_open (or ``hand_snap_s``
+    after it) and — with ``wrist_height`` (T,) [m] over the table — within
+    ``place_height_tol_m`` of the grasp height, gives rest start + ``release_dwell_s``; without
+    such a rest, t_open − ``release_lead_s`` (a drop while moving). Unchanged when κ falls less
+    than ``min_rise``. Not yet clamped (:func:`refine_with_hand`)."""
+    _, e = span
+    n = len(kappa)
+    W, Wb = frames(cfg.hand_snap_s, fps), frames(cfg.release_search_s, fps)
+    plateau, _, hi = _levels(kappa, span, W)
+    arrival = None if placed is None else _first(np.asarray(placed, bool)[onset : hi + 1])
+    if arrival is not None:
+        return onset + arrival + frames(cfg.place_dwell_s, fps, 0)
+    base = min(float(kappa[e : hi + 1].min()), float(np.percentile(kappa, RELEASE_BASE_PERCENTILE)))
+    if plateau - base < cfg.min_rise:
+        return e
+    half = base + HALF_LEVEL * (plateau - base)
+    w0 = max(onset, e - Wb)
+    # t_open: end of the last *sustained* closed run (≥ open_min_s) that reaches the search window
+    # [w0, hi]; short κ blips after the opening are noise
+    held = [(rs + onset, re + onset) for rs, re in _runs(kappa[onset : hi + 1] >= half)
+            if re - rs + 1 >= frames(cfg.open_min_s, fps) and re + onset >= w0]
+    if not held:
+        return e
+    t_open = held[-1][1] + 1
+    r0 = max(onset + 1, t_open - Wb)
+    at_rest = np.flatnonzero(rest[onset : min(t_open, onset + W + 1)])  # the grasp rest ...
+    if len(at_rest):
+        grasp_rest_start = onset + int(at_rest[0])
+        left = np.flatnonzero(~rest[grasp_rest_start:t_open])  # ... ends when the hand leaves the grasp pose (lift, slide)
+        if len(left):
+            r0 = max(r0, grasp_rest_start + int(left[0]))
+    # rests starting up to hand_snap_s after t_open count too (a noisy κ can seem to open early)
+    runs = [(rs + r0, re + r0) for rs, re in _runs(rest[r0 : min(n, t_open + W + 1)], frames(cfg.rest_gap_s, fps, 0))]
+    if wrist_height is not None and len(runs):
+        h = np.asarray(wrist_height, dtype=np.float64)
+        h_grasp = float(np.nanmedian(h[max(0, onset - GRASP_HEIGHT_FRAMES) : onset + GRASP_HEIGHT_FRAMES + 1]))
+        runs = [r for r in runs if abs(float(np.nanmedian(h[r[0] : r[1] + 1])) - h_grasp) <= cfg.place_height_tol_m]
+    if runs:
+        return runs[-1][0] + frames(cfg.release_dwell_s, fps, 0)
+    return t_open - frames(cfg.release_lead_s, fps, 0)
+
+
 def refine_with_hand(spans: list[Interval], kappa: np.ndarray, wrist_speed: np.ndarray, fps: float, cfg: ContactsConfig,
                      wrist_height: np.ndarray | None = None, placed: np.ndarray | None = None) -> list[Interval]:
-    """Onset / release snapping to hand events (design; the paper names "boundary snapping").
-
-    Per span, the closure plateau is the median κ inside it and the base level the minimum
-    κ within ``hand_snap_s`` outside it; half-level crossings are robust to κ noise.
-    Onset: the fingers meet the object late in the closure, while the hand rests at the
-    grasp pose: the estimate is the mean of (rising half-level crossing + ``onset_delay_s``)
-    and the midpoint of the wrist rest (speed < ``rest_speed_mps``) around it, when that
-    rest is shorter than ``rest_max_s``. Release: the object is let go shortly after the
-    hand has come to rest at the place pose and before the fingers open: the last rest
-    starting within ``release_search_s`` before t_open (falling half-level crossing) gives
-    rest start + ``release_dwell_s``; without a rest, t_open − ``release_lead_s`` (a drop
-    while moving). A place rest starts after the hand has left the grasp pose, and (with
-    ``wrist_height`` (T,) [m] over the table) at a wrist height within
-    ``place_height_tol_m`` of the grasp's: the object is back on the table (a hold in the
-    air, e.g. while pouring, is not a release). A boundary moves only when κ rises / falls by ≥ ``min_rise`` around it;
-    the onset moves at most ``hand_snap_s``, the release at most ``release_search_s``
-    earlier (the closure episode ends when the fingers have opened, well after the release)
-    and ``hand_snap_s`` later. With ``placed`` (T,) bool, the first frame in the span's
-    reach where a carried object arrived back on the table (:mod:`howtransfer.contact.carry`)
-    gives the release directly: arrival + ``place_dwell_s`` (the hand sets the object down,
-    then lets go), whatever κ and the wrist speed say.
-    """
+    """Boundary snapping to hand events (the paper names "boundary snapping"): per span
+    :func:`snap_onset`, then :func:`snap_release` from that onset; the onset moves at most
+    ``hand_snap_s``, the release at most ``release_search_s`` earlier (the closure episode ends
+    when the fingers have opened, well after the release) and ``hand_snap_s`` later; a span
+    that would invert keeps its boundaries; overlapping spans are merged. The wrist rests
+    where its speed (T,) [m/s] is below ``rest_speed_mps``."""
     n = len(kappa)
     k = np.nan_to_num(np.asarray(kappa, dtype=np.float64))
-    v = np.nan_to_num(np.asarray(wrist_speed, dtype=np.float64))
-    W = frames(cfg.hand_snap_s, fps)
-    Wb = frames(cfg.release_search_s, fps)
-    rest = v < cfg.rest_speed_mps
-    rest_max = frames(cfg.rest_max_s, fps)
+    rest = np.nan_to_num(np.asarray(wrist_speed, dtype=np.float64)) < cfg.rest_speed_mps
+    W, Wb = frames(cfg.hand_snap_s, fps), frames(cfg.release_search_s, fps)
     out: list[Interval] = []
     for s, e in spans:
-        ns, ne = s, e
-        plateau = float(np.median(k[s : e + 1]))
-        lo, hi = max(0, s - W), min(n - 1, e + W)
-        base_on = float(k[lo : s + 1].min())
-        if plateau - base_on >= cfg.min_rise:
-            half = base_on + 0.5 * (plateau - base_on)
-            win = k[lo : min(n, s + W + 1)]
-            below = np.flatnonzero(win < half)
-            start = int(below[0]) if len(below) else 0
-            t = _first(win[start:] >= half)
-            if t is not None:
-                a = lo + start + t + frames(cfg.onset_delay_s, fps, 0)
-                near = [(rs, re) for rs, re in _runs(rest[max(0, a - W) : min(n, a + W + 1)])]
-                near = [(rs + max(0, a - W), re + max(0, a - W)) for rs, re in near if re - rs + 1 <= rest_max]
-                if near:
-                    rs, re = min(near, key=lambda r: 0 if r[0] <= a <= r[1] else min(abs(r[0] - a), abs(r[1] - a)))
-                    a = int(round(0.5 * (a + 0.5 * (rs + re))))
-                ns = a
-        base_off = min(float(k[e : hi + 1].min()), float(np.percentile(k, 10)))  # the span may run to the video's end
-        arrival = None if placed is None else _first(np.asarray(placed, bool)[ns : hi + 1])
-        if arrival is not None:
-            ne = ns + arrival + frames(cfg.place_dwell_s, fps, 0)
-        elif plateau - base_off >= cfg.min_rise:
-            half = base_off + 0.5 * (plateau - base_off)
-            w0 = max(ns, e - Wb)
-            # t_open: end of the last *sustained* closed run (≥ open_min_s) that reaches the search window
-            # [w0, hi]; short κ blips after the opening are noise
-            held = [(rs + ns, re + ns) for rs, re in _runs(k[ns : hi + 1] >= half)
-                    if re - rs + 1 >= frames(cfg.open_min_s, fps) and re + ns >= w0]
-            if held:
-                t_open = held[-1][1] + 1
-                r0 = max(ns + 1, t_open - Wb)
-                at_rest = np.flatnonzero(rest[ns : min(t_open, ns + W + 1)])  # the grasp rest ...
-                if len(at_rest):
-                    g0 = ns + int(at_rest[0])
-                    left = np.flatnonzero(~rest[g0:t_open])  # ... ends when the hand leaves the grasp pose (lift, slide)
-                    if len(left):
-                        r0 = max(r0, g0 + int(left[0]))
-                # rests starting up to hand_snap_s after t_open count too (a noisy κ can seem to open early)
-                runs = [(rs + r0, re + r0) for rs, re in _runs(rest[r0 : min(n, t_open + W + 1)], frames(cfg.rest_gap_s, fps, 0))]
-                if wrist_height is not None and len(runs):
-                    h = np.asarray(wrist_height, dtype=np.float64)
-                    h_grasp = float(np.nanmedian(h[max(0, ns - 2) : ns + 3]))
-                    runs = [r for r in runs if abs(float(np.nanmedian(h[r[0] : r[1] + 1])) - h_grasp) <= cfg.place_height_tol_m]
-                if runs:
-                    ne = runs[-1][0] + frames(cfg.release_dwell_s, fps, 0)
-                else:
-                    ne = t_open - frames(cfg.release_lead_s, fps, 0)
-        ns = max(0, min(max(ns, s - W), s + W))
-        ne = min(n - 1, max(min(ne, e + W), e - Wb))
+        onset = snap_onset((s, e), k, rest, fps, cfg)
+        release = snap_release((s, e), onset, k, rest, fps, cfg, wrist_height, placed)
+        ns = max(0, min(max(onset, s - W), s + W))
+        ne = min(n - 1, max(min(release, e + W), e - Wb))
         if ne < ns:
             ns, ne = s, e
         if out and ns <= out[-1][1] + 1:

@@ -1,6 +1,6 @@
 """One function per contact stage, composing the method modules (pure: arrays in, dataclasses out).
 
-The stage wrappers in ``tasks/contact.py`` only convert artifacts to these arrays and back.
+The stages' pure ``run`` functions (``howtransfer/contact/stages/``) compose these.
 All images here are at the proposal scale ``ObjectProposalsConfig.scale``; pixel inputs and
 outputs that say "full-res" are in raw full-resolution pixels.
 """
@@ -74,6 +74,27 @@ def project_joints(cam: CameraModel, joints_world: np.ndarray) -> np.ndarray:
 def actor_masks(keypoints_px: np.ndarray, shape: tuple[int, int], cfg: ObjectProposalsConfig) -> list[np.ndarray]:
     """Per-frame dilated hand + forearm hull masks at proposal scale."""
     return [hand_hull_mask(k, shape, cfg.scale, cfg) for k in keypoints_px]
+
+
+@dataclass(frozen=True)
+class SceneModels:
+    """Per view: the projected joints (T, 21, 2) [raw full-res px], the actor masks (T masks at
+    the proposal scale) and the background / table model."""
+
+    keypoints_px: dict[str, np.ndarray]
+    actors: dict[str, list[np.ndarray]]
+    view_models: dict[str, ViewModel]
+
+
+def scene_models(frames_small: dict[str, Sequence[np.ndarray]], cams: dict[str, CameraModel], joints_world: np.ndarray,
+                 table_normal, table_height: float, cfg: ObjectProposalsConfig) -> SceneModels:
+    """The per-view models object_proposals and object_capsule both build from the frames at the
+    proposal scale and the hand (joints_world (T, 21, 3) [m]; its wrists bound the work area)."""
+    shape = next(iter(frames_small.values()))[0].shape[:2]
+    kp = {v: project_joints(cams[v], joints_world) for v in cams}
+    actors = {v: actor_masks(kp[v], shape, cfg) for v in cams}
+    vms = view_models(frames_small, actors, cams, table_normal, table_height, cfg, wrist_world=joints_world[:, 0])
+    return SceneModels(kp, actors, vms)
 
 
 def view_models(
@@ -160,6 +181,7 @@ def triangulate_tracks(tracks: dict[str, ViewTrack], cams: dict[str, CameraModel
 
 
 def object_capsule(
+    *,
     frames_small: dict[str, Sequence[np.ndarray]],
     actors: dict[str, Sequence[np.ndarray]],
     vms: dict[str, ViewModel],
@@ -171,11 +193,11 @@ def object_capsule(
     table_height: float,
     pcfg: ObjectProposalsConfig,
     cfg: ObjectCapsuleConfig,
-    kappa: np.ndarray | None = None,
-    fps: float = 30.0,
-    wrist_speed: np.ndarray | None = None,
-    keypoints_px: dict[str, np.ndarray] | None = None,
-    wrist_pose: WristPose | None = None,
+    kappa: np.ndarray | None,
+    fps: float,
+    wrist_speed: np.ndarray | None,
+    keypoints_px: dict[str, np.ndarray] | None,
+    wrist_pose: WristPose | None,
 ) -> Capsule:
     """Bind every grasp candidate's object (interactions.py, with κ (T,) and the wrist
     speed (T,) [m/s]; keypoints_px: the projected joints per view when already computed;
@@ -288,6 +310,7 @@ def scene_geometry(
 
 
 def final_evidence(
+    *,
     cues: HandCues,
     tracks: dict[str, ViewTrack],
     ref_area_px: dict[str, float],
@@ -301,7 +324,7 @@ def final_evidence(
     object_motion: np.ndarray,
     fps: float,
     cfg: EvidenceConfig,
-    coupled: np.ndarray | None = None,
+    coupled: np.ndarray | None,
 ) -> Evidence:
     """Final temporal pass: α, μ, ξ, branches and χ from cues, capsule and geometry.
     coupled (T,) bool (:func:`interaction_support`): the object moves with the hand there,
@@ -344,26 +367,35 @@ def final_evidence(
     )
 
 
-def contacts(ev: Evidence, fps: float, ecfg: EvidenceConfig, cfg: ContactsConfig, wrist_speed: np.ndarray | None = None,
-             wrist_height: np.ndarray | None = None, placed: np.ndarray | None = None) -> tuple[Decoded, np.ndarray]:
-    """Decode contacts from evidence with the ablation switches; returns (decoded, χ used).
-    wrist_speed (T,) [m/s] (hand_cues) enables the release snapping to the hand's rest;
-    wrist_height (T,) [m] above the table restricts it to rests with the object on the table;
-    placed (T,) bool (:func:`howtransfer.contact.carry.carried_object`): the carried object
-    arrives on the table there; the release follows it."""
+def decoded_chi(ev: Evidence, fps: float, cfg: EvidenceConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(F_hand (T,), χ (T,)) that the contacts stage decodes: the branches fused with the
+    ablation switches ``use_geometry`` / ``use_motion``, and with geometry χ kept only within
+    ``engaged_reach_s`` of a frame where the hand displaced an object (δ > 0)."""
     f_hand = ev.f_hand
     if not cfg.use_geometry:  # the geometric coupling may not raise α either
-        f_hand = np.minimum(np.minimum(logistic(ev.kappa, ecfg.closure_mid, ecfg.closure_width), ev.nu), ev.alpha_track)
-    chi = fuse_chi(f_hand, ev.f_motion, ev.f_geo, ev.beta, fps, ecfg, cfg.use_motion, cfg.use_geometry)
+        f_hand = np.minimum(np.minimum(logistic(ev.kappa, cfg.closure_mid, cfg.closure_width), ev.nu), ev.alpha_track)
+    chi = fuse_chi(f_hand, ev.f_motion, ev.f_geo, ev.beta, fps, cfg, cfg.use_motion, cfg.use_geometry)
     if cfg.use_geometry:  # contacts live where an object was displaced by the hand (δ > 0), ± the snapping reach
-        engaged = np.convolve((ev.delta > 0).astype(float), np.ones(2 * frames(cfg.hand_snap_s, fps) + 1), mode="same") > 0
+        engaged = np.convolve((ev.delta > 0).astype(float), np.ones(2 * frames(cfg.engaged_reach_s, fps) + 1), mode="same") > 0
         chi = chi * engaged
+    return f_hand, chi
+
+
+def contacts(ev: Evidence, fps: float, cfg: ContactsConfig, *, use_geometry: bool, use_motion: bool,
+             wrist_speed: np.ndarray | None, wrist_height: np.ndarray | None, placed: np.ndarray | None) -> Decoded:
+    """Decode contacts from the stored evidence (its χ already fused: :func:`decoded_chi`;
+    ``use_geometry`` / ``use_motion``: the switches it was fused with, which also pick the
+    segment gate's object-side support). wrist_speed (T,) [m/s] (hand_cues) enables the
+    release snapping to the hand's rest; wrist_height (T,) [m] above the table restricts it
+    to rests with the object on the table; placed (T,) bool
+    (:func:`howtransfer.contact.carry.carried_object`): the carried object arrives on the
+    table there; the release follows it."""
     support = np.maximum(ev.mu, ev.delta)
     # object-side support of the segment gate: geometric displacement δ when geometry is used
     # (the mask-track flow μ follows a hovering hand too), else the flow coupling μ
-    obj_support = ev.delta if cfg.use_geometry else (ev.mu if cfg.use_motion else None)
-    return decode_contacts(chi, ev.xi, ev.alpha, support, fps, cfg, ev.kappa, wrist_speed, obj_support, wrist_height,
-                           placed if cfg.place_release else None), chi
+    obj_support = ev.delta if use_geometry else (ev.mu if use_motion else None)
+    return decode_contacts(ev.chi, ev.xi, ev.alpha, support, fps, cfg, ev.kappa, wrist_speed, obj_support, wrist_height,
+                           placed if cfg.place_release else None)
 
 
 def threshold_baseline(joints_world: np.ndarray, fps: float, cfg: ContactsConfig) -> tuple[Decoded, np.ndarray]:

@@ -106,11 +106,12 @@ def test_negatives_never_fail_and_say_why_they_have_no_segment(tmp_path, family,
 @pytest.mark.slow
 def test_nothing_to_bind_is_a_noted_empty_result_cached_with_its_note(tmp_path):
     """neg_hover seed 4211 binds no object: before issue 11 object_capsule FAILED with
-    contact.no_object and blocked every later stage. Now it publishes an empty capsule (its
-    metadata says bound: false) noted contact.no_object, the later stages carry that root
+    contact.no_object and blocked every later stage. Now it publishes an empty capsule noted
+    contact.no_object, with its grasp candidates (why each bound nothing) in the schema'd
+    ``object_capsule.interactions`` table of the same key; the later stages carry that root
     note, a second run is all cached with the same notes, and the threshold baseline (which
     reads only the hand) is not affected by the empty capsule."""
-    import json
+    from schemas.contact import OBJECT_INTERACTIONS_SCHEMA
 
     demo = generate_demo(4211, 2, "neg_hover", SYNTH)
     write_demo(demo, tmp_path / "corpus")
@@ -118,8 +119,10 @@ def test_nothing_to_bind_is_a_noted_empty_result_cached_with_its_note(tmp_path):
     res = _run(tmp_path / "corpus", store, demo.demo_id)
     note = _assert_no_segment_outcome(store, demo, res)
     assert note is not None and note["code"] == "contact.no_object", res["object_capsule"]
-    cap = store.load(demo.demo_id, "object_capsule", res["object_capsule"].key)
-    assert json.loads(cap.schema.metadata[b"contact"])["bound"] is False
+    cap = store.load(demo.demo_id, "object_capsule", res["object_capsule"].key, SCHEMAS["object_capsule"])
+    assert cap.num_rows == 0 and b"contact" not in (cap.schema.metadata or {})
+    cand = store.load(demo.demo_id, "object_capsule.interactions", res["object_capsule"].key, OBJECT_INTERACTIONS_SCHEMA)
+    assert all(r for r in cand.column("reason").to_pylist()), "a candidate that bound nothing says why"
     assert store.provenance(demo.demo_id, "contacts", res["contacts"].key)["note"] == note
     again = _run(tmp_path / "corpus", store, demo.demo_id)
     assert all(r.status == CACHED for r in again.values()), {k: r.status for k, r in again.items()}

@@ -178,3 +178,71 @@ def test_run_records_carry_the_note_and_old_records_read_as_none():
                  "demos": {"a": "contact.no_object", "b": "contacts.none", "c": "contact.no_object"}}
     assert without_segments_line(record) == "demos without contact segments: 3 (contact.no_object 2, contacts.none 1)"
     assert without_segments_line({"demos": {"d": old}}) == "demos without contact segments: 0"
+
+
+EXTRA_SCHEMA = artifact_schema("toy2.views", 1, [pa.field("view", pa.string(), nullable=False)])
+
+
+def _toy2(ctx):
+    from tasks.base import StageOutput
+
+    calls.append(ctx.demo_id)
+    views = ctx.table("calibration").column("view").to_pylist()
+    return StageOutput(with_note(pa.table({"n": [len(views)]}), "toy.noted", "a note"),
+                       {"views": pa.table({"view": views})})
+
+
+TOY2 = Stage("toy2", "1", ("calibration",), TOY_SCHEMA, _toy2, extras=(("views", EXTRA_SCHEMA),))
+
+
+def _reader(ctx):
+    return pa.table({"n": [ctx.extra("toy2", "views", EXTRA_SCHEMA).num_rows]})
+
+
+READER = Stage("reader", "1", ("toy2",), TOY_SCHEMA, _reader)
+
+
+def _run_extras(corpus, store, stages=(INGEST, CALIBRATION, TOY2, READER)):
+    res, schemas = {}, {**SCHEMAS, "toy2": TOY_SCHEMA, "reader": TOY_SCHEMA}
+    for st in stages:
+        res[st.name] = run_stage(st, "d", corpus=corpus, store=store, config=build_config(),
+                                 upstream={u: res[u] for u in st.inputs}, schemas=schemas)
+    return res
+
+
+def test_a_stage_publishes_its_extra_tables_schema_checked_and_a_later_stage_reads_them(setup):
+    """Issue 16: a per-demo structure a later stage reads is its own schema'd table with the
+    stage's key (``<stage>.<name>``), not JSON in the main table's metadata."""
+    corpus, store = setup
+    res = _run_extras(corpus, store)
+    assert res["toy2"].status == "computed" and res["toy2"].note == {"code": "toy.noted", "message": "a note"}
+    views = store.load("d", "toy2.views", res["toy2"].key, EXTRA_SCHEMA)
+    assert views.num_rows == store.load("d", "toy2", res["toy2"].key).column("n")[0].as_py() > 0
+    assert store.load("d", "reader", res["reader"].key).column("n")[0].as_py() == views.num_rows
+    again = _run_extras(corpus, store)
+    assert again["toy2"].status == "cached" and again["toy2"].note == res["toy2"].note and calls == ["d"]
+
+
+def test_a_missing_extra_table_is_not_a_cache_hit(setup):
+    corpus, store = setup
+    res = _run_extras(corpus, store)
+    store.remove("d", "toy2.views", res["toy2"].key)
+    again = _run_extras(corpus, store)
+    assert again["toy2"].status == "computed" and again["toy2"].key == res["toy2"].key
+    assert store.exists("d", "toy2.views", res["toy2"].key)
+
+
+def test_an_extra_table_off_its_schema_fails_the_stage(setup):
+    corpus, store = setup
+
+    def wrong(ctx):
+        from tasks.base import StageOutput
+
+        return StageOutput(pa.table({"n": [1]}), {"views": pa.table({"view": [3]})})
+
+    res = _run_extras(corpus, store, (INGEST, CALIBRATION))
+    bad = Stage("toy2", "2", ("calibration",), TOY_SCHEMA, wrong, extras=(("views", EXTRA_SCHEMA),))
+    r = run_stage(bad, "d", corpus=corpus, store=store, config=build_config(), upstream={"calibration": res["calibration"]},
+                  schemas=SCHEMAS)
+    assert r.status == "failed" and r.error["code"].startswith("artifact."), r.error
+    assert not store.exists("d", "toy2", r.key)

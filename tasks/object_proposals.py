@@ -1,0 +1,52 @@
+"""object_proposals stage (paper App. B.4): load frames, cameras, hand and active ranges once,
+call howtransfer.contact.stages.object_proposals.run, convert the proposals to their table."""
+
+from __future__ import annotations
+
+import pyarrow as pa
+
+from howtransfer.contact.config import ObjectProposalsConfig
+from howtransfer.contact.stages.object_proposals import ObjectProposalsInputs, ObjectProposalsResult, run
+from schemas.contact import OBJECT_PROPOSALS_SCHEMA
+from tasks import inputs as I
+from tasks.base import Stage, StageContext
+
+
+def load_inputs(ctx: StageContext, cfg: ObjectProposalsConfig) -> ObjectProposalsInputs:
+    normal, height = I.table_plane_calibrated(ctx)
+    return ObjectProposalsInputs(ctx.cameras(), I.joints_world(ctx), I.frames_small(ctx, cfg.scale), normal, height,
+                                 tuple(I.hand_cues(ctx).active_ranges))
+
+
+def to_table(res: ObjectProposalsResult) -> pa.Table:
+    rows = [p for v in sorted(res.proposals) for p in res.proposals[v]]
+    return pa.table({
+        "view": [p.view for p in rows], "index": pa.array([p.index for p in rows], pa.int32()),
+        "kind": [p.kind for p in rows], "frame": pa.array([p.frame for p in rows], pa.int32()),
+        "mask_rle": pa.array([p.mask_rle for p in rows], pa.list_(pa.int32())),
+        "mask_h": pa.array([p.mask_shape[0] for p in rows], pa.int32()),
+        "mask_w": pa.array([p.mask_shape[1] for p in rows], pa.int32()),
+        "box": pa.array([list(p.box) for p in rows], pa.list_(pa.float64(), 4)),
+        "centroid_px": pa.array([list(p.centroid_px) for p in rows], pa.list_(pa.float64(), 2)),
+        "area_px": [p.area_px for p in rows], "solidity": [p.solidity for p in rows],
+        "actor_overlap": [p.actor_overlap for p in rows], "change": [p.change for p in rows]},
+        schema=OBJECT_PROPOSALS_SCHEMA)
+
+
+def compute(ctx: StageContext) -> pa.Table:
+    cfg: ObjectProposalsConfig = ctx.config
+    if cfg.backend == "sam":
+        from howtransfer.contact.sam_backend import check_available
+
+        check_available(cfg)
+    return to_table(run(load_inputs(ctx, cfg), cfg))
+
+
+def _sam_backend(section) -> tuple[str, str]:
+    if section.backend == "sam":
+        return "sam", str(section.sam_checkpoint)
+    return "classical", ""
+
+
+OBJECT_PROPOSALS = Stage("object_proposals", "3", ("ingest", "calibration", "wrist_track", "hand_cues"),
+                         OBJECT_PROPOSALS_SCHEMA, compute, config_section="object_proposals", backend=_sam_backend)
