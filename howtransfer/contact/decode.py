@@ -13,6 +13,7 @@ import numpy as np
 from howtransfer.contact.config import ContactsConfig
 
 Interval = tuple[int, int]
+PHASE_ALPHA_MIN = 0.05  # design: outside contact, a hand with proximity α above this approaches / retreats (else idle)
 
 
 def frames(seconds: float, fps: float, minimum: int = 1) -> int:
@@ -317,7 +318,7 @@ def phase_intervals(contacts: list[Interval], alpha: np.ndarray, motion: np.ndar
     in_contact = intervals_to_mask(contacts, n)
     d_alpha = np.gradient(alpha) if n > 1 else np.zeros(n)
     for t in range(n):
-        if not in_contact[t] and alpha[t] > 0.05:
+        if not in_contact[t] and alpha[t] > PHASE_ALPHA_MIN:
             label[t] = "approach" if d_alpha[t] >= 0 else "retreat"
     out: list[tuple[int, int, str]] = []
     for t in range(n):

@@ -39,6 +39,12 @@ from howtransfer.contact.cues import FINGERTIPS, fill_nan, logistic, smooth
 from howtransfer.contact.decode import frames, rolling_mean
 from howtransfer.geometry.camera import CameraModel
 
+# Logistic widths of the breaker and motion terms (design), relative to their midpoints in EvidenceConfig:
+SPEED_WIDTH_REL = 0.3  # flow / separation / wrist speeds: a soft step over about ±30 % of the midpoint
+ACTOR_OVERLAP_WIDTH = 0.01  # mask fraction inside the hand hull: a near-hard step (only "wholly inside" fires)
+GROWTH_WIDTH_REL = 0.1  # mask area over the reference: ±10 % around the growth cap
+INCONS_WIDTH_REL = 0.25  # centroid-ray gap / radius: a soft step over ±25 % of the midpoint
+
 
 def smoothstep(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
     t = np.clip((np.asarray(x, dtype=np.float64) - lo) / max(hi - lo, 1e-12), 0.0, 1.0)
@@ -107,7 +113,7 @@ def motion_view(hand_flow: np.ndarray, obj_flow: np.ndarray, obj_support: np.nda
         z_mag = np.minimum(mh, mo) / np.maximum(mh, mo)
     z_dir = np.clip(np.nan_to_num(cos), 0.0, 1.0)
     z_mag = np.nan_to_num(z_mag)
-    z_obj = np.nan_to_num(logistic(mo, cfg.motion_mid_px, 0.3 * cfg.motion_mid_px))
+    z_obj = np.nan_to_num(logistic(mo, cfg.motion_mid_px, SPEED_WIDTH_REL * cfg.motion_mid_px))
     return z_obj * np.cbrt(z_dir * z_mag * np.clip(obj_support, 0, 1))
 
 
@@ -178,15 +184,15 @@ def compute_evidence(
     f_motion = np.minimum(mu, alpha)
     f_geo = np.minimum(np.nan_to_num(delta), alpha)
     sep = np.nan_to_num(fill_nan(separation_speed))
-    z_release = logistic(sep, cfg.release_speed_mps, 0.3 * cfg.release_speed_mps) * (1 - kappa)
+    z_release = logistic(sep, cfg.release_speed_mps, SPEED_WIDTH_REL * cfg.release_speed_mps) * (1 - kappa)
     obj_move = np.maximum(np.nan_to_num(object_motion), mu)
-    z_decouple = logistic(wrist_speed, cfg.decouple_speed_mps, 0.3 * cfg.decouple_speed_mps) * (1 - obj_move)
-    act = logistic(np.stack(actor_views), cfg.actor_overlap_mid, 0.01)
+    z_decouple = logistic(wrist_speed, cfg.decouple_speed_mps, SPEED_WIDTH_REL * cfg.decouple_speed_mps) * (1 - obj_move)
+    act = logistic(np.stack(actor_views), cfg.actor_overlap_mid, ACTOR_OVERLAP_WIDTH)
     if area_rel_views is not None:  # ... and only when the mask has grown beyond the object (onto the arm)
-        act = act * logistic(np.stack(area_rel_views), cfg.actor_growth_mid, 0.1 * cfg.actor_growth_mid)
+        act = act * logistic(np.stack(area_rel_views), cfg.actor_growth_mid, GROWTH_WIDTH_REL * cfg.actor_growth_mid)
     z_actor = np.where(np.isfinite(act).any(0), np.nanmin(np.where(np.isfinite(act), act, np.inf), axis=0), 0.0)
     gap = np.where(np.isfinite(ray_gap_rel), ray_gap_rel, 0.0)
-    z_incons = logistic(gap, cfg.incons_mid_rel, 0.25 * cfg.incons_mid_rel)
+    z_incons = logistic(gap, cfg.incons_mid_rel, INCONS_WIDTH_REL * cfg.incons_mid_rel)
     xi = np.maximum.reduce([z_release, z_decouple, z_actor, z_incons])
     if coupled is not None:  # the breakers read the mask track; where the vacated rest place shows that the
         xi = xi * (1.0 - np.asarray(coupled, dtype=np.float64))  # object moves with the hand, the track is what failed

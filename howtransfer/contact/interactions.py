@@ -52,6 +52,8 @@ from howtransfer.contact.proposals import ViewModel, object_coloured, object_for
 from howtransfer.geometry.camera import CameraModel
 
 
+MIN_GRASP_COVER = 0.05  # design: a reference component must lie at least this much under the grasping hand (else it is a neighbour)
+
 @dataclass(frozen=True)
 class Interaction:
     """One grasp candidate and its bound object.
@@ -179,7 +181,7 @@ def reference_mask(vm: ViewModel, rgb_ref: np.ndarray, actor_ref: np.ndarray, ac
         cover = float((comp & actor_grasp).sum()) / a
         dist = float(np.hypot(*(cents[i] - center)))
         k = (round(cover, 1), -dist)
-        if cover > 0.05 and (key is None or k > key):
+        if cover > MIN_GRASP_COVER and (key is None or k > key):
             best, key = comp, k
     return best
 

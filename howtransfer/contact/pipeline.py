@@ -47,6 +47,8 @@ from howtransfer.contact.tracking import LOST, ViewTrack, track_view
 from howtransfer.errors import ContactError
 from howtransfer.geometry.camera import CameraModel
 
+DEFAULT_RADIUS_M = 0.03  # design: object radius [m] when the capsule never measured one (a hand-sized object)
+
 
 def per_view(fn: Callable[[str], object], views: Sequence[str]) -> dict:
     """{view: fn(view)}, the views in parallel threads (OpenCV and NumPy release the GIL
@@ -345,7 +347,7 @@ def final_evidence(
     with np.errstate(all="ignore"):
         gap_rel = ray_gap / radius
     # 3D proximity: fingertips to the object surface (capsule centroid, median radius)
-    r_ref = float(np.nanmedian(radius)) if np.isfinite(radius).any() else 0.03
+    r_ref = float(np.nanmedian(radius)) if np.isfinite(radius).any() else DEFAULT_RADIUS_M
     d3 = dmin + fill_nan(radius) - r_ref
     alpha_3d = np.clip((cfg.proximity_far_m - d3) / (cfg.proximity_far_m - cfg.proximity_near_m), 0.0, 1.0)
     alpha_v.append(np.where(np.isfinite(alpha_3d), alpha_3d, np.nan))

@@ -38,6 +38,8 @@ from howtransfer.contact.config import ObjectCapsuleConfig, ObjectProposalsConfi
 from howtransfer.contact.proposals import ViewModel, clean, object_foreground, to_lab
 
 OBSERVED, PROPAGATED, LOST = "observed", "propagated", "lost"
+MIN_FLOW_PIXELS = 4  # design: a median flow needs at least this many pixels (fewer is one noisy corner)
+REF_AREA_KEEP, REF_AREA_RATE = 0.9, 0.1  # design: the reference area follows observed masks slowly (about 10 frames)
 
 
 @dataclass(frozen=True)
@@ -222,7 +224,7 @@ def track_view(
                     x0, y0, x1, y1 = roi
                     if actor[y0:y1, x0:x1].any():
                         hand_flow[t] = 0.0
-                    if (m_prev & ~actor).sum() >= 4:
+                    if (m_prev & ~actor).sum() >= MIN_FLOW_PIXELS:
                         obj_flow[t] = 0.0
                     keep(t, m_prev, state[prev_t], actor)
                     prev_t = t
@@ -235,7 +237,7 @@ def track_view(
                 a_sub, o_sub = actor[y0:y1, x0:x1], (warped & ~actor)[y0:y1, x0:x1]
                 if a_sub.any():
                     hand_flow[t] = sign * np.median(flow[a_sub], axis=0) * inv
-                if o_sub.sum() >= 4:
+                if o_sub.sum() >= MIN_FLOW_PIXELS:
                     fo = flow[o_sub]
                     med = np.median(fo, axis=0)
                     obj_flow[t] = sign * med * inv
@@ -268,10 +270,10 @@ def track_view(
                 else:
                     masks[t], state[t] = m_prev, LOST
                 if m is not None:
-                    ref_area = 0.9 * ref_area + 0.1 * float(min(m.sum(), cfg.max_area_growth * ref_area))
+                    ref_area = REF_AREA_KEEP * ref_area + REF_AREA_RATE * float(min(m.sum(), cfg.max_area_growth * ref_area))
             elif m is not None:
                 masks[t], state[t] = clean(m) | m, OBSERVED
-                ref_area = 0.9 * ref_area + 0.1 * float(min(m.sum(), cfg.max_area_growth * ref_area))
+                ref_area = REF_AREA_KEEP * ref_area + REF_AREA_RATE * float(min(m.sum(), cfg.max_area_growth * ref_area))
             elif warped.any():
                 masks[t], state[t] = warped, PROPAGATED
             else:
