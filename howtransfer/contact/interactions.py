@@ -51,7 +51,6 @@ from howtransfer.contact.decode import Interval, frames, hysteresis, mask_to_int
 from howtransfer.contact.proposals import ViewModel, object_coloured, object_foreground, to_lab
 from howtransfer.geometry.camera import CameraModel
 
-
 MIN_GRASP_COVER = 0.05  # design: a reference component must lie at least this much under the grasping hand (else it is a neighbour)
 
 @dataclass(frozen=True)
