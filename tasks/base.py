@@ -130,7 +130,7 @@ class StageContext:
     store: ArtifactStore
     config: BaseModel | None
     upstream: dict[str, tuple[str, pa.Schema]]  # stage -> (key, schema)
-    repair: Callable[[str, str, ArtifactError], None] | None = None  # (stage, key, error): quarantine, recompute
+    repair: Callable[[str, str, ArtifactError, str], None] | None = None  # (stage, key, error, damaged artifact): quarantine, recompute
     _tables: dict[str, pa.Table] = field(default_factory=dict)
     _notes: dict[str, dict[str, str] | None] = field(default_factory=dict)
 
@@ -156,17 +156,18 @@ class StageContext:
         art = extra_name(stage, name)
         if art not in self._tables:
             key = self.upstream[stage][0]
-            self._tables[art] = self._repaired(stage, lambda: self.store.load(self.demo_id, art, key, schema))
+            self._tables[art] = self._repaired(stage, lambda: self.store.load(self.demo_id, art, key, schema), art)
         return self._tables[art]
 
-    def _repaired(self, stage: str, read: Callable[[], Any]) -> Any:
-        """``read()`` of an upstream artifact; a damaged one is repaired once, then read again."""
+    def _repaired(self, stage: str, read: Callable[[], Any], artifact: str | None = None) -> Any:
+        """``read()`` of an upstream artifact (``artifact``: one of the stage's extra tables); a
+        damaged one is quarantined, its stage recomputed once, then read again."""
         try:
             return read()
         except ArtifactError as exc:
             if self.repair is None or exc.code not in DAMAGED:
                 raise
-            self.repair(stage, self.upstream[stage][0], exc)
+            self.repair(stage, self.upstream[stage][0], exc, artifact or stage)
             return read()
 
     def note(self, stage: str) -> dict[str, str] | None:
@@ -243,7 +244,7 @@ def _error(exc: BaseException) -> dict[str, str]:
 
 def _repairer(demo_id: str, corpus: Path, store: ArtifactStore, config: PipelineConfig,
               schemas: dict[str, pa.Schema], graph: Mapping[str, Stage], repairs: list[dict[str, Any]]
-              ) -> Callable[[str, str, ArtifactError], None]:
+              ) -> Callable[[str, str, ArtifactError, str], None]:
     """For a StageContext: quarantine a damaged upstream artifact and recompute it (and whatever
     of its own inputs needs it) with run_stage, which must give it the same key."""
     memo: dict[str, StageResult] = {}
@@ -255,8 +256,8 @@ def _repairer(demo_id: str, corpus: Path, store: ArtifactStore, config: Pipeline
                                    upstream={u: resolve(u) for u in st.inputs}, schemas=schemas, graph=graph)
         return memo[name]
 
-    def repair(name: str, key: str, exc: ArtifactError) -> None:
-        repairs.append(_quarantined(store, demo_id, name, key, exc))
+    def repair(name: str, key: str, exc: ArtifactError, artifact: str) -> None:
+        repairs.append(_quarantined(store, demo_id, artifact, key, exc))
         memo.pop(name, None)
         r = resolve(name)
         repairs.extend(r.repaired or [])

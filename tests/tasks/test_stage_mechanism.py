@@ -246,3 +246,18 @@ def test_an_extra_table_off_its_schema_fails_the_stage(setup):
                   schemas=SCHEMAS)
     assert r.status == "failed" and r.error["code"].startswith("artifact."), r.error
     assert not store.exists("d", "toy2", r.key)
+
+
+def test_a_damaged_extra_table_is_quarantined_and_recomputed_when_a_later_stage_reads_it(setup):
+    corpus, store = setup
+    res = _run_extras(corpus, store)
+    path = store.path("d", "toy2.views", res["toy2"].key)
+    with open(path, "r+b") as f:
+        f.write(b"garbage!")
+    graph = {s.name: s for s in (INGEST, CALIBRATION, TOY2, READER)}
+    schemas = {**SCHEMAS, "toy2": TOY_SCHEMA, "reader": TOY_SCHEMA}
+    r = run_stage(READER, "d", corpus=corpus, store=store, config=build_config(), upstream={"toy2": res["toy2"]},
+                  schemas=schemas, force=True, graph=graph)
+    assert r.status == "computed", r.error
+    assert [x["stage"] for x in r.repaired] == ["toy2.views"] and r.repaired[0]["quarantined"]
+    assert store.load("d", "toy2.views", res["toy2"].key, EXTRA_SCHEMA).num_rows > 0
