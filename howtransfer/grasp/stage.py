@@ -76,16 +76,16 @@ def _keypoint_modes(inputs: GraspsInputs, s: int, cfg: GraspsConfig) -> tuple[li
 def _template_mode(inputs: GraspsInputs, s: int, cfg: GraspsConfig) -> tuple[list[GraspMode], int, list[int], bool]:
     """The thumb–index grasp of the frame nearest the onset (within search_s) that has the hand
     and the wrist, moved to the onset with the wrist (the grasp is wrist-relative)."""
-    J, Tw = inputs.joints_world, inputs.T_world_wrist_seq
+    J, T_world_wrist = inputs.joints_world, inputs.T_world_wrist_seq
     search = frames(cfg.search_s, inputs.fps)
     for t in sorted(range(s - search, s + search + 1), key=lambda t: (abs(t - s), t)):
-        if not (0 <= t < len(J) and np.isfinite(Tw[t]).all() and np.isfinite(Tw[s]).all()):
+        if not (0 <= t < len(J) and np.isfinite(T_world_wrist[t]).all() and np.isfinite(T_world_wrist[s]).all()):
             continue
         g = gripper_frame(J[t, WRIST], J[t, THUMB_TIP], J[t, INDEX_TIP])
         if g is None:
             continue
-        G = Tw[s] @ se3.inverse(Tw[t]) @ se3.make(g[1], g[0])
-        return [GraspMode(G[:3, 3].copy(), quat_from_matrix(G[:3, :3]), 1, np.array([0]))], 1, [t], False
+        T_world_grasp = T_world_wrist[s] @ se3.inverse(T_world_wrist[t]) @ se3.make(g[1], g[0])
+        return [GraspMode(T_world_grasp[:3, 3].copy(), quat_from_matrix(T_world_grasp[:3, :3]), 1, np.array([0]))], 1, [t], False
     return [], 0, [], False
 
 
