@@ -43,7 +43,7 @@ def _run(corpus, store, demo_id):
 
 def test_replay_is_the_last_stage_and_reads_the_episodes():
     assert STAGES[-1].name == "replay" and [s.name for s in STAGES].index("episodes") < len(STAGES) - 1
-    assert set(STAGES[-1].inputs) == {"calibration", "wrist_track", "contacts", "scene_geometry", "episodes"}
+    assert set(STAGES[-1].inputs) == {"calibration", "wrist_track", "contacts", "scene_geometry", "trajectories", "episodes"}
     assert CONFIG.replay.off_path_m == 0.03 and build_config({}, ["replay.slip_m=0.02"]).replay.slip_m == 0.02
 
 
