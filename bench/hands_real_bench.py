@@ -82,7 +82,8 @@ def report(name: str, corpus: Path, demo: str, store_dir: Path, overrides: list[
     out = {"n": n}
     print(f"active hand {meta.get(b'active_hand', b'?').decode()}, {n} frames; hands_2d CPU "
           f"{1000 * cpu['hands_2d'] / (n * len(views)):.1f} ms per view-frame (decode included), "
-          f"roi_frames {meta.get(b'roi_frames', b'-').decode()}")
+          f"roi_frames {meta.get(b'roi_frames', b'-').decode()}, gap_frames {meta.get(b'gap_frames', b'-').decode()}")
+
     print("| view | frames with the hand | median reprojection [px] (frames it measured) |")
     print("|---|---|---|")
     for i, v in enumerate(names):
@@ -92,6 +93,10 @@ def report(name: str, corpus: Path, demo: str, store_dir: Path, overrides: list[
         e = e[np.isfinite(e)]
         out[v] = (int(det.sum()), float(np.median(e)) if len(e) else float("nan"))
         print(f"| {v} | {det.sum()} / {n} ({det.mean():.1%}) | {out[v][1]:.2f} (n {len(e)}) |")
+    if n <= 120:  # per frame, for short clips
+        for v in names:
+            print(f"{v:>6} detected {''.join('X' if x else '.' for x in views[v].detected[:n])}")
+        print(f"{'track':>6} valid    {''.join('X' if x else '.' for x in valid)}")
     counts = {s: src.count(s) for s in ("stereo", *(f"mono:{v}" for v in names), "interpolated")}
     cov = valid[seen].mean() if seen.any() else float("nan")
     out.update(coverage=float(cov), seen=int(seen.sum()), valid=int(valid.sum()), source=counts)

@@ -15,7 +15,8 @@ F32 = pa.float32()
 
 # One row per (view, frame) of the demo: the active hand of that view (detected=False: none).
 # Table metadata: "active_hand", "backend", "roi_frames" (JSON {view: frames with a detection
-# found in a region of interest, mediapipe_backend.py}).
+# found in a region of interest, mediapipe_backend.py}), "gap_frames" (JSON {view: frames with a
+# detection found by the second pass on missed frames, gapfill.py}).
 HANDS_2D_SCHEMA = artifact_schema(
     "hands_2d",
     2,

@@ -13,9 +13,10 @@ import pyarrow.parquet as pq
 
 from howtransfer.errors import HandsError
 from howtransfer.evaluation.hands import HandsEvalInput
-from howtransfer.hands.active_hand import select_active_hand
+from howtransfer.hands.active_hand import choose_label, select_active_hand
 from howtransfer.hands.config import Hands2DConfig
-from howtransfer.hands.mediapipe_backend import detect_hands_mediapipe
+from howtransfer.hands.gapfill import fill_views
+from howtransfer.hands.mediapipe_backend import RegionDetector, detect_hands_mediapipe
 from howtransfer.hands.models import HAND_LANDMARKER_DIR, HAND_LANDMARKER_FILE
 from howtransfer.hands.precomputed import detections_from_table
 from howtransfer.hands.reconstruct import reconstruct_wrist_track
@@ -78,6 +79,11 @@ def compute_hands_2d(ctx: StageContext) -> pa.Table:
     areas = (work_area(ctx.cameras(), info["table_normal"], info["table_height"])
              if cfg.backend == "mediapipe" and cfg.roi == "auto" else {})
     dets = {view: _detect(ctx, view, fps, n, cfg, predictor, areas) for view in info["views"]}
+    if cfg.backend == "mediapipe" and cfg.gap_fill == "auto":
+        with RegionDetector(cfg, model_asset_path=str(mediapipe_model_path(cfg))) as detect:
+            dets = fill_views(dets, {v: (lambda v=v: ctx.frames(v)) for v in dets}, ctx.cameras(),
+                              choose_label(dets, cfg.hand), detect, memory=cfg.gap_memory,
+                              factors=cfg.gap_depth_factors, n_variants=len(detect.variants))
     label, views = select_active_hand(dets, n, cfg.hand, cfg.track_gate_px, cfg.relabel_tracks,
                                       cameras=ctx.cameras() if cfg.relabel_views else None)
     parts = []
@@ -95,8 +101,10 @@ def compute_hands_2d(ctx: StageContext) -> pa.Table:
             "keypoints_3d_hand": _fsl(vh.hand_3d().reshape(n, 63), d & np.isfinite(vh.hand_3d()).all(axis=(1, 2)), 63),
         }, schema=HANDS_2D_SCHEMA))
     roi_frames = {v: len({d.frame for d in ds if d.source == "roi"}) for v, ds in dets.items()}
+    gap_frames = {v: len({d.frame for d in ds if d.source == "gap"}) for v, ds in dets.items()}
     return pa.concat_tables(parts).replace_schema_metadata({
-        "active_hand": label, "backend": cfg.backend, "roi_frames": json.dumps(roi_frames)})
+        "active_hand": label, "backend": cfg.backend, "roi_frames": json.dumps(roi_frames),
+        "gap_frames": json.dumps(gap_frames)})
 
 
 def _matrix(col: pa.ChunkedArray, width: int) -> np.ndarray:
@@ -181,7 +189,7 @@ def hands_eval_input(hands: pa.Table, track: pa.Table, annotations: dict | None)
     )
 
 
-HANDS_2D = Stage("hands_2d", "6", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
+HANDS_2D = Stage("hands_2d", "7", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
                  config_section="hands_2d", backend=hands_2d_backend)
 WRIST_TRACK = Stage("wrist_track", "6", ("calibration", "hands_2d"), WRIST_TRACK_SCHEMA, compute_wrist_track,
                     config_section="wrist_track")

@@ -143,11 +143,12 @@ def _palm_sizes(P: np.ndarray) -> np.ndarray:
     return np.linalg.norm(p - p.mean(axis=1, keepdims=True), axis=-1).mean(axis=1)
 
 
-def _consistent(cams: Sequence[CameraModel], a: Sequence[HandDetection], b: Sequence[HandDetection]) -> np.ndarray:
+def stereo_consistency(cams: Sequence[CameraModel], a: Sequence[HandDetection], b: Sequence[HandDetection],
+                       check_size: bool = True) -> np.ndarray:
     """(K,) median keypoint reprojection error [px] of detection pairs a[k] (view 0), b[k]
     (view 1) triangulated together, +inf where they are not one hand: the error above
-    STEREO_FRAC of the hands' mean box side, most keypoints behind a camera, or a triangulated
-    palm of implausible size (STEREO_SIZE_FACTOR, PALM_SIZE_RANGE_M)."""
+    STEREO_FRAC of the hands' mean box side, most keypoints behind a camera, or (``check_size``)
+    a triangulated palm of implausible size (STEREO_SIZE_FACTOR, PALM_SIZE_RANGE_M)."""
     if not a:
         return np.zeros(0)
     uv = np.stack([np.concatenate([np.asarray(d.keypoints_2d, dtype=np.float64) for d in ds]) for ds in (a, b)])
@@ -161,8 +162,10 @@ def _consistent(cams: Sequence[CameraModel], a: Sequence[HandDetection], b: Sequ
     side = np.array([np.mean([np.ptp(np.asarray(d.keypoints_2d), axis=0).max() for d in (x, y)])
                      for x, y in zip(a, b, strict=True)])
     size = _palm_sizes(tri.points_world.reshape(K, N_KEYPOINTS, 3))
-    ok = np.zeros(K, dtype=bool)
+    ok = np.full(K, not check_size)
     for k, (x, y) in enumerate(zip(a, b, strict=True)):
+        if not check_size:
+            break
         ref = [d.keypoints_3d_hand for d in (x, y) if d.keypoints_3d_hand is not None]
         if ref and np.isfinite(np.asarray(ref, dtype=np.float64)).all():
             r = size[k] / float(np.mean(_palm_sizes(np.asarray(ref, dtype=np.float64).reshape(-1, N_KEYPOINTS, 3))))
@@ -180,7 +183,7 @@ def relabel_across_views(detections_per_view: Mapping[str, Sequence[HandDetectio
     """Detections of all views with one label per physical hand (design, issue 14).
 
     Tracks are formed per view (module docstring); a track of one view and a track of another
-    whose detections triangulate as one hand (:func:`_consistent`; each detection paired with
+    whose detections triangulate as one hand (:func:`stereo_consistency`; each detection paired with
     at most one of the other view, smallest reprojection error first) in at least
     STEREO_MIN_FRAMES frames and half of the frames both have are the same hand. Linked tracks
     pool their score-weighted label votes and all take the pooled label (ambiguous: ``prefer``,
@@ -208,7 +211,7 @@ def relabel_across_views(detections_per_view: Mapping[str, Sequence[HandDetectio
             for i, d in enumerate(detections_per_view[vb]):
                 by_frame[int(d.frame)].append(i)
             pairs = [(i, j) for i, d in enumerate(detections_per_view[va]) for j in by_frame.get(int(d.frame), [])]
-            err = _consistent([cameras[va], cameras[vb]], [detections_per_view[va][i] for i, _ in pairs],
+            err = stereo_consistency([cameras[va], cameras[vb]], [detections_per_view[va][i] for i, _ in pairs],
                               [detections_per_view[vb][j] for _, j in pairs])
             both: dict[tuple[int, int], set[int]] = defaultdict(set)
             good: dict[tuple[int, int], int] = defaultdict(int)

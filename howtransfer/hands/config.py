@@ -43,6 +43,22 @@ class Hands2DConfig(BaseModel):
     # work area's expected size): larger hands are left to the full frame (its palm detector sees
     # 192 px: 0.08 x 1280 px -> 15 px). 640x480 synthetic hands (keypoint box 60-130 px) stay full-frame
     roi_small_frac: float = Field(0.08, gt=0.0, le=1.0)
+    # second pass on the frames that miss (design, issue 14; howtransfer/hands/gapfill.py): a
+    # view's missed frame within gap_memory frames of one of its detections is searched in a
+    # region around that detection's box (roi_scale x, scaled to roi_input_px; IMAGE mode),
+    # forwards from the last detection and backwards from the next (chained through frames
+    # found so), and around the boxes the other view's hand in that frame predicts (its metric
+    # hand, PnP, at gap_depth_factors of its depth, projected); a hand found is kept when it
+    # triangulates with the other view's hand of that frame, or unchecked where that view has
+    # none. Regions only: frames with a detection cost nothing. "off": one pass
+    gap_fill: Literal["auto", "off"] = "auto"
+    gap_memory: int = Field(15, ge=1)
+    gap_depth_factors: tuple[float, ...] = (0.7, 1.0, 1.4)
+    # ... and then (off by default: measured in docs/RESULTS.md, issue 14 session 9) a CLAHE of the
+    # region's lightness and a lower palm-detection confidence, both only where the other view's
+    # hand can check what is found
+    gap_clahe: bool = False
+    gap_min_confidence: float | None = Field(None, ge=0.0, le=1.0)
     # WiLoR (paper App. B: frozen detector + WiLoR): local files, never downloaded
     wilor_checkpoint: str | None = None
     wilor_config: str | None = None

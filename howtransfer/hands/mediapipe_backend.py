@@ -270,3 +270,66 @@ def detect_hands_image(
     with _landmarker(config, model_asset_path, model_asset_buffer, "IMAGE") as lm:
         image = mp.Image(image_format=mp.ImageFormat.SRGB, data=np.ascontiguousarray(rgb, dtype=np.uint8))
         return _to_detections(lm.detect(image), 0, rgb.shape[1], rgb.shape[0], 1.0, config.mirror_handedness)
+
+
+class RegionDetector:
+    """IMAGE-mode detection in a region around a box, for the second pass on missed frames
+    (:func:`howtransfer.hands.gapfill.fill_gaps`): the region is ``roi_scale`` times the box
+    (at least ``roi_min_px``), scaled to ``roi_input_px``. Variants in order: 0 the configured
+    landmarker; then, when configured, the region's lightness contrast-stretched (CLAHE,
+    ``gap_clahe``) and a lower palm-detection confidence (``gap_min_confidence``). Detections
+    have ``source="gap"``. Close it (or use it as a context manager)."""
+
+    def __init__(self, config: Hands2DConfig, *, model_asset_path: str | None = None,
+                 model_asset_buffer: bytes | None = None):
+        self.config, self.path, self.buffer = config, model_asset_path, model_asset_buffer
+        self.variants: list[tuple[bool, float]] = [(False, config.min_detection_confidence)]
+        if config.gap_clahe:
+            self.variants.append((True, config.min_detection_confidence))
+        if config.gap_min_confidence is not None and config.gap_min_confidence < config.min_detection_confidence:
+            self.variants.append((config.gap_clahe, config.gap_min_confidence))
+        self._lm: dict[float, object] = {}
+        self._clahe = None
+        self.calls = 0
+
+    def __enter__(self) -> RegionDetector:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        for lm in self._lm.values():
+            lm.close()
+        self._lm = {}
+
+    def _landmarker(self, conf: float):
+        if conf not in self._lm:
+            cfg = self.config.model_copy(update={"min_detection_confidence": conf,
+                                                 "min_presence_confidence": min(conf, self.config.min_presence_confidence)})
+            self._lm[conf] = _landmarker(cfg, self.path, self.buffer, "IMAGE")
+        return self._lm[conf]
+
+    def __call__(self, rgb: np.ndarray, box: np.ndarray, frame: int, variant: int) -> list[HandDetection]:
+        import cv2
+        import mediapipe as mp
+
+        if not 0 <= variant < len(self.variants):
+            return []
+        cfg = self.config
+        H, W = rgb.shape[:2]
+        region = roi_mod.around(np.asarray(box, dtype=np.float64), cfg.roi_scale, cfg.roi_min_px, (W, H))
+        c = _crop(rgb, region, cfg.roi_input_px)
+        if c is None:
+            return []
+        img, off, (w, h) = c
+        clahe, conf = self.variants[variant]
+        if clahe:
+            if self._clahe is None:
+                self._clahe = cv2.createCLAHE(clipLimit=2.0, tileGridSize=(4, 4))
+            lab = cv2.cvtColor(img, cv2.COLOR_RGB2LAB)
+            lab[..., 0] = self._clahe.apply(lab[..., 0])
+            img = np.ascontiguousarray(cv2.cvtColor(lab, cv2.COLOR_LAB2RGB))
+        self.calls += 1
+        res = self._landmarker(conf).detect(mp.Image(image_format=mp.ImageFormat.SRGB, data=img))
+        return _to_detections(res, frame, w, h, 1.0, cfg.mirror_handedness, offset=off, source="gap")

@@ -39,7 +39,9 @@ class HandDetection:
     mano_betas: np.ndarray | None = None
     wrist_quat_xyzw_camera: np.ndarray | None = None
     keypoints_3d_hand: np.ndarray | None = None
-    source: str = "full"  # "full": found in the full frame, "roi": in a region of interest (roi.py)
+    # "full": found in the full frame, "roi": in a region of interest (roi.py), "gap": by the second
+    # pass on missed frames (gapfill.py)
+    source: str = "full"
 
 
 def bbox_of(keypoints_2d: np.ndarray) -> np.ndarray:
