@@ -4,7 +4,9 @@
 
 Renders synthetic demos (howtransfer.synth, seed 0, one per family in order) with the cameras
 ``--distance`` m from the work area, so that at 1280x720 the palm (wrist and knuckles) is about
-45 px wide, and runs the MediaPipe backend on both views with ``hands_2d.roi=off`` and ``auto``
+45 px wide, and runs the MediaPipe backend on both views with ``hands_2d.roi=off``, ``auto``, and
+``auto`` followed by the second pass on missed frames (``hands_2d.gap_fill``, gapfill.py;
+``--gap-clahe`` and ``--gap-min-confidence`` add its relaxed variants)
 (work area from the calibration and the table plane, tasks/hands.py), then the active-hand choice
 (right hand, labels made consistent along tracks). Per view: the share of frames in which the
 hand is visible (>= half of its keypoints unoccluded and inside the image) with a detection within
@@ -29,11 +31,13 @@ import numpy as np  # noqa: E402
 
 from howtransfer.hands.active_hand import select_active_hand  # noqa: E402
 from howtransfer.hands.config import Hands2DConfig  # noqa: E402
-from howtransfer.hands.mediapipe_backend import detect_hands_mediapipe  # noqa: E402
+from howtransfer.hands.gapfill import fill_views  # noqa: E402
+from howtransfer.hands.mediapipe_backend import RegionDetector, detect_hands_mediapipe  # noqa: E402
 from howtransfer.hands.roi import work_area  # noqa: E402
 from howtransfer.synth import TASK_FAMILIES, SynthConfig, generate_demo  # noqa: E402
 
 MODEL = REPO / ".cache" / "models" / "hand_landmarker.task"
+MODES = ("off", "auto", "gap")  # full frame; regions of interest; regions + the second pass on missed frames
 
 
 def main() -> None:
@@ -42,6 +46,8 @@ def main() -> None:
     ap.add_argument("--size", default="1280x720")
     ap.add_argument("--distance", default="2.0,2.4")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--gap-clahe", action="store_true", help="second pass: also a CLAHE variant (hands_2d.gap_clahe)")
+    ap.add_argument("--gap-min-confidence", type=float, default=None, help="second pass: hands_2d.gap_min_confidence")
     args = ap.parse_args()
     if not MODEL.is_file():
         sys.exit(f"MediaPipe model missing at {MODEL}: run `make models`")
@@ -58,14 +64,24 @@ def main() -> None:
                 frames[v].append(rgb[v])
         areas = work_area(d.cameras, [0.0, 0.0, 1.0], 0.0)
         palm = {v: np.median(np.ptp(d.keypoints_2d_clean[v][:, [0, 5, 9, 13, 17], 0], axis=1)) for v in d.cameras}
-        for mode in ("off", "auto"):
-            hc = Hands2DConfig(roi=mode)
-            dets, ms = {}, {}
-            for v in d.cameras:
+        for mode in MODES:
+            if mode == "gap":  # the second pass on the regions' detections (hands_2d.gap_fill=auto)
+                hc = Hands2DConfig(gap_clahe=args.gap_clahe, gap_min_confidence=args.gap_min_confidence)
                 t0 = time.perf_counter()
-                dets[v] = list(detect_hands_mediapipe(enumerate(frames[v]), d.fps, hc, model_asset_path=str(MODEL),
-                                                      work_area=areas.get(v)))
-                ms[v] = 1000 * (time.perf_counter() - t0) / d.n_frames
+                with RegionDetector(hc, model_asset_path=str(MODEL)) as rd:
+                    dets = fill_views(dets, {v: (lambda v=v: enumerate(frames[v])) for v in d.cameras}, d.cameras,
+                                      "right", rd, memory=hc.gap_memory, factors=hc.gap_depth_factors,
+                                      n_variants=len(rd.variants), n_frames=d.n_frames)
+                extra = 1000 * (time.perf_counter() - t0) / (d.n_frames * len(d.cameras))
+                ms = {v: ms[v] + extra for v in d.cameras}
+            else:
+                hc = Hands2DConfig(roi=mode)
+                dets, ms = {}, {}
+                for v in d.cameras:
+                    t0 = time.perf_counter()
+                    dets[v] = list(detect_hands_mediapipe(enumerate(frames[v]), d.fps, hc, model_asset_path=str(MODEL),
+                                                          work_area=areas.get(v)))
+                    ms[v] = 1000 * (time.perf_counter() - t0) / d.n_frames
             _, views = select_active_hand(dets, d.n_frames, "right", hc.track_gate_px, relabel_tracks=True)
             _, views_x = select_active_hand(dets, d.n_frames, "right", hc.track_gate_px, relabel_tracks=True,
                                             cameras=d.cameras)
@@ -75,6 +91,12 @@ def main() -> None:
                 for x in dets[v]:
                     e = np.median(np.linalg.norm(x.keypoints_2d - d.keypoints_2d_clean[v][x.frame], axis=-1))
                     found[x.frame] |= e < 15.0
+                if mode == "gap":  # what the second pass added: how many, and how many are within 15 px
+                    e2 = [np.median(np.linalg.norm(x.keypoints_2d - d.keypoints_2d_clean[v][x.frame], axis=-1))
+                          for x in dets[v] if x.source == "gap"]
+                    if e2:
+                        print(f"{d.demo_id} {v:5s} second pass: {len(e2)} hands added, median error "
+                              f"{np.median(e2):.1f} px, {np.mean(np.array(e2) < 15):.2f} within 15 px")
                 row = (vis.sum(), (found & vis).sum(), (vh.detected & vis).sum(), ms[v] * d.n_frames, d.n_frames,
                        (views_x[v].detected & vis).sum())
                 tot.setdefault((mode, v), []).append(row)
@@ -84,15 +106,16 @@ def main() -> None:
     print(f"\n{args.demos} demos, {W}x{H}, cameras {lo}-{hi} m: share of the frames with the hand visible in which it is "
           "found within 15 px (in brackets: kept as the active right hand after the label vote per view's "
           "tracks / after the vote across views, relabel_views)\n")
-    print("| view | full frame (roi=off) | regions (roi=auto) | ms/frame off / auto |")
-    print("|---|---|---|---|")
+    print("| view | full frame (roi=off, gap_fill=off) | regions (roi=auto, gap_fill=off) | regions + second pass "
+          "(roi=auto, gap_fill=auto) | ms/frame off / auto / + second pass |")
+    print("|---|---|---|---|---|")
     for v in ("left", "right"):
         cells = []
-        for mode in ("off", "auto"):
+        for mode in MODES:
             a = np.sum(tot[(mode, v)], axis=0)
             cells.append((a[1] / a[0], a[2] / a[0], a[3] / a[4], a[5] / a[0]))
-        print(f"| {v} | {cells[0][0]:.2f} ({cells[0][1]:.2f} / {cells[0][3]:.2f}) | "
-              f"{cells[1][0]:.2f} ({cells[1][1]:.2f} / {cells[1][3]:.2f}) | {cells[0][2]:.1f} / {cells[1][2]:.1f} |")
+        print(f"| {v} | " + " | ".join(f"{c[0]:.2f} ({c[1]:.2f} / {c[3]:.2f})" for c in cells) + " | "
+              + " / ".join(f"{c[2]:.1f}" for c in cells) + " |")
 
 
 if __name__ == "__main__":

@@ -93,7 +93,8 @@ def stereo_check(cam: CameraModel, det: HandDetection, others: Sequence[tuple[Ca
 def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[HandDetection], label: str,
               detect: Detect, *, memory: int, n_variants: int = 1,
               hints: Mapping[int, Sequence[np.ndarray]] | None = None,
-              check: Callable[[HandDetection], bool | None] | None = None) -> list[HandDetection]:
+              check: Callable[[HandDetection], bool | None] | None = None,
+              n_frames: int | None = None) -> list[HandDetection]:
     """The hands found in one view's missed frames (module docstring), in frame order.
 
     frames: (index, RGB) in increasing order (decoded again; frames needing no search are
@@ -101,7 +102,9 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
     ``frames`` is lazy); detections: the view's first-pass detections; label: the active
     hand's ("right" / "left"; a frame with a detection of it is not missed, and its box is
     what the search starts from); hints: {frame: boxes predicted from other views};
-    check(det) -> bool | None: :func:`stereo_check` against the other views of that frame.
+    check(det) -> bool | None: :func:`stereo_check` against the other views of that frame;
+    n_frames: the video's length, when known (else frames up to ``memory`` after the last
+    detection may be decoded only to find that they do not exist).
     """
     hints = hints or {}
     check = check or (lambda d: None)
@@ -146,8 +149,8 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
                         return d
         return None
 
-    n_frames = max([*have, *hints]) + memory + 1
-    needed = [f for f in range(n_frames) if f not in have and near(f)]
+    end = max([*have, *hints]) + memory + 1
+    needed = [f for f in range(end if n_frames is None else min(end, n_frames)) if f not in have and near(f)]
     if not needed:
         return []
     out: list[HandDetection] = []
@@ -184,7 +187,8 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
 def fill_views(detections_per_view: Mapping[str, Sequence[HandDetection]],
                frames: Mapping[str, Callable[[], Iterable[tuple[int, np.ndarray]]]],
                cameras: Mapping[str, CameraModel] | None, label: str, detect: Detect, *, memory: int,
-               factors: Sequence[float] = (1.0,), n_variants: int = 1) -> dict[str, list[HandDetection]]:
+               factors: Sequence[float] = (1.0,), n_variants: int = 1, n_frames: int | None = None
+               ) -> dict[str, list[HandDetection]]:
     """{view: first-pass detections + those :func:`fill_gaps` finds}, view by view in order;
     each view's hints and checks come from the other views' hands of ``label`` found so far
     (without a camera for a view: its own detections only, unchecked).
@@ -217,5 +221,5 @@ def fill_views(detections_per_view: Mapping[str, Sequence[HandDetection]],
             return stereo_check(cams[v], d, others.get(int(d.frame), [])) if v in cams else None
 
         out[v] += fill_gaps(lazy(), out[v], label, detect, memory=memory, n_variants=n_variants, hints=hints,
-                            check=check)
+                            check=check, n_frames=n_frames)
     return out
