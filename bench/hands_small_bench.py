@@ -64,12 +64,13 @@ def main() -> None:
                 frames[v].append(rgb[v])
         areas = work_area(d.cameras, [0.0, 0.0, 1.0], 0.0)
         palm = {v: np.median(np.ptp(d.keypoints_2d_clean[v][:, [0, 5, 9, 13, 17], 0], axis=1)) for v in d.cameras}
+        dets, ms = {}, {}  # "gap" starts from "auto"'s detections and times
         for mode in MODES:
             if mode == "gap":  # the second pass on the regions' detections (hands_2d.gap_fill=auto)
                 hc = Hands2DConfig(gap_clahe=args.gap_clahe, gap_min_confidence=args.gap_min_confidence)
                 t0 = time.perf_counter()
                 with RegionDetector(hc, model_asset_path=str(MODEL)) as rd:
-                    dets = fill_views(dets, {v: (lambda v=v: enumerate(frames[v])) for v in d.cameras}, d.cameras,
+                    dets = fill_views(dets, {v: (lambda fs=frames[v]: enumerate(fs)) for v in d.cameras}, d.cameras,
                                       "right", rd, memory=hc.gap_memory, factors=hc.gap_depth_factors,
                                       n_variants=len(rd.variants), n_frames=d.n_frames)
                 extra = 1000 * (time.perf_counter() - t0) / (d.n_frames * len(d.cameras))

@@ -6,7 +6,8 @@ On the rendered videos of the default synthetic corpus (640x480, 30 fps; generat
 .cache/corpora when absent), per view: decoding alone (PyAV, storage.video.iter_frames), then
 decoding + MediaPipe HandLandmarker for several settings of hands_2d: num_hands 2 (before issue 14)
 or 1 (the default now: in VIDEO mode the palm detector then runs only while no hand is tracked),
-roi off / auto. CPU time of this process
+roi off / auto, and the default stage (num_hands 1, roi auto, then the second pass on missed frames,
+``hands_2d.gap_fill``, both views of a demo, with the cameras). CPU time of this process
 (``time.process_time``) and wall time; one view at a time unless ``--threads`` (both views of a
 demo in two threads, each with its own landmarker: wall time per view-frame). The machine's other
 load shows in wall time, not in CPU time. Needs `make models`.
@@ -32,7 +33,7 @@ SETTINGS = {
     "num_hands=2, roi=off (before)": Hands2DConfig(num_hands=2, roi="off"),
     "num_hands=2, roi=auto": Hands2DConfig(num_hands=2),
     "num_hands=1, roi=off": Hands2DConfig(num_hands=1, roi="off"),
-    "num_hands=1, roi=auto (default)": Hands2DConfig(num_hands=1),
+    "num_hands=1, roi=auto, gap_fill=off": Hands2DConfig(num_hands=1),
 }
 
 
@@ -62,6 +63,40 @@ def _run(video: Path, fps: float, cfg: Hands2DConfig | None) -> tuple[int, float
 
     seen = {d.frame for d in detect_hands_mediapipe(frames(), fps, cfg, model_asset_path=str(MODEL))}
     return count[0], time.process_time() - c0, time.perf_counter() - w0, len(seen)
+
+
+def _cameras(demo: Path) -> dict:
+    import json
+
+    import numpy as np
+
+    from howtransfer.geometry.camera import CameraModel
+
+    meta = json.loads((demo / "demo.json").read_text())
+    return {v: CameraModel(v, np.array(c["K"]), np.array(c["dist"]), np.array(c["T_world_camera"]),
+                           tuple(c["image_size"])) for v, c in meta["views"].items()}
+
+
+def _run_gap(videos: list[tuple[Path, float]], cfg: Hands2DConfig) -> tuple[float, float, int, int]:
+    """Both views of one demo as the stage runs them: the first pass per view, then the second
+    pass on missed frames (hands_2d.gap_fill; it decodes a view again only when a frame misses).
+    (cpu s, wall s, frames with a hand, region calls of the second pass)."""
+    from howtransfer.hands.active_hand import choose_label
+    from howtransfer.hands.gapfill import fill_views
+    from howtransfer.hands.mediapipe_backend import RegionDetector
+
+    c0, w0 = time.process_time(), time.perf_counter()
+    cams = _cameras(videos[0][0].parent)
+    paths = dict(zip(cams, videos, strict=True))
+    dets = {v: list(detect_hands_mediapipe(iter_frames(p), fps, cfg, model_asset_path=str(MODEL)))
+            for v, (p, fps) in paths.items()}
+    with RegionDetector(cfg, model_asset_path=str(MODEL)) as rd:
+        out = fill_views(dets, {v: (lambda p=p: iter_frames(p)) for v, (p, _) in paths.items()}, cams,
+                         choose_label(dets, cfg.hand), rd, memory=cfg.gap_memory, factors=cfg.gap_depth_factors,
+                         n_variants=len(rd.variants))
+        calls = rd.calls
+    seen = sum(len({d.frame for d in ds}) for ds in out.values())
+    return time.process_time() - c0, time.perf_counter() - w0, seen, calls
 
 
 def main() -> None:
@@ -103,7 +138,17 @@ def main() -> None:
         cpu = 1000 * sum(r[1] for r in res) / n_all
         hit = sum(r[3] for r in res) / n_all
         print(f"| {name} | {cpu:.1f} | {wall:.1f} | {hit:.2f} |")
-    print("\n(CPU and wall per view-frame include decoding once; --threads: two views at a time)")
+    # the default stage: the settings above are its first pass; the second pass runs on the frames that miss
+    cfg = Hands2DConfig()
+    demos = [vids[k:k + 2] for k in range(0, len(vids), 2)]
+    res = [_run_gap(d, cfg) for d in demos]
+    cpu = 1000 * sum(r[0] for r in res) / n_all
+    wall = 1000 * sum(r[1] for r in res) / n_all
+    print(f"| num_hands=1, roi=auto, gap_fill=auto (default: + the second pass on missed frames) | {cpu:.1f} | "
+          f"{wall:.1f} | {sum(r[2] for r in res) / n_all:.2f} |")
+    print(f"(second pass: {sum(r[3] for r in res)} region calls in {n_all} view-frames)")
+    print("\n(CPU and wall per view-frame include decoding once, the second pass decoding again where a frame "
+          "misses; --threads: two views at a time, not for the second-pass row)")
 
 
 if __name__ == "__main__":

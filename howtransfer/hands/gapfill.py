@@ -38,7 +38,8 @@ from howtransfer.hands.mono import solve_hand_pose
 from howtransfer.hands.types import HandDetection
 
 NEAR = 1.0  # a detection within this x the box's size of a searched box is the hand seen already
-SIZE_RATIO = 2.0  # a hand found in a region is within this factor of the size of the box it was searched from
+SIZE_RATIO = 2.0
+SAME = 0.5  # boxes closer than this x their size are searched once (distinct)  # a hand found in a region is within this factor of the size of the box it was searched from
 
 Detect = Callable[[np.ndarray, np.ndarray, int, int], list[HandDetection]]
 
@@ -90,6 +91,19 @@ def stereo_check(cam: CameraModel, det: HandDetection, others: Sequence[tuple[Ca
     return True
 
 
+def distinct(boxes: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """``boxes`` without those whose centre lies within SAME x the side of one kept before and
+    whose size is within 1.5x of it: the region searched around that one holds it (a region is
+    ``roi_scale`` ~ 3 box sides), so it would cost a detector call for nothing."""
+    kept: list[np.ndarray] = []
+    for b in boxes:
+        c, s = (b[:2] + b[2:]) / 2, _side(b)
+        if not any(np.abs(c - (k[:2] + k[2:]) / 2).max() <= SAME * _side(k) and 1 / 1.5 <= s / max(_side(k), 1e-9) <= 1.5
+                   for k in kept):
+            kept.append(b)
+    return kept
+
+
 def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[HandDetection], label: str,
               detect: Detect, *, memory: int, n_variants: int = 1,
               hints: Mapping[int, Sequence[np.ndarray]] | None = None,
@@ -137,7 +151,7 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
         return any(box[0] - m <= w[0] <= box[2] + m and box[1] - m <= w[1] <= box[3] + m for w in anyd.get(f, []))
 
     def search(rgb: np.ndarray, f: int, boxes: Sequence[np.ndarray]) -> HandDetection | None:
-        boxes = [b for b in boxes if not other_label_there(f, b)]
+        boxes = distinct([b for b in boxes if not other_label_there(f, b)])
         for variant in range(n_variants):
             for box in boxes:
                 for d in detect(rgb, box, f, variant):

@@ -8,7 +8,7 @@ from hands.hand_sim import hand_keypoints, stereo_cameras
 
 from howtransfer.geometry import se3
 from howtransfer.hands import roi
-from howtransfer.hands.gapfill import fill_gaps, fill_views, predicted_boxes, stereo_check
+from howtransfer.hands.gapfill import distinct, fill_gaps, fill_views, predicted_boxes, stereo_check
 from howtransfer.hands.types import HandDetection, bbox_of
 
 SPEED = 25.0  # px per frame: the region around one frame's box (3 x 30 px) misses the hand 2 frames on
@@ -135,3 +135,9 @@ def test_bad_input_gives_no_hint_never_a_crash(missing):
         out = fill_views({"a": [_hand(0), _hand(2)], "b": []}, {"a": lambda: _frames(3), "b": lambda: _frames(3)},
                          None, "right", Finder(range(3)), memory=3, n_frames=3)
         assert [x.frame for x in out["a"]] == [0, 2, 1] and out["b"] == []
+
+
+def test_boxes_one_region_covers_are_searched_once():
+    a = np.array([100.0, 100.0, 140.0, 140.0])
+    boxes = distinct([a, a + 10, a + [0, 0, 60, 60], a + 100])  # shifted a quarter: same; 2.5x larger; far
+    assert [b.tolist() for b in boxes] == [a.tolist(), (a + [0, 0, 60, 60]).tolist(), (a + 100).tolist()]
