@@ -37,6 +37,7 @@ from howtransfer.hands.roi import work_area  # noqa: E402
 from howtransfer.synth import TASK_FAMILIES, SynthConfig, generate_demo  # noqa: E402
 
 MODEL = REPO / ".cache" / "models" / "hand_landmarker.task"
+PALM = [0, 5, 9, 13, 17]  # wrist and the four knuckles
 MODES = ("off", "auto", "gap")  # full frame; regions of interest; regions + the second pass on missed frames
 
 
@@ -71,7 +72,7 @@ def main() -> None:
                 t0 = time.perf_counter()
                 with RegionDetector(hc, model_asset_path=str(MODEL)) as rd:
                     dets = fill_views(dets, {v: (lambda fs=frames[v]: enumerate(fs)) for v in d.cameras}, d.cameras,
-                                      "right", rd, memory=hc.gap_memory, factors=hc.gap_depth_factors,
+                                      "right", rd, memory=hc.gap_memory, patience=hc.gap_patience, factors=hc.gap_depth_factors,
                                       n_variants=len(rd.variants), n_frames=d.n_frames)
                 extra = 1000 * (time.perf_counter() - t0) / (d.n_frames * len(d.cameras))
                 ms = {v: ms[v] + extra for v in d.cameras}
@@ -89,9 +90,11 @@ def main() -> None:
             for v, vh in views.items():
                 vis = d.visible[v].mean(axis=1) >= 0.5
                 found = np.zeros(d.n_frames, bool)  # the hand found, whatever its label
+                palm_ok = np.zeros(d.n_frames, bool)  # ... judged on the wrist and 4 knuckles only
                 for x in dets[v]:
-                    e = np.median(np.linalg.norm(x.keypoints_2d - d.keypoints_2d_clean[v][x.frame], axis=-1))
-                    found[x.frame] |= e < 15.0
+                    err = np.linalg.norm(x.keypoints_2d - d.keypoints_2d_clean[v][x.frame], axis=-1)
+                    found[x.frame] |= np.median(err) < 15.0
+                    palm_ok[x.frame] |= np.median(err[PALM]) < 15.0
                 if mode == "gap":  # what the second pass added: how many, and how many are within 15 px
                     e2 = [np.median(np.linalg.norm(x.keypoints_2d - d.keypoints_2d_clean[v][x.frame], axis=-1))
                           for x in dets[v] if x.source == "gap"]
@@ -99,11 +102,12 @@ def main() -> None:
                         print(f"{d.demo_id} {v:5s} second pass: {len(e2)} hands added, median error "
                               f"{np.median(e2):.1f} px, {np.mean(np.array(e2) < 15):.2f} within 15 px")
                 row = (vis.sum(), (found & vis).sum(), (vh.detected & vis).sum(), ms[v] * d.n_frames, d.n_frames,
-                       (views_x[v].detected & vis).sum())
+                       (views_x[v].detected & vis).sum(), (palm_ok & vis).sum())
                 tot.setdefault((mode, v), []).append(row)
                 print(f"{d.demo_id} {v:5s} palm {palm[v]:4.0f} px  roi={mode:4s}: hand found (within 15 px) in "
                       f"{row[1] / row[0]:.2f} of {row[0]} visible frames, as the right hand in {row[2] / row[0]:.2f}, "
-                      f"{ms[v]:.1f} ms/frame; with labels across views (relabel_views) {row[5] / row[0]:.2f}")
+                      f"{ms[v]:.1f} ms/frame; with labels across views (relabel_views) {row[5] / row[0]:.2f}; "
+                      f"palm joints within 15 px {row[6] / row[0]:.2f}")
     print(f"\n{args.demos} demos, {W}x{H}, cameras {lo}-{hi} m: share of the frames with the hand visible in which it is "
           "found within 15 px (in brackets: kept as the active right hand after the label vote per view's "
           "tracks / after the vote across views, relabel_views)\n")
@@ -114,9 +118,11 @@ def main() -> None:
         cells = []
         for mode in MODES:
             a = np.sum(tot[(mode, v)], axis=0)
-            cells.append((a[1] / a[0], a[2] / a[0], a[3] / a[4], a[5] / a[0]))
-        print(f"| {v} | " + " | ".join(f"{c[0]:.2f} ({c[1]:.2f} / {c[3]:.2f})" for c in cells) + " | "
+            cells.append((a[1] / a[0], a[2] / a[0], a[3] / a[4], a[5] / a[0], a[6] / a[0]))
+        print(f"| {v} | " + " | ".join(f"{c[0]:.2f} ({c[1]:.2f} / {c[3]:.2f}) [{c[4]:.2f}]" for c in cells) + " | "
               + " / ".join(f"{c[2]:.1f}" for c in cells) + " |")
+    print("\n[in square brackets: the hand found with its wrist and 4 knuckles within 15 px (median), whatever "
+          "its fingers: MediaPipe guesses the fingers of a fist around an object]")
 
 
 if __name__ == "__main__":

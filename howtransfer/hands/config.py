@@ -53,6 +53,9 @@ class Hands2DConfig(BaseModel):
     # none. Regions only: frames with a detection cost nothing. "off": one pass
     gap_fill: Literal["auto", "off"] = "auto"
     gap_memory: int = Field(15, ge=1)
+    # ... giving up after this many frames searched in vain in a row, forwards and backwards (a
+    # hand gone from the view: bench/hands_speed_bench.py, 640x480, 0.16 of the frames miss)
+    gap_patience: int = Field(3, ge=1)
     gap_depth_factors: tuple[float, ...] = (0.7, 1.0, 1.4)
     # ... and then (off by default: measured in docs/RESULTS.md, issue 14 session 9) a CLAHE of the
     # region's lightness and a lower palm-detection confidence, both only where the other view's

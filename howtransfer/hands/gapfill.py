@@ -105,7 +105,7 @@ def distinct(boxes: Sequence[np.ndarray]) -> list[np.ndarray]:
 
 
 def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[HandDetection], label: str,
-              detect: Detect, *, memory: int, n_variants: int = 1,
+              detect: Detect, *, memory: int, patience: int | None = None, n_variants: int = 1,
               hints: Mapping[int, Sequence[np.ndarray]] | None = None,
               check: Callable[[HandDetection], bool | None] | None = None,
               n_frames: int | None = None) -> list[HandDetection]:
@@ -117,10 +117,14 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
     hand's ("right" / "left"; a frame with a detection of it is not missed, and its box is
     what the search starts from); hints: {frame: boxes predicted from other views};
     check(det) -> bool | None: :func:`stereo_check` against the other views of that frame;
-    n_frames: the video's length, when known (else frames up to ``memory`` after the last
+    patience: searches give up after this many frames searched in vain in a row (forwards
+    since the last hand, backwards from the next; default ``memory``): a hand that has left the
+    view or is hidden costs that many searches, not ``memory`` (pass 1 finds it again when it
+    comes back); n_frames: the video's length, when known (else frames up to ``memory`` after the last
     detection may be decoded only to find that they do not exist).
     """
     hints = hints or {}
+    patience = memory if patience is None else patience
     check = check or (lambda d: None)
     have: dict[int, np.ndarray] = {}
     anyd: dict[int, list[np.ndarray]] = {}
@@ -168,6 +172,7 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
     if not needed:
         return []
     out: list[HandDetection] = []
+    fails = 0  # frames searched in vain since the last hand
     last: tuple[int, np.ndarray] | None = None
     waiting: list[tuple[int, np.ndarray]] = []  # missed, not found, after `last`: searched backwards later
     for index, rgb in frames:
@@ -178,22 +183,27 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
         if box is None:
             if not near(f):
                 continue
+            d = None
             boxes = ([last[1]] if last is not None and f - last[0] <= memory else []) + list(hints.get(f, []))
-            d = search(rgb, f, boxes)
+            if boxes and fails < patience:
+                d = search(rgb, f, boxes)
+                fails += d is None
             if d is None:
                 waiting = [(j, im) for j, im in waiting if f - j < memory] + [(f, rgb)]
                 continue
             out.append(d)
             box = np.asarray(d.bbox, dtype=np.float64)
-        g, b = f, box  # backwards from here, chained through what is found
+        g, b, misses = f, box, 0  # backwards from here, chained through what is found
         for j, im in reversed(waiting):
-            if g - j > memory:
+            if g - j > memory or misses >= patience:
                 break
             d = search(im, j, [b])
             if d is not None:
                 out.append(d)
-                g, b = j, np.asarray(d.bbox, dtype=np.float64)
-        waiting = []
+                g, b, misses = j, np.asarray(d.bbox, dtype=np.float64), 0
+            else:
+                misses += 1
+        waiting, fails = [], 0
         last = (f, box)
     return sorted(out, key=lambda d: int(d.frame))
 
@@ -201,8 +211,8 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
 def fill_views(detections_per_view: Mapping[str, Sequence[HandDetection]],
                frames: Mapping[str, Callable[[], Iterable[tuple[int, np.ndarray]]]],
                cameras: Mapping[str, CameraModel] | None, label: str, detect: Detect, *, memory: int,
-               factors: Sequence[float] = (1.0,), n_variants: int = 1, n_frames: int | None = None
-               ) -> dict[str, list[HandDetection]]:
+               patience: int | None = None, factors: Sequence[float] = (1.0,), n_variants: int = 1,
+               n_frames: int | None = None) -> dict[str, list[HandDetection]]:
     """{view: first-pass detections + those :func:`fill_gaps` finds}, view by view in order;
     each view's hints and checks come from the other views' hands of ``label`` found so far
     (without a camera for a view: its own detections only, unchecked).
@@ -234,6 +244,7 @@ def fill_views(detections_per_view: Mapping[str, Sequence[HandDetection]],
         def check(d: HandDetection, v=v, others=others) -> bool | None:
             return stereo_check(cams[v], d, others.get(int(d.frame), [])) if v in cams else None
 
-        out[v] += fill_gaps(lazy(), out[v], label, detect, memory=memory, n_variants=n_variants, hints=hints,
+        out[v] += fill_gaps(lazy(), out[v], label, detect, memory=memory, patience=patience, n_variants=n_variants,
+                            hints=hints,
                             check=check, n_frames=n_frames)
     return out

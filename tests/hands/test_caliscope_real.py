@@ -54,6 +54,9 @@ def test_caliscope_board_hand_is_tracked_in_both_views(tmp_path):
     for view, vh in views.items():
         print(f"{view}: hand detected in {vh.detected.sum()} / {vh.n_frames} frames")
         assert vh.detected.mean() >= 0.85, view  # frames 0-5 show no hand in either view
+        # frame 7: the hand, plain in both views, moved too far since frame 6 for the first pass;
+        # the second pass (hands_2d.gap_fill) finds it around frame 6's and frame 8's boxes
+        assert vh.detected[6:9].all(), view
         seen |= vh.detected
     track = store.load(DEMO, "wrist_track", res["wrist_track"].key, WRIST_TRACK.schema).sort_by("frame")
     valid = np.asarray(track.column("valid").to_pylist())

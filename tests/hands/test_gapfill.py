@@ -141,3 +141,14 @@ def test_boxes_one_region_covers_are_searched_once():
     a = np.array([100.0, 100.0, 140.0, 140.0])
     boxes = distinct([a, a + 10, a + [0, 0, 60, 60], a + 100])  # shifted a quarter: same; 2.5x larger; far
     assert [b.tolist() for b in boxes] == [a.tolist(), (a + [0, 0, 60, 60]).tolist(), (a + 100).tolist()]
+
+
+def test_a_hand_gone_from_the_view_costs_patience_searches_not_memory():
+    first = [_hand(f) for f in range(20, 25)]
+    finder = Finder(findable=())
+    assert fill_gaps(_frames(60), first, "right", finder, memory=15, patience=3, n_frames=60) == []
+    assert sorted({f for f, _ in finder.calls}) == [17, 18, 19, 25, 26, 27]
+    # a chain keeps going while it finds the hand
+    finder = Finder(findable=range(10, 20))
+    found = fill_gaps(_frames(30), first, "right", finder, memory=15, patience=2, n_frames=30)
+    assert [d.frame for d in found] == list(range(10, 20))

@@ -63,3 +63,29 @@ def test_a_small_real_hand_is_found_only_through_a_region():
             assert (d.keypoints_2d[:, 0] > 700 - 15).all() and (d.keypoints_2d[:, 0] < 700 + w + 15).all()
             assert (d.keypoints_2d[:, 1] > 300 - 15).all() and (d.keypoints_2d[:, 1] < 300 + h + 15).all()
             assert d.keypoints_3d_hand is not None and d.keypoints_3d_hand.shape == (21, 3)
+
+
+@pytest.mark.real
+def test_the_second_pass_finds_a_small_real_hand_around_a_box_in_full_frame_pixels():
+    import cv2
+
+    from howtransfer.hands.mediapipe_backend import RegionDetector
+
+    if not MODEL.is_file():
+        pytest.skip(f"MediaPipe hand model not installed at {MODEL}: run `make models`")
+    if not real_corpus.HAND_PHOTOS.is_dir():
+        pytest.skip(f"real data not available: {real_corpus.HAND_PHOTOS} is absent")
+    p = sorted(real_corpus.HAND_PHOTOS.glob("*.jpg"))[0]
+    small = cv2.resize(cv2.cvtColor(cv2.imread(str(p)), cv2.COLOR_BGR2RGB), None, fx=0.2, fy=0.2,
+                       interpolation=cv2.INTER_AREA)
+    h, w = small.shape[:2]
+    canvas = np.full((720, 1280, 3), 90, np.uint8)
+    canvas[300:300 + h, 700:700 + w] = small
+    near = np.array([690.0, 310.0, 690.0 + w, 310.0 + h])  # a neighbouring frame's box, 10 px off
+    with RegionDetector(Hands2DConfig(hand="auto"), model_asset_path=str(MODEL)) as detect:
+        found = detect(canvas, near, 7, 0)
+        assert len(found) == 1 and found[0].frame == 7 and found[0].source == "gap"
+        kp = found[0].keypoints_2d
+        assert (kp[:, 0] > 690).all() and (kp[:, 0] < 710 + w).all() and (kp[:, 1] > 290).all() and (kp[:, 1] < 310 + h).all()
+        assert detect(canvas, np.array([100.0, 100.0, 100.0 + w, 100.0 + h]), 7, 0) == []  # nothing there
+        assert detect(canvas, near, 7, 1) == []  # no relaxed variant configured
