@@ -92,7 +92,8 @@ def _run_gap(videos: list[tuple[Path, float]], cfg: Hands2DConfig) -> tuple[floa
             for v, (p, fps) in paths.items()}
     with RegionDetector(cfg, model_asset_path=str(MODEL)) as rd:
         out = fill_views(dets, {v: (lambda p=p: iter_frames(p)) for v, (p, _) in paths.items()}, cams,
-                         choose_label(dets, cfg.hand), rd, memory=cfg.gap_memory, patience=cfg.gap_patience, factors=cfg.gap_depth_factors,
+                         choose_label(dets, cfg.hand), rd, memory=cfg.gap_memory, patience=cfg.gap_patience,
+                         skip_gaps=cfg.gap_skip_frames(videos[0][1]), factors=cfg.gap_depth_factors,
                          n_variants=len(rd.variants))
         calls = rd.calls
     seen = sum(len({d.frame for d in ds}) for ds in out.values())

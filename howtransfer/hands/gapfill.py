@@ -105,7 +105,8 @@ def distinct(boxes: Sequence[np.ndarray]) -> list[np.ndarray]:
 
 
 def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[HandDetection], label: str,
-              detect: Detect, *, memory: int, patience: int | None = None, n_variants: int = 1,
+              detect: Detect, *, memory: int, patience: int | None = None, skip_gaps: int = 0,
+              n_variants: int = 1,
               hints: Mapping[int, Sequence[np.ndarray]] | None = None,
               check: Callable[[HandDetection], bool | None] | None = None,
               n_frames: int | None = None) -> list[HandDetection]:
@@ -120,7 +121,8 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
     patience: searches give up after this many frames searched in vain in a row (forwards
     since the last hand, backwards from the next; default ``memory``): a hand that has left the
     view or is hidden costs that many searches, not ``memory`` (pass 1 finds it again when it
-    comes back); n_frames: the video's length, when known (else frames up to ``memory`` after the last
+    comes back); skip_gaps: runs of at most this many missed frames between two first-pass
+    hands are not searched (the wrist track interpolates them); n_frames: the video's length, when known (else frames up to ``memory`` after the last
     detection may be decoded only to find that they do not exist).
     """
     hints = hints or {}
@@ -138,11 +140,13 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
     det_frames = np.array(sorted(have))
 
     def near(f: int) -> bool:
+        i = np.searchsorted(det_frames, f)
+        if 0 < i < len(det_frames) and det_frames[i] - det_frames[i - 1] - 1 <= skip_gaps:
+            return False  # a short gap between two hands: the wrist track interpolates it
         if f in hints:
             return True
         if not len(det_frames):
             return False
-        i = np.searchsorted(det_frames, f)
         gaps = [abs(int(det_frames[j]) - f) for j in (i - 1, i) if 0 <= j < len(det_frames)]
         return min(gaps) <= memory
 
@@ -211,8 +215,8 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
 def fill_views(detections_per_view: Mapping[str, Sequence[HandDetection]],
                frames: Mapping[str, Callable[[], Iterable[tuple[int, np.ndarray]]]],
                cameras: Mapping[str, CameraModel] | None, label: str, detect: Detect, *, memory: int,
-               patience: int | None = None, factors: Sequence[float] = (1.0,), n_variants: int = 1,
-               n_frames: int | None = None) -> dict[str, list[HandDetection]]:
+               patience: int | None = None, skip_gaps: int = 0, factors: Sequence[float] = (1.0,),
+               n_variants: int = 1, n_frames: int | None = None) -> dict[str, list[HandDetection]]:
     """{view: first-pass detections + those :func:`fill_gaps` finds}, view by view in order;
     each view's hints and checks come from the other views' hands of ``label`` found so far
     (without a camera for a view: its own detections only, unchecked).
@@ -244,7 +248,8 @@ def fill_views(detections_per_view: Mapping[str, Sequence[HandDetection]],
         def check(d: HandDetection, v=v, others=others) -> bool | None:
             return stereo_check(cams[v], d, others.get(int(d.frame), [])) if v in cams else None
 
-        out[v] += fill_gaps(lazy(), out[v], label, detect, memory=memory, patience=patience, n_variants=n_variants,
+        out[v] += fill_gaps(lazy(), out[v], label, detect, memory=memory, patience=patience, skip_gaps=skip_gaps,
+                            n_variants=n_variants,
                             hints=hints,
                             check=check, n_frames=n_frames)
     return out

@@ -8,6 +8,7 @@ from hands.hand_sim import hand_keypoints, stereo_cameras
 
 from howtransfer.geometry import se3
 from howtransfer.hands import roi
+from howtransfer.hands.config import Hands2DConfig
 from howtransfer.hands.gapfill import distinct, fill_gaps, fill_views, predicted_boxes, stereo_check
 from howtransfer.hands.types import HandDetection, bbox_of
 
@@ -152,3 +153,12 @@ def test_a_hand_gone_from_the_view_costs_patience_searches_not_memory():
     finder = Finder(findable=range(10, 20))
     found = fill_gaps(_frames(30), first, "right", finder, memory=15, patience=2, n_frames=30)
     assert [d.frame for d in found] == list(range(10, 20))
+
+
+def test_short_gaps_between_two_hands_are_left_to_the_wrist_track():
+    first = [_hand(f) for f in (0, 1, 3, 4, 8, 9)]  # gaps: frame 2 (1 frame), frames 5-7 (3 frames)
+    finder = Finder(findable=range(10))
+    assert [d.frame for d in fill_gaps(_frames(10), first, "right", finder, memory=5, skip_gaps=2, n_frames=10)] == [5, 6, 7]
+    assert {f for f, _ in finder.calls} == {5, 6, 7}
+    cfg = Hands2DConfig()
+    assert cfg.gap_skip_frames(30.0) == 3 and cfg.gap_skip_frames(6.0) == 0  # 0.1 s: caliscope's 6 fps gaps are searched
