@@ -74,6 +74,7 @@ def main() -> None:
                     dets = fill_views(dets, {v: (lambda fs=frames[v]: enumerate(fs)) for v in d.cameras}, d.cameras,
                                       "right", rd, memory=hc.gap_memory, patience=hc.gap_patience,
                                       skip_gaps=hc.gap_skip_frames(d.fps), factors=hc.gap_depth_factors,
+                                      small_px={v: hc.small_hand_px(c.image_size) for v, c in d.cameras.items()},
                                       n_variants=len(rd.variants), n_frames=d.n_frames)
                 extra = 1000 * (time.perf_counter() - t0) / (d.n_frames * len(d.cameras))
                 ms = {v: ms[v] + extra for v in d.cameras}

@@ -94,6 +94,7 @@ def _run_gap(videos: list[tuple[Path, float]], cfg: Hands2DConfig) -> tuple[floa
         out = fill_views(dets, {v: (lambda p=p: iter_frames(p)) for v, (p, _) in paths.items()}, cams,
                          choose_label(dets, cfg.hand), rd, memory=cfg.gap_memory, patience=cfg.gap_patience,
                          skip_gaps=cfg.gap_skip_frames(videos[0][1]), factors=cfg.gap_depth_factors,
+                         small_px={v: cfg.small_hand_px(c.image_size) for v, c in cams.items()},
                          n_variants=len(rd.variants))
         calls = rd.calls
     seen = sum(len({d.frame for d in ds}) for ds in out.values())

@@ -84,6 +84,7 @@ def compute_hands_2d(ctx: StageContext) -> pa.Table:
             dets = fill_views(dets, {v: (lambda v=v: ctx.frames(v)) for v in dets}, ctx.cameras(),
                               choose_label(dets, cfg.hand), detect, memory=cfg.gap_memory, patience=cfg.gap_patience,
                               skip_gaps=cfg.gap_skip_frames(fps),
+                              small_px={v: cfg.small_hand_px(c.image_size) for v, c in ctx.cameras().items()},
                               factors=cfg.gap_depth_factors, n_variants=len(detect.variants), n_frames=n)
     label, views = select_active_hand(dets, n, cfg.hand, cfg.track_gate_px, cfg.relabel_tracks,
                                       cameras=ctx.cameras() if cfg.relabel_views else None)

@@ -57,14 +57,18 @@ class Hands2DConfig(BaseModel):
     # ... giving up after this many frames searched in vain in a row, forwards and backwards (a
     # hand gone from the view: bench/hands_speed_bench.py, 640x480, 0.16 of the frames miss)
     gap_patience: int = Field(3, ge=1)
-    # ... and leaving alone gaps between two hands of at most this long [s] (the wrist track
-    # interpolates them; at 30 fps: up to 3 frames, where most searches failed on the 640x480
-    # corpus; at 6 fps, caliscope, every gap is searched)
+    # ... and leaving alone gaps between two large hands (roi_small_frac and above) of at most
+    # this long [s] (the wrist track interpolates them; at 30 fps: up to 3 frames, where 4 of 5
+    # searches failed on the 640x480 corpus; at 6 fps, caliscope, every gap is searched)
     gap_min_s: float = Field(0.1, ge=0.0)
 
     def gap_skip_frames(self, fps: float) -> int:
-        """Missed runs of at most this many frames between two hands are not searched again."""
+        """Missed runs of at most this many frames between two large hands are not searched again."""
         return int(np.floor(self.gap_min_s * float(fps) + 1e-9))
+
+    def small_hand_px(self, image_size: tuple[int, int]) -> float:
+        """A hand box's larger side below which a hand counts as small (roi_small_frac) [px]."""
+        return self.roi_small_frac * max(image_size)
     gap_depth_factors: tuple[float, ...] = (0.7, 1.0, 1.4)
     # ... and then (off by default: measured in docs/RESULTS.md, issue 14 session 9) a CLAHE of the
     # region's lightness and a lower palm-detection confidence, both only where the other view's

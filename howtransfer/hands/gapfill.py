@@ -106,7 +106,7 @@ def distinct(boxes: Sequence[np.ndarray]) -> list[np.ndarray]:
 
 def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[HandDetection], label: str,
               detect: Detect, *, memory: int, patience: int | None = None, skip_gaps: int = 0,
-              n_variants: int = 1,
+              small_px: float | None = None, n_variants: int = 1,
               hints: Mapping[int, Sequence[np.ndarray]] | None = None,
               check: Callable[[HandDetection], bool | None] | None = None,
               n_frames: int | None = None) -> list[HandDetection]:
@@ -122,7 +122,10 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
     since the last hand, backwards from the next; default ``memory``): a hand that has left the
     view or is hidden costs that many searches, not ``memory`` (pass 1 finds it again when it
     comes back); skip_gaps: runs of at most this many missed frames between two first-pass
-    hands are not searched (the wrist track interpolates them); n_frames: the video's length, when known (else frames up to ``memory`` after the last
+    hands are not searched (the wrist track interpolates them), unless the hand before the gap
+    is smaller than ``small_px`` (its box's larger side): a large hand missed for a few frames
+    is mostly a pose or an occlusion that a region does not fix (on the 640x480 corpus 1 search
+    in 5 found it), a small one mostly the palm detector's resolution, which a region fixes; n_frames: the video's length, when known (else frames up to ``memory`` after the last
     detection may be decoded only to find that they do not exist).
     """
     hints = hints or {}
@@ -141,8 +144,9 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
 
     def near(f: int) -> bool:
         i = np.searchsorted(det_frames, f)
-        if 0 < i < len(det_frames) and det_frames[i] - det_frames[i - 1] - 1 <= skip_gaps:
-            return False  # a short gap between two hands: the wrist track interpolates it
+        if (0 < i < len(det_frames) and det_frames[i] - det_frames[i - 1] - 1 <= skip_gaps
+                and (small_px is None or _side(have[int(det_frames[i - 1])]) >= small_px)):
+            return False  # a short gap between two large hands: the wrist track interpolates it
         if f in hints:
             return True
         if not len(det_frames):
@@ -215,13 +219,15 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
 def fill_views(detections_per_view: Mapping[str, Sequence[HandDetection]],
                frames: Mapping[str, Callable[[], Iterable[tuple[int, np.ndarray]]]],
                cameras: Mapping[str, CameraModel] | None, label: str, detect: Detect, *, memory: int,
-               patience: int | None = None, skip_gaps: int = 0, factors: Sequence[float] = (1.0,),
-               n_variants: int = 1, n_frames: int | None = None) -> dict[str, list[HandDetection]]:
+               patience: int | None = None, skip_gaps: int = 0, small_px: Mapping[str, float] | None = None,
+               factors: Sequence[float] = (1.0,), n_variants: int = 1, n_frames: int | None = None
+               ) -> dict[str, list[HandDetection]]:
     """{view: first-pass detections + those :func:`fill_gaps` finds}, view by view in order;
     each view's hints and checks come from the other views' hands of ``label`` found so far
     (without a camera for a view: its own detections only, unchecked).
 
-    frames: {view: () -> (index, RGB) iterator} (called once per view, only when a search is due).
+    frames: {view: () -> (index, RGB) iterator} (called once per view, only when a search is due);
+    small_px: {view: hand size [px] below which short gaps are searched too} (see :func:`fill_gaps`).
     """
     out = {v: list(ds) for v, ds in detections_per_view.items()}
     cams = cameras or {}
@@ -249,7 +255,7 @@ def fill_views(detections_per_view: Mapping[str, Sequence[HandDetection]],
             return stereo_check(cams[v], d, others.get(int(d.frame), [])) if v in cams else None
 
         out[v] += fill_gaps(lazy(), out[v], label, detect, memory=memory, patience=patience, skip_gaps=skip_gaps,
-                            n_variants=n_variants,
+                            small_px=(small_px or {}).get(v), n_variants=n_variants,
                             hints=hints,
                             check=check, n_frames=n_frames)
     return out

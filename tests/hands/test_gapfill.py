@@ -162,3 +162,8 @@ def test_short_gaps_between_two_hands_are_left_to_the_wrist_track():
     assert {f for f, _ in finder.calls} == {5, 6, 7}
     cfg = Hands2DConfig()
     assert cfg.gap_skip_frames(30.0) == 3 and cfg.gap_skip_frames(6.0) == 0  # 0.1 s: caliscope's 6 fps gaps are searched
+    # ... but not between two small hands (box under small_px): there a region fixes the palm detector's resolution
+    finder = Finder(findable=range(10))
+    found = fill_gaps(_frames(10), first, "right", finder, memory=5, skip_gaps=2, small_px=100.0, n_frames=10)
+    assert [d.frame for d in found] == [2, 5, 6, 7]
+    assert Hands2DConfig().small_hand_px((1280, 720)) == pytest.approx(102.4)
