@@ -49,6 +49,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--gap-clahe", action="store_true", help="second pass: also a CLAHE variant (hands_2d.gap_clahe)")
     ap.add_argument("--gap-min-confidence", type=float, default=None, help="second pass: hands_2d.gap_min_confidence")
+    ap.add_argument("--gap-scale", type=float, default=None, help="second pass: hands_2d.gap_scale (region / box)")
     args = ap.parse_args()
     if not MODEL.is_file():
         sys.exit(f"MediaPipe model missing at {MODEL}: run `make models`")
@@ -68,7 +69,8 @@ def main() -> None:
         dets, ms = {}, {}  # "gap" starts from "auto"'s detections and times
         for mode in MODES:
             if mode == "gap":  # the second pass on the regions' detections (hands_2d.gap_fill=auto)
-                hc = Hands2DConfig(gap_clahe=args.gap_clahe, gap_min_confidence=args.gap_min_confidence)
+                hc = Hands2DConfig(gap_clahe=args.gap_clahe, gap_min_confidence=args.gap_min_confidence,
+                                   gap_scale=args.gap_scale)
                 t0 = time.perf_counter()
                 with RegionDetector(hc, model_asset_path=str(MODEL)) as rd:
                     dets = fill_views(dets, {v: (lambda fs=frames[v]: enumerate(fs)) for v in d.cameras}, d.cameras,

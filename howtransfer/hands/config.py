@@ -53,9 +53,12 @@ class Hands2DConfig(BaseModel):
     # triangulates with the other view's hand of that frame, or unchecked where that view has
     # none. Regions only: frames with a detection cost nothing. "off": one pass
     gap_fill: Literal["auto", "off"] = "auto"
+    # the region's side in box sides (None: roi_scale); smaller: the hand larger in the detector's input
+    gap_scale: float | None = Field(None, ge=1.0)
     gap_memory: int = Field(15, ge=1)
     # ... giving up after this many frames searched in vain in a row, forwards and backwards (a
-    # hand gone from the view: bench/hands_speed_bench.py, 640x480, 0.16 of the frames miss)
+    # hand gone from the view: bench/hands_speed_bench.py, 640x480, 0.16 of the frames miss);
+    # small hands (roi_small_frac) are searched in every missed frame within gap_memory
     gap_patience: int = Field(3, ge=1)
     # ... and leaving alone gaps between two large hands (roi_small_frac and above) of at most
     # this long [s] (the wrist track interpolates them; at 30 fps: up to 3 frames, where 4 of 5

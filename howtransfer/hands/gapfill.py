@@ -121,11 +121,13 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
     patience: searches give up after this many frames searched in vain in a row (forwards
     since the last hand, backwards from the next; default ``memory``): a hand that has left the
     view or is hidden costs that many searches, not ``memory`` (pass 1 finds it again when it
-    comes back); skip_gaps: runs of at most this many missed frames between two first-pass
+    comes back); not for a small hand (below), searched in every frame within ``memory``;
+    skip_gaps: runs of at most this many missed frames between two first-pass
     hands are not searched (the wrist track interpolates them), unless the hand before the gap
     is smaller than ``small_px`` (its box's larger side): a large hand missed for a few frames
     is mostly a pose or an occlusion that a region does not fix (on the 640x480 corpus 1 search
-    in 5 found it), a small one mostly the palm detector's resolution, which a region fixes; n_frames: the video's length, when known (else frames up to ``memory`` after the last
+    in 5 found it), a small one mostly the palm detector's resolution, which a region fixes
+    (bench/hands_small_bench.py, docs/RESULTS.md issue 14 session 9); n_frames: the video's length, when known (else frames up to ``memory`` after the last
     detection may be decoded only to find that they do not exist).
     """
     hints = hints or {}
@@ -179,6 +181,9 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
     needed = [f for f in range(end if n_frames is None else min(end, n_frames)) if f not in have and near(f)]
     if not needed:
         return []
+    def small(box: np.ndarray | None) -> bool:
+        return small_px is not None and box is not None and _side(box) < small_px
+
     out: list[HandDetection] = []
     fails = 0  # frames searched in vain since the last hand
     last: tuple[int, np.ndarray] | None = None
@@ -193,7 +198,7 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
                 continue
             d = None
             boxes = ([last[1]] if last is not None and f - last[0] <= memory else []) + list(hints.get(f, []))
-            if boxes and fails < patience:
+            if boxes and (fails < patience or small(last[1] if last is not None else None)):
                 d = search(rgb, f, boxes)
                 fails += d is None
             if d is None:
@@ -203,7 +208,7 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
             box = np.asarray(d.bbox, dtype=np.float64)
         g, b, misses = f, box, 0  # backwards from here, chained through what is found
         for j, im in reversed(waiting):
-            if g - j > memory or misses >= patience:
+            if g - j > memory or (misses >= patience and not small(b)):
                 break
             d = search(im, j, [b])
             if d is not None:

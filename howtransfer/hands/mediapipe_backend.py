@@ -274,7 +274,7 @@ def detect_hands_image(
 
 class RegionDetector:
     """IMAGE-mode detection in a region around a box, for the second pass on missed frames
-    (:func:`howtransfer.hands.gapfill.fill_gaps`): the region is ``roi_scale`` times the box
+    (:func:`howtransfer.hands.gapfill.fill_gaps`): the region is ``gap_scale`` (else ``roi_scale``) times the box
     (at least ``roi_min_px``), scaled to ``roi_input_px``. Variants in order: 0 the configured
     landmarker; then, when configured, the region's lightness contrast-stretched (CLAHE,
     ``gap_clahe``) and a lower palm-detection confidence (``gap_min_confidence``). Detections
@@ -318,7 +318,8 @@ class RegionDetector:
             return []
         cfg = self.config
         H, W = rgb.shape[:2]
-        region = roi_mod.around(np.asarray(box, dtype=np.float64), cfg.roi_scale, cfg.roi_min_px, (W, H))
+        scale = cfg.roi_scale if cfg.gap_scale is None else cfg.gap_scale
+        region = roi_mod.around(np.asarray(box, dtype=np.float64), scale, cfg.roi_min_px, (W, H))
         c = _crop(rgb, region, cfg.roi_input_px)
         if c is None:
             return []

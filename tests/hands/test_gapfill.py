@@ -167,3 +167,8 @@ def test_short_gaps_between_two_hands_are_left_to_the_wrist_track():
     found = fill_gaps(_frames(10), first, "right", finder, memory=5, skip_gaps=2, small_px=100.0, n_frames=10)
     assert [d.frame for d in found] == [2, 5, 6, 7]
     assert Hands2DConfig().small_hand_px((1280, 720)) == pytest.approx(102.4)
+    # ... and a small hand is searched in every missed frame within memory, patience or not
+    gone = [_hand(f) for f in range(20, 25)]
+    finder = Finder(findable=())
+    fill_gaps(_frames(60), gone, "right", finder, memory=6, patience=3, small_px=100.0, n_frames=60)
+    assert sorted({f for f, _ in finder.calls}) == [*range(14, 20), *range(25, 31)]
