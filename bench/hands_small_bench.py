@@ -95,6 +95,8 @@ def main() -> None:
                 vis = d.visible[v].mean(axis=1) >= 0.5
                 found = np.zeros(d.n_frames, bool)  # the hand found, whatever its label
                 palm_ok = np.zeros(d.n_frames, bool)  # ... judged on the wrist and 4 knuckles only
+                anyd = np.zeros(d.n_frames, bool)  # a hand returned at all, however far off
+                anyd[[x.frame for x in dets[v]]] = True
                 for x in dets[v]:
                     err = np.linalg.norm(x.keypoints_2d - d.keypoints_2d_clean[v][x.frame], axis=-1)
                     found[x.frame] |= np.median(err) < 15.0
@@ -106,12 +108,12 @@ def main() -> None:
                         print(f"{d.demo_id} {v:5s} second pass: {len(e2)} hands added, median error "
                               f"{np.median(e2):.1f} px, {np.mean(np.array(e2) < 15):.2f} within 15 px")
                 row = (vis.sum(), (found & vis).sum(), (vh.detected & vis).sum(), ms[v] * d.n_frames, d.n_frames,
-                       (views_x[v].detected & vis).sum(), (palm_ok & vis).sum())
+                       (views_x[v].detected & vis).sum(), (palm_ok & vis).sum(), (anyd & vis).sum())
                 tot.setdefault((mode, v), []).append(row)
                 print(f"{d.demo_id} {v:5s} palm {palm[v]:4.0f} px  roi={mode:4s}: hand found (within 15 px) in "
                       f"{row[1] / row[0]:.2f} of {row[0]} visible frames, as the right hand in {row[2] / row[0]:.2f}, "
                       f"{ms[v]:.1f} ms/frame; with labels across views (relabel_views) {row[5] / row[0]:.2f}; "
-                      f"palm joints within 15 px {row[6] / row[0]:.2f}")
+                      f"palm joints within 15 px {row[6] / row[0]:.2f}; any hand returned {row[7] / row[0]:.2f}")
     print(f"\n{args.demos} demos, {W}x{H}, cameras {lo}-{hi} m: share of the frames with the hand visible in which it is "
           "found within 15 px (in brackets: kept as the active right hand after the label vote per view's "
           "tracks / after the vote across views, relabel_views)\n")
@@ -122,11 +124,12 @@ def main() -> None:
         cells = []
         for mode in MODES:
             a = np.sum(tot[(mode, v)], axis=0)
-            cells.append((a[1] / a[0], a[2] / a[0], a[3] / a[4], a[5] / a[0], a[6] / a[0]))
-        print(f"| {v} | " + " | ".join(f"{c[0]:.2f} ({c[1]:.2f} / {c[3]:.2f}) [{c[4]:.2f}]" for c in cells) + " | "
+            cells.append((a[1] / a[0], a[2] / a[0], a[3] / a[4], a[5] / a[0], a[6] / a[0], a[7] / a[0]))
+        print(f"| {v} | " + " | ".join(f"{c[0]:.2f} ({c[1]:.2f} / {c[3]:.2f}) [{c[4]:.2f}; {c[5]:.2f}]"
+                                       for c in cells) + " | "
               + " / ".join(f"{c[2]:.1f}" for c in cells) + " |")
     print("\n[in square brackets: the hand found with its wrist and 4 knuckles within 15 px (median), whatever "
-          "its fingers: MediaPipe guesses the fingers of a fist around an object]")
+          "its fingers; then any hand returned, however far off]")
 
 
 if __name__ == "__main__":

@@ -122,13 +122,14 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
     since the last hand, backwards from the next; default ``memory``): a hand that has left the
     view or is hidden costs that many searches, not ``memory`` (pass 1 finds it again when it
     comes back); not for a small hand (below), searched in every frame within ``memory``;
-    skip_gaps: runs of at most this many missed frames between two first-pass
-    hands are not searched (the wrist track interpolates them), unless the hand before the gap
+    skip_gaps: runs of at most this many missed frames between two first-pass hands are not
+    searched (the wrist track interpolates them), unless the hand before the gap
     is smaller than ``small_px`` (its box's larger side): a large hand missed for a few frames
     is mostly a pose or an occlusion that a region does not fix (on the 640x480 corpus 1 search
     in 5 found it), a small one mostly the palm detector's resolution, which a region fixes
-    (bench/hands_small_bench.py, docs/RESULTS.md issue 14 session 9); n_frames: the video's length, when known (else frames up to ``memory`` after the last
-    detection may be decoded only to find that they do not exist).
+    (bench/hands_small_bench.py, docs/RESULTS.md issue 14 session 9); n_frames: the video's
+    length, when known (else frames up to ``memory`` after the last detection may be decoded
+    only to find that they do not exist).
     """
     hints = hints or {}
     patience = memory if patience is None else patience
@@ -156,6 +157,9 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
         gaps = [abs(int(det_frames[j]) - f) for j in (i - 1, i) if 0 <= j < len(det_frames)]
         return min(gaps) <= memory
 
+    def small(box: np.ndarray | None) -> bool:
+        return small_px is not None and box is not None and _side(box) < small_px
+
     def other_label_there(f: int, box: np.ndarray) -> bool:
         """A detection of the other label near where the hand was (its wrist in the box grown
         by its size on each side, about the region searched): most likely the same hand,
@@ -181,8 +185,6 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
     needed = [f for f in range(end if n_frames is None else min(end, n_frames)) if f not in have and near(f)]
     if not needed:
         return []
-    def small(box: np.ndarray | None) -> bool:
-        return small_px is not None and box is not None and _side(box) < small_px
 
     out: list[HandDetection] = []
     fails = 0  # frames searched in vain since the last hand
