@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 
 class Hands2DConfig(BaseModel):
@@ -64,6 +64,12 @@ class Hands2DConfig(BaseModel):
     # this long [s] (the wrist track interpolates them; at 30 fps: up to 3 frames, where 4 of 5
     # searches failed on the 640x480 corpus; at 6 fps, caliscope, every gap is searched)
     gap_min_s: float = Field(0.1, ge=0.0)
+
+    @field_validator("roi", "gap_fill", mode="before")
+    @classmethod
+    def _off_is_not_false(cls, v):
+        """``--set hands_2d.roi=off`` and a YAML ``roi: off`` arrive as False (YAML 1.1 booleans)."""
+        return {False: "off", True: "auto"}.get(v, v) if isinstance(v, bool) else v
 
     def gap_skip_frames(self, fps: float) -> int:
         """Missed runs of at most this many frames between two large hands are not searched again."""

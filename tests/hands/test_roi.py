@@ -89,3 +89,12 @@ def test_the_second_pass_finds_a_small_real_hand_around_a_box_in_full_frame_pixe
         assert (kp[:, 0] > 690).all() and (kp[:, 0] < 710 + w).all() and (kp[:, 1] > 290).all() and (kp[:, 1] < 310 + h).all()
         assert detect(canvas, np.array([100.0, 100.0, 100.0 + w, 100.0 + h]), 7, 0) == []  # nothing there
         assert detect(canvas, near, 7, 1) == []  # no relaxed variant configured
+
+
+def test_regions_and_the_second_pass_can_be_switched_off_from_the_command_line():
+    from schemas.config import build_config
+
+    cfg = build_config({}, ["hands_2d.roi=off", "hands_2d.gap_fill=off"]).hands_2d  # YAML reads `off` as False
+    assert (cfg.roi, cfg.gap_fill) == ("off", "off")
+    assert build_config({"hands_2d": {"gap_fill": True}}).hands_2d.gap_fill == "auto"
+    assert build_config({}).hands_2d.model_dump(mode="json")["gap_fill"] == "auto"
