@@ -15,8 +15,11 @@ in regions (boxes (x0, y0, x1, y1) in raw pixels) where the hand should be:
   this view.
 
 A hand found in a region is kept when it triangulates as one hand with the other view's hand
-of that frame (:func:`howtransfer.hands.active_hand.stereo_consistency`, without the palm-size
-check: the region already fixes where the hand is), or, where no other view has the hand in
+of that frame (:func:`howtransfer.hands.active_hand.stereo_consistency`, with its palm-size
+check: a hand misplaced along the epipolar line triangulates with a small reprojection error
+but at a wrong depth, so at a wrong size; on the make-demo lay_down one such hand, 4.9 px
+reprojection error, 1.43x the palm size, put the wrist 44 mm off and moved the smoothed track by
+up to 50 mm over 100 frames), or, where no other view has the hand in
 that frame, when it was found with the backend's normal settings (``strict``); variants that
 find more and also find false hands (a contrast-stretched region, a lower palm confidence: on
 caliscope they find "hands" on the face) are kept only when the other view confirms them.
@@ -85,7 +88,7 @@ def stereo_check(cam: CameraModel, det: HandDetection, others: Sequence[tuple[Ca
     if not others:
         return None
     for cam_o, d_o in others:
-        err = stereo_consistency([cam, cam_o], [det], [d_o], check_size=False)
+        err = stereo_consistency([cam, cam_o], [det], [d_o])
         if not np.isfinite(err[0]):
             return False
     return True

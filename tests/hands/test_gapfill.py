@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from hands.hand_sim import hand_keypoints, stereo_cameras
 
-from howtransfer.geometry import se3
 from howtransfer.hands import roi
 from howtransfer.hands.config import Hands2DConfig
 from howtransfer.hands.gapfill import distinct, fill_gaps, fill_views, predicted_boxes, stereo_check
@@ -80,10 +79,14 @@ def test_relaxed_variants_need_the_other_view_and_a_mislabelled_hand_is_not_sear
     assert finder.calls == []
 
 
+def _world_hand():
+    return hand_keypoints(0.3) + np.array([0.0, 0.0, 0.05])  # (21, 3) [m], 5 cm above the origin
+
+
 def _stereo_hand(frame=0, shift_px=0.0):
     cams = {c.name: c for c in stereo_cameras()}
     X = hand_keypoints(0.3)  # (21, 3) in the wrist frame [m]
-    Xw = X @ se3.make(np.eye(3), np.array([0.0, 0.0, 0.05]))[:3, :3].T + np.array([0.0, 0.0, 0.05])
+    Xw = _world_hand()
     dets = {}
     for v, cam in cams.items():
         uv = cam.project(Xw) + (np.array([0.0, shift_px]) if v == "right" else 0.0)
@@ -105,6 +108,15 @@ def test_the_other_view_predicts_the_box_and_checks_what_is_found():
     _, off = _stereo_hand(shift_px=100.0)  # across the epipolar lines (the baseline is along x); hand 137 px
     assert stereo_check(cams["right"], off["right"], [(cams["left"], dets["left"])]) is False
     assert stereo_check(cams["right"], dets["right"], []) is None
+    # misplaced along the epipolar lines (the hand 1.6x farther along the left view's rays): no
+    # reprojection error, but the hand triangulates at a wrong depth, so at a wrong size
+    c = cams["left"].center_world
+    far = c + 1.6 * (_world_hand() - c)
+    uv = cams["right"].project(far)
+    np.testing.assert_allclose(cams["left"].project(far), dets["left"].keypoints_2d, atol=1e-6)
+    moved = HandDetection(frame=0, score=0.9, handedness="right", keypoints_2d=uv, bbox=bbox_of(uv),
+                          keypoints_3d_hand=dets["right"].keypoints_3d_hand)
+    assert stereo_check(cams["right"], moved, [(cams["left"], dets["left"])]) is False
 
 
 def test_a_view_missing_the_hand_is_searched_where_the_other_view_sees_it():
