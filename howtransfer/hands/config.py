@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 
 class Hands2DConfig(BaseModel):
@@ -43,6 +44,46 @@ class Hands2DConfig(BaseModel):
     # work area's expected size): larger hands are left to the full frame (its palm detector sees
     # 192 px: 0.08 x 1280 px -> 15 px). 640x480 synthetic hands (keypoint box 60-130 px) stay full-frame
     roi_small_frac: float = Field(0.08, gt=0.0, le=1.0)
+    # second pass on the frames that miss (design, issue 14; howtransfer/hands/gapfill.py): a
+    # view's missed frame within gap_memory frames of one of its detections is searched in a
+    # region around that detection's box (roi_scale x, scaled to roi_input_px; IMAGE mode),
+    # forwards from the last detection and backwards from the next (chained through frames
+    # found so), and around the boxes the other view's hand in that frame predicts (its metric
+    # hand, PnP, at gap_depth_factors of its depth, projected); a hand found is kept when it
+    # triangulates with the other view's hand of that frame, or unchecked where that view has
+    # none. Regions only: frames with a detection cost nothing. "off": one pass
+    gap_fill: Literal["auto", "off"] = "auto"
+    # the region's side in box sides (None: roi_scale); smaller: the hand larger in the detector's input
+    gap_scale: float | None = Field(None, ge=1.0)
+    gap_memory: int = Field(15, ge=1)
+    # ... giving up after this many frames searched in vain in a row, forwards and backwards (a
+    # hand gone from the view: bench/hands_speed_bench.py, 640x480, 0.16 of the frames miss);
+    # small hands (roi_small_frac) are searched in every missed frame within gap_memory
+    gap_patience: int = Field(3, ge=1)
+    # ... and leaving alone gaps between two large hands (roi_small_frac and above) of at most
+    # this long [s] (the wrist track interpolates them; at 30 fps: up to 3 frames, where 4 of 5
+    # searches failed on the 640x480 corpus; at 6 fps, caliscope, every gap is searched)
+    gap_min_s: float = Field(0.1, ge=0.0)
+
+    @field_validator("roi", "gap_fill", mode="before")
+    @classmethod
+    def _off_is_not_false(cls, v):
+        """``--set hands_2d.roi=off`` and a YAML ``roi: off`` arrive as False (YAML 1.1 booleans)."""
+        return {False: "off", True: "auto"}.get(v, v) if isinstance(v, bool) else v
+
+    def gap_skip_frames(self, fps: float) -> int:
+        """Missed runs of at most this many frames between two large hands are not searched again."""
+        return int(np.floor(self.gap_min_s * float(fps) + 1e-9))
+
+    def small_hand_px(self, image_size: tuple[int, int]) -> float:
+        """A hand box's larger side below which a hand counts as small (roi_small_frac) [px]."""
+        return self.roi_small_frac * max(image_size)
+    gap_depth_factors: tuple[float, ...] = (0.7, 1.0, 1.4)
+    # ... and then (off by default: measured in docs/RESULTS.md, issue 14 session 9) a CLAHE of the
+    # region's lightness and a lower palm-detection confidence, both only where the other view's
+    # hand can check what is found
+    gap_clahe: bool = False
+    gap_min_confidence: float | None = Field(None, ge=0.0, le=1.0)
     # WiLoR (paper App. B: frozen detector + WiLoR): local files, never downloaded
     wilor_checkpoint: str | None = None
     wilor_config: str | None = None
