@@ -25,9 +25,11 @@ from howtransfer.contact.scene_geometry import BoundCandidate
 from howtransfer.contact.stages.object_capsule import ObjectTrack
 from howtransfer.contact.tracking import ViewTrack
 from howtransfer.geometry import se3
-from howtransfer.replay.scene import BoundCloud, HullBox
+from howtransfer.geometry.so3 import quat_to_matrix
+from howtransfer.replay.config import ReplayConfig
+from howtransfer.replay.scene import BoundCloud, HullBox, cloud_problem, object_model
 from howtransfer.traj.episodes import Episode
-from howtransfer.traj.trajectories import Candidate, GraspTrack, ObjectCloud
+from howtransfer.traj.trajectories import Candidate, GraspTrack, ObjectCloud, ObjectShape
 from schemas.contact import EVIDENCE_FIELDS, OBJECT_INTERACTIONS_SCHEMA, OBJECT_REFERENCE_MASKS_SCHEMA
 from tasks.base import StageContext
 
@@ -141,15 +143,18 @@ def point_clouds(ctx: StageContext) -> tuple[np.ndarray, np.ndarray]:
 
 def object_clouds(ctx: StageContext) -> tuple[ObjectCloud, ...]:
     """Every object cloud of scene_geometry, world [m]: one per bound grasp candidate (its
-    grasp frame, centre at rest), then the whole-demo track's (grasp frame −1)."""
-    g = ctx.table("scene_geometry")
-    b = g.filter(pc.equal(g.column("kind"), "bound_object_cloud"))
-    frame = np.asarray(b.column("frame").to_numpy(zero_copy_only=False), int)
-    pts, cen = rows(b, "point", 3), rows(b, "centroid_world", 3)
+    grasp frame, centre at rest, and the solid the replay simulates for it with its default
+    ``object_model``: howtransfer/replay/scene.py), then the whole-demo track's (grasp frame −1)."""
+    normal, height = table_plane(ctx)
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    rcfg = ReplayConfig()
     out = []
-    for f in sorted(set(frame.tolist())):
-        sel = frame == f
-        out.append(ObjectCloud(f, cen[sel][0], pts[sel]))
+    for c in bound_object_clouds(ctx):
+        shape = None
+        if not cloud_problem(c, n, height, rcfg):
+            m = object_model(c, "obj", n, height, rcfg)
+            shape = ObjectShape(m.kind, m.size_m, np.asarray(m.rest_position_m, float), quat_to_matrix(m.rest_quat_xyzw))
+        out.append(ObjectCloud(c.grasp_frame, np.asarray(c.centroid_m, float), c.points_m, shape))
     whole, _ = point_clouds(ctx)
     if len(whole):
         out.append(ObjectCloud(-1, whole.mean(axis=0), whole))

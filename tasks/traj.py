@@ -36,7 +36,7 @@ def load_trajectories_inputs(ctx: StageContext) -> TR.TrajectoriesInputs:
     segs = tuple(TR.SegmentGrasps(k, s, e, tuple(grasps.get(k, ()))) for k, (s, e) in enumerate(I.contact_segments(ctx)))
     _, clear = I.point_clouds(ctx)
     normal, height = I.table_plane(ctx)
-    return TR.TrajectoriesInputs(segs, I.object_clouds(ctx), clear, normal, height)
+    return TR.TrajectoriesInputs(segs, I.object_clouds(ctx), clear, normal, height, I.fps(ctx))
 
 
 def trajectories_table(res: TR.TrajectoriesResult) -> pa.Table:
@@ -110,7 +110,7 @@ def compute_episodes(ctx: StageContext) -> pa.Table:
     return tab
 
 
-TRAJECTORIES = Stage("trajectories", "7", ("calibration", "contacts", "grasps", "scene_geometry"), TRAJECTORIES_SCHEMA,
+TRAJECTORIES = Stage("trajectories", "8", ("calibration", "contacts", "grasps", "scene_geometry"), TRAJECTORIES_SCHEMA,
                      compute_trajectories, config_section="trajectories")
 EPISODES = Stage("episodes", "4", ("calibration", "wrist_track", "contacts", "trajectories", "scene_geometry"),
                  EPISODES_SCHEMA, compute_episodes, config_section="episodes")

@@ -23,9 +23,16 @@ class TrajectoriesConfig(BaseModel):
     jaw_radial_m: float = Field(lte.JAW_RADIAL_M, gt=0)  # design: cloud points this close to the jaw axis are between the jaws
     jaw_half_opening_m: float = Field(lte.JAW_HALF_OPENING_M, gt=0)  # design: ... and this far along it (the whole chord of a hand-sized object)
     object_match_m: float = Field(0.1, gt=0)  # design: a segment's object cloud is the nearest one whose centre is this close to the onset grasp
+    object_match_s: float = Field(0.5, ge=0)  # design: as replay.object_match_s, a cloud bound this close to the segment's onset comes first, then the nearest (a regrasp: the object where the earlier segment set it down)
+    min_object_height_m: float = Field(0.005, ge=0)  # design: as replay.min_object_size_m, a cloud centred lower over the table is no object (the whole-demo track's cloud of a thin object lies under the table)
     level_closing_axis: bool = True  # design: turn each mode about its approach axis so the jaws close parallel to the table (replay: 39 % of closing axes were near vertical)
     approach_correction: bool = True  # design: also move the onset along the approach axis to the object's centre depth (replay: TCPs 2.9 cm past the object centre)
     approach_max_m: float = Field(0.05, ge=0)  # design: at most this far along the approach axis
+    lateral_correction: bool = True  # design: also move the onset along the hand's depth axis (+x, across the pads) to the object's centre (replay: the object centre sat a median 2 cm off the 2 cm deep pads, a grip on a chord that slips)
+    lateral_max_m: float = Field(0.05, ge=0)  # design: at most this far along the depth axis
+    palm_clearance: bool = True  # design: with the replay's solid of the object, back the TCP off along −z until the palm clears it, and open to the solid's width between the fingers (replay: tall objects under a tilted approach were pushed by the palm)
+    palm_clearance_m: float = Field(0.005, ge=0)  # design: the palm stays this far from the object's solid
+    palm_backoff_max_m: float = Field(0.05, ge=0)  # design: at most this far back
     min_cloud_points: int = Field(3, ge=1)  # design: fewer object points between the jaws is no usable cloud
     table_turn: bool = True  # design: turn a mode about the table normal through its object's centre when its gripper would go under the table during the segment (replay: lay_down 0 of 40, all lifted 4-8 cm off the demonstrated path)
     table_turn_step_deg: float = Field(15.0, gt=0, le=180)  # design: the turns tried, in steps of this many degrees

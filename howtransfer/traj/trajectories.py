@@ -20,10 +20,11 @@ gripper opening).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from howtransfer.geometry import se3
 from howtransfer.geometry.so3 import quat_from_matrix, quat_normalize, quat_to_matrix
 from howtransfer.traj import lte
 from howtransfer.traj.config import EpisodesConfig, TrajectoriesConfig
@@ -33,6 +34,7 @@ BASE, REFINED, AUGMENTED = "base", "refined", "augmented"
 NO_GRASP = "traj.no_grasp"  # the grasps stage gave this segment no mode (no hand, or a wrist gap)
 NO_OBJECT_CLOUD = "traj.no_object_cloud"  # no object cloud near the grasp, or no point between the jaws: base kept
 TOO_SHORT = "traj.too_short"  # fewer than 5 frames: nothing to augment (LTE needs a centre)
+CARRIED_FRAME = -2  # the grasp frame of an object cloud an earlier segment carried to where it set the object down
 
 
 @dataclass(frozen=True)
@@ -58,13 +60,48 @@ class SegmentGrasps:
 
 
 @dataclass(frozen=True)
+class ObjectShape:
+    """The solid the replay simulates for an object (howtransfer/replay/scene.py, object_model):
+    ``kind`` "cylinder" (size: radius, half-height [m]) or "box" (half extents x, y, z [m]), its
+    centre (3,) and rotation (3, 3) body -> world [m]."""
+
+    kind: str
+    size_m: tuple[float, ...]
+    centre_m: np.ndarray
+    R: np.ndarray
+
+    def surface_points(self, n: int = 24) -> np.ndarray:
+        """Points (m, 3) on its surface, world [m]: rims, caps and sides (cylinder) or faces (box) on an n-step grid."""
+        u = np.linspace(-1.0, 1.0, n)
+        if self.kind == "cylinder":
+            r, hh = self.size_m
+            a = np.linspace(0.0, 2 * np.pi, 2 * n, endpoint=False)
+            ring = np.c_[np.cos(a), np.sin(a)]
+            side = np.concatenate([np.c_[r * ring, np.full(len(a), z)] for z in hh * u])
+            caps = np.concatenate([np.c_[f * r * ring, np.full(len(a), z)] for z in (-hh, hh) for f in np.linspace(0, 1, n // 3)])
+            local = np.concatenate([side, caps])
+        else:
+            h = np.asarray(self.size_m, float)
+            g = np.stack(np.meshgrid(u, u), axis=-1).reshape(-1, 2)
+            local = np.concatenate([np.insert(g, ax, s, axis=1) for ax in range(3) for s in (-1.0, 1.0)]) * h
+        return local @ self.R.T + self.centre_m
+
+
+@dataclass(frozen=True)
 class ObjectCloud:
     """An object's points (n, 3) at rest and their centre (3,), world [m]; grasp_frame: the
-    frame of the grasp candidate that bound it (−1 for the whole-demo track's cloud)."""
+    frame of the grasp candidate that bound it (−1 for the whole-demo track's cloud, −2 an
+    object an earlier segment set down); shape: the solid the replay simulates for it (None:
+    the replay has none), whose centre is then the object's centre."""
 
     grasp_frame: int
     centroid_m: np.ndarray
     points_m: np.ndarray
+    shape: ObjectShape | None = None
+
+    @property
+    def centre_m(self) -> np.ndarray:
+        return self.shape.centre_m if self.shape is not None else self.centroid_m
 
 
 @dataclass(frozen=True)
@@ -77,6 +114,7 @@ class TrajectoriesInputs:
     clearance_cloud_m: np.ndarray
     table_normal: np.ndarray  # (3,) unit normal of the table plane n·x = table_height_m (world)
     table_height_m: float
+    fps: float = 30.0  # [Hz] of the frames that number segments and grasp frames
 
 
 @dataclass(frozen=True)
@@ -104,7 +142,7 @@ class SegmentReport:
     modes: int
     delta_bar_m: tuple[float, float, float] | None
     reason: str
-    object_grasp_frame: int | None = None  # the object cloud used (its grasp frame; −1 whole-demo cloud)
+    object_grasp_frame: int | None = None  # the object cloud used (its grasp frame; −1 whole-demo cloud, −2 carried by an earlier segment)
     correction: tuple[str, ...] = ()  # per mode: "jaws", "centre" (onset_correction) or "" (none)
     clearance_counts: tuple[int, ...] = ()
     accepted: tuple[bool, ...] = ()
@@ -194,6 +232,25 @@ def table_turn(g: GraspTrack, centre_m: np.ndarray, inputs: TrajectoriesInputs, 
     return best, best_deg
 
 
+def jaw_fit(shape: ObjectShape, x: np.ndarray, R: np.ndarray, cfg: TrajectoriesConfig) -> tuple[float, float]:
+    """(how far [m] the TCP at (x, R) must back off along −z for the Franka hand's palm to stay
+    ``palm_clearance_m`` clear of the object's solid, the width [m] the open fingers must straddle
+    there: twice the solid's largest reach along ±y within the fingers' depth and length; NaN when
+    none of it is between them). The hand and finger boxes are the episodes stage's
+    (EpisodesConfig, measured on the Franka MJCF)."""
+    box = EpisodesConfig()
+    P = (shape.surface_points() - x) @ R  # TCP frame
+    hx, hy = box.gripper_half_extent_m
+    palm = box.gripper_z_range_m[1]
+    under = (np.abs(P[:, 0]) < hx) & (np.abs(P[:, 1]) < hy) & (P[:, 2] < palm + cfg.palm_clearance_m)
+    back = float(max(0.0, (palm + cfg.palm_clearance_m - P[under, 2]).max())) if under.any() else 0.0
+    P = P + [0.0, 0.0, back]
+    f0, f1 = box.finger_z_range_m
+    between = (np.abs(P[:, 0]) <= box.finger_half_depth_m) & (P[:, 2] >= f0) & (P[:, 2] <= f1)
+    width = float(2 * np.abs(P[between, 1]).max()) if between.any() else float("nan")
+    return back, width
+
+
 def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesConfig
                      ) -> tuple[np.ndarray, float, str] | None:
     """(δ (3,) [m], object width on the closing axis [m], how) for mode g at its onset, or None.
@@ -204,47 +261,111 @@ def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesCo
     segment's object is matched): a coarse cloud (the capsule's sphere of the bound object,
     several cm off the fingertips) is still right about where the object is along the
     axis, so c is its centre projected on the axis, if that is within the half opening.
+    Then (design) the TCP moves along the approach axis (``approach_correction``) and the
+    hand's depth axis (``lateral_correction``) to the object's centre, and, when the object has
+    the replay's solid (``shape``), backs off along −z until the palm clears it
+    (``palm_backoff_max_m`` at most); the width is then the solid's between the fingers.
     """
     if obj is None or len(obj.points_m) == 0:
         return None
-    y = quat_to_matrix(g.quat_xyzw[0])[:, 1]
+    R0 = quat_to_matrix(g.quat_xyzw[0])
+    y, z = R0[:, 1], R0[:, 2]
     x = g.position_m[0]
+    centre = obj.centre_m
     span = lte.jaw_span(obj.points_m, x, y, cfg.jaw_radial_m, cfg.jaw_half_opening_m)
-    z = quat_to_matrix(g.quat_xyzw[0])[:, 2]
-    depth = float(np.clip((obj.centroid_m - x) @ z, -cfg.approach_max_m, cfg.approach_max_m)) * z if cfg.approach_correction \
+    depth = float(np.clip((centre - x) @ z, -cfg.approach_max_m, cfg.approach_max_m)) * z if cfg.approach_correction \
         else np.zeros(3)  # design: the pads close at the object's centre depth, not at the fingertips' (which wrap past it)
+    if cfg.lateral_correction:  # design: the pads (2 cm deep along x) close across the object's centre, not on a chord beside it
+        depth = depth + float(np.clip((centre - x) @ R0[:, 0], -cfg.lateral_max_m, cfg.lateral_max_m)) * R0[:, 0]
     if span is not None and span[2] >= cfg.min_cloud_points:
         delta = 0.5 * (span[0] + span[1]) * y + depth
         moved = lte.jaw_span(obj.points_m, x + delta, y, cfg.jaw_radial_m, cfg.jaw_half_opening_m)
         span = moved if moved is not None and moved[2] >= cfg.min_cloud_points else span  # the chord where the jaws close
-        return delta, float(span[1] - span[0]), "jaws"
-    s_c = float((obj.centroid_m - x) @ y)
-    if abs(s_c) > cfg.jaw_half_opening_m:
-        return None
-    ext = (obj.points_m - obj.centroid_m) @ y
-    return s_c * y + depth, float(ext.max() - ext.min()), "centre"
+        delta, width, how = delta, float(span[1] - span[0]), "jaws"
+    else:
+        s_c = float((centre - x) @ y)
+        if abs(s_c) > cfg.jaw_half_opening_m:
+            return None
+        ext = (obj.points_m - obj.centroid_m) @ y
+        delta, width, how = s_c * y + depth, float(ext.max() - ext.min()), "centre"
+    if obj.shape is not None and cfg.palm_clearance:
+        back, w = jaw_fit(obj.shape, x + delta, R0, cfg)
+        delta = delta - min(back, cfg.palm_backoff_max_m) * z
+        width = w if np.isfinite(w) else width
+    return delta, width, how
 
 
-def segment_cloud(seg: SegmentGrasps, clouds: tuple[ObjectCloud, ...], cfg: TrajectoriesConfig) -> ObjectCloud | None:
-    """The object cloud of a segment: the one whose centre is nearest the onset grasp of mode 0
-    (the jaws close on the object they reach), within ``object_match_m``."""
-    if not clouds or not seg.modes:
-        return None
+def usable_cloud(c: ObjectCloud, inputs: TrajectoriesInputs, cfg: TrajectoriesConfig) -> bool:
+    """A cloud with points and a finite centre at least ``min_object_height_m`` over the table
+    (replay.scene.cloud_problem's rule for its cylinder: the same clouds make objects there)."""
+    n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
+    return (len(c.points_m) > 0 and bool(np.isfinite(c.centroid_m).all())
+            and float(c.centroid_m @ n - inputs.table_height_m) >= cfg.min_object_height_m)
+
+
+def segment_cloud(seg: SegmentGrasps, clouds: tuple[ObjectCloud, ...], cfg: TrajectoriesConfig,
+                  inputs: TrajectoriesInputs | None = None, carried: tuple[ObjectCloud, ...] = (),
+                  claimed: set[int] | None = None) -> tuple[ObjectCloud | None, int]:
+    """(the object cloud of a segment, the index of the cloud in ``clouds`` it claims, −1 none),
+    chosen as the replay chooses the segment's object (howtransfer/replay/scene.py, match_objects),
+    so that the grasp is corrected onto the object the replay will simulate: among the usable
+    clouds not yet ``claimed`` and the objects earlier segments carried to where they set them
+    down (``carried``), within ``object_match_m`` of the onset grasp of mode 0, a cloud bound
+    within ``object_match_s`` of the onset comes first, else the nearest (a carried object before
+    a cloud at the same distance). A chosen cloud whose centre lies within a carried object's
+    footprint there is that object seen again: the carried one is used (the replay's body)."""
+    if not seg.modes:
+        return None, -1
+    claimed = claimed or set()
     p = seg.modes[0].position_m[0]
-    d = [float(np.linalg.norm(c.centroid_m - p)) for c in clouds]
-    i = int(np.argmin(d))
-    return clouds[i] if d[i] <= cfg.object_match_m else None
+    fps = inputs.fps if inputs is not None else 30.0
+    cands = [(1, float(np.linalg.norm(c.centroid_m - p)), 0, j) for j, c in enumerate(carried)]
+    cands += [(0 if c.grasp_frame >= 0 and abs(c.grasp_frame - seg.onset) <= cfg.object_match_s * fps else 1,
+               float(np.linalg.norm(c.centroid_m - p)), 1, i) for i, c in enumerate(clouds)
+              if i not in claimed and (inputs is None or usable_cloud(c, inputs, cfg))]
+    cands = [c for c in cands if c[1] <= cfg.object_match_m]
+    if not cands:
+        return None, -1
+    _, _, kind, i = min(cands)
+    if kind == 0:
+        return carried[i], -1
+    c = clouds[i]
+    if carried and inputs is not None:
+        n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
+        for o in carried:
+            v = c.centroid_m - o.centroid_m
+            r = float(np.max(np.linalg.norm((o.points_m - o.centroid_m) - np.outer((o.points_m - o.centroid_m) @ n, n), axis=1)))
+            if np.linalg.norm(v - (v @ n) * n) < r:
+                return o, i
+    return c, i
 
 
-def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: TrajectoriesConfig
-                ) -> tuple[list[Candidate], SegmentReport]:
-    """Base, refined and augmented candidates of one segment, and its report."""
+def carry_cloud(obj: ObjectCloud, g: GraspTrack, inputs: TrajectoriesInputs) -> ObjectCloud:
+    """The object cloud moved rigidly with the (propagated) grasp from the segment's onset to its
+    release and set back on the table at its rest height (where the replay puts the object the
+    demo set down, for a later segment of the same episode), grasp frame CARRIED_FRAME."""
+    T0 = se3.from_pos_quat(g.position_m[0], g.quat_xyzw[0])
+    T1 = se3.from_pos_quat(g.position_m[-1], g.quat_xyzw[-1])
+    M = T1 @ se3.inverse(T0)
+    pts = obj.points_m @ M[:3, :3].T + M[:3, 3]
+    cen = M[:3, :3] @ obj.centroid_m + M[:3, 3]
+    n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
+    lift = float((obj.centroid_m - cen) @ n)
+    shape = None
+    if obj.shape is not None:
+        c = M[:3, :3] @ obj.shape.centre_m + M[:3, 3]
+        shape = replace(obj.shape, centre_m=c + float((obj.shape.centre_m - c) @ n) * n, R=M[:3, :3] @ obj.shape.R)
+    return ObjectCloud(CARRIED_FRAME, cen + lift * n, pts + lift * n, shape)
+
+
+def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: TrajectoriesConfig,
+                obj: ObjectCloud | None = None) -> tuple[list[Candidate], SegmentReport]:
+    """Base, refined and augmented candidates of one segment (its object cloud: ``obj``), and its report."""
     if not seg.modes:
         return [], SegmentReport(seg.segment, seg.onset, seg.release, 0, None, NO_GRASP)
     if cfg.level_closing_axis:
         seg = SegmentGrasps(seg.segment, seg.onset, seg.release,
                             tuple(level_closing_axis(g, inputs.table_normal) for g in seg.modes))
-    obj = segment_cloud(seg, inputs.object_clouds, cfg)
     turns: tuple[float, ...] = ()
     if cfg.table_turn:
         tt = [table_turn(g, obj.centroid_m if obj is not None else g.position_m[0], inputs, cfg) for g in seg.modes]
@@ -293,8 +414,18 @@ def run(inputs: TrajectoriesInputs, config: TrajectoriesConfig) -> TrajectoriesR
     others go on."""
     cands: list[Candidate] = []
     reports: list[SegmentReport] = []
-    for seg in inputs.segments:
-        c, r = run_segment(seg, inputs, config)
+    carried: list[ObjectCloud] = []  # the objects earlier segments set down (replay: the same bodies)
+    claimed: set[int] = set()
+    for seg in sorted(inputs.segments, key=lambda s: s.onset):
+        obj, i = segment_cloud(seg, inputs.object_clouds, config, inputs, tuple(carried), claimed)
+        if i >= 0:
+            claimed.add(i)
+        c, r = run_segment(seg, inputs, config, obj)
+        if obj is not None:
+            carried = [o for o in carried if o is not obj] + [carry_cloud(obj, seg.modes[0], inputs)]
         cands += c
         reports.append(r)
+    order = {s.segment: i for i, s in enumerate(inputs.segments)}
+    reports.sort(key=lambda r: order[r.segment])
+    cands.sort(key=lambda c: order[c.segment])
     return TrajectoriesResult(tuple(cands), tuple(reports))

@@ -280,7 +280,7 @@ def test_a_coarse_cloud_off_the_jaws_still_corrects_along_the_closing_axis():
     centre = g.position_m[0] + [0.01, 0.0, -0.05]
     sphere = centre + 0.03 * np.random.default_rng(0).normal(size=(500, 3)) / np.sqrt(3)
     res = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 79, (g,)),), (TR.ObjectCloud(20, centre, sphere),),
-                                       np.zeros((0, 3)), UP, 0.0), TrajectoriesConfig(jaw_radial_m=0.005))
+                                       np.zeros((0, 3)), UP, -0.1), TrajectoriesConfig(jaw_radial_m=0.005))  # the sphere's centre over the table
     rep = res.segments[0]
     assert rep.correction == ("centre",) and rep.reason == ""
     # 1 cm along the closing axis, and 5 cm down the approach axis (the top grasp's −z) to the centre's depth
@@ -414,10 +414,14 @@ def test_a_surface_cloud_wider_than_the_stroke_moves_the_tcp_to_its_centre_not_t
     d = rng.normal(size=(3000, 3))
     shell = centre + 0.06 * d / np.linalg.norm(d, axis=1, keepdims=True)
     cloud = TR.ObjectCloud(20, centre, shell)
-    delta, width, how = TR.onset_correction(g, cloud, TrajectoriesConfig(approach_correction=False))
+    delta, width, how = TR.onset_correction(g, cloud, TrajectoriesConfig(approach_correction=False, lateral_correction=False))
     assert how == "jaws"
     assert abs(delta[0] - along) < 0.004 and abs(delta[1]) < 1e-9 and abs(delta[2]) < 1e-9
     assert 2 * np.sqrt(0.06**2 - 0.025**2) - 0.003 <= width <= 0.12  # the chord within the jaws' 2 cm band, not one end
+    # with the lateral correction (default) the pads also move across to the centre: the chord is the diameter
+    delta, width, how = TR.onset_correction(g, cloud, TrajectoriesConfig(approach_correction=False))
+    assert how == "jaws" and abs(delta[0] - along) < 0.004 and abs(delta[1] - 0.025) < 1e-9 and abs(delta[2]) < 1e-9
+    assert 0.12 - 0.006 <= width <= 0.12
 
 
 def _transits(ep):
