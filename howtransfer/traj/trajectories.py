@@ -232,23 +232,26 @@ def table_turn(g: GraspTrack, centre_m: np.ndarray, inputs: TrajectoriesInputs, 
     return best, best_deg
 
 
-def jaw_fit(shape: ObjectShape, x: np.ndarray, R: np.ndarray, cfg: TrajectoriesConfig) -> tuple[float, float]:
-    """(how far [m] the TCP at (x, R) must back off along −z for the Franka hand's palm to stay
-    ``palm_clearance_m`` clear of the object's solid, the width [m] the open fingers must straddle
-    there: twice the solid's largest reach along ±y within the fingers' depth and length; NaN when
-    none of it is between them). The hand and finger boxes are the episodes stage's
-    (EpisodesConfig, measured on the Franka MJCF)."""
+def palm_backoff(shape: ObjectShape, x: np.ndarray, R: np.ndarray, clearance_m: float) -> float:
+    """How far [m] the TCP at (x, R) must back off along −z for the Franka hand's palm (the
+    episodes stage's hand box, EpisodesConfig) to stay ``clearance_m`` clear of the object's solid."""
     box = EpisodesConfig()
     P = (shape.surface_points() - x) @ R  # TCP frame
     hx, hy = box.gripper_half_extent_m
     palm = box.gripper_z_range_m[1]
-    under = (np.abs(P[:, 0]) < hx) & (np.abs(P[:, 1]) < hy) & (P[:, 2] < palm + cfg.palm_clearance_m)
-    back = float(max(0.0, (palm + cfg.palm_clearance_m - P[under, 2]).max())) if under.any() else 0.0
-    P = P + [0.0, 0.0, back]
+    under = (np.abs(P[:, 0]) < hx) & (np.abs(P[:, 1]) < hy) & (P[:, 2] < palm + clearance_m)
+    return float(max(0.0, (palm + clearance_m - P[under, 2]).max())) if under.any() else 0.0
+
+
+def finger_width(shape: ObjectShape, x: np.ndarray, R: np.ndarray) -> float:
+    """The width [m] the open fingers of a TCP at (x, R) must straddle: twice the object solid's
+    largest reach along ±y within the fingers' depth and length (the episodes stage's finger
+    boxes, EpisodesConfig); NaN when none of it is between them."""
+    box = EpisodesConfig()
+    P = (shape.surface_points() - x) @ R
     f0, f1 = box.finger_z_range_m
     between = (np.abs(P[:, 0]) <= box.finger_half_depth_m) & (P[:, 2] >= f0) & (P[:, 2] <= f1)
-    width = float(2 * np.abs(P[between, 1]).max()) if between.any() else float("nan")
-    return back, width
+    return float(2 * np.abs(P[between, 1]).max()) if between.any() else float("nan")
 
 
 def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesConfig
@@ -263,8 +266,9 @@ def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesCo
     axis, so c is its centre projected on the axis, if that is within the half opening.
     Then (design) the TCP moves along the approach axis (``approach_correction``) and the
     hand's depth axis (``lateral_correction``) to the object's centre, and, when the object has
-    the replay's solid (``shape``), backs off along −z until the palm clears it
-    (``palm_backoff_max_m`` at most); the width is then the solid's between the fingers.
+    the replay's solid (``shape``), the width is the solid's between the fingers
+    (``shape_width``), and with ``palm_clearance`` the TCP backs off along −z until the palm
+    clears it (``palm_backoff_max_m`` at most).
     """
     if obj is None or len(obj.points_m) == 0:
         return None
@@ -289,8 +293,9 @@ def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesCo
         ext = (obj.points_m - obj.centroid_m) @ y
         delta, width, how = s_c * y + depth, float(ext.max() - ext.min()), "centre"
     if obj.shape is not None and cfg.palm_clearance:
-        back, w = jaw_fit(obj.shape, x + delta, R0, cfg)
-        delta = delta - min(back, cfg.palm_backoff_max_m) * z
+        delta = delta - min(palm_backoff(obj.shape, x + delta, R0, cfg.palm_clearance_m), cfg.palm_backoff_max_m) * z
+    if obj.shape is not None and cfg.shape_width:
+        w = finger_width(obj.shape, x + delta, R0)
         width = w if np.isfinite(w) else width
     return delta, width, how
 

@@ -449,3 +449,64 @@ def test_free_space_moves_go_over_what_stands_on_the_table_not_through_it(start_
     low = [ep.position_m[r, 2].max() for ep in direct.episodes for r, z0, z1 in _transits(ep)
            if max(z0, z1) < cfg.transit_height_m - 0.05]
     assert low and max(low) < cfg.transit_height_m - 0.05
+
+
+def _slide_track(onset, start, shift, n=40):
+    """A top grasp at ``start`` (closing axis world x) that lifts the object 10 cm, carries it by
+    ``shift`` and sets it down at its start height."""
+    s = np.linspace(0, 1, n)[:, None]
+    pos = np.asarray(start, float) + s * np.asarray(shift, float) + np.c_[0 * s[:, 0], 0 * s[:, 0], 0.1 * np.sin(np.pi * s[:, 0])]
+    R = np.stack([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]], axis=1)
+    return TR.GraspTrack(0, 5, np.arange(onset, onset + n), pos, np.tile(quat_from_matrix(R), (n, 1)))
+
+
+def test_a_regrasp_corrects_its_second_grasp_onto_the_object_where_the_first_set_it_down():
+    """As the replay does: the second segment's object is the one the first carried to its new
+    place (no cloud was bound there), not a cloud under the table or the first rest place's
+    cloud; and a cloud bound at a segment's onset wins over a nearer one bound at another time."""
+    rest = np.array([0.10, 0.0, 0.04])
+    shift = np.array([0.0, 0.12, 0.0])
+    cloud = TR.ObjectCloud(20, rest, _box_cloud(rest, 0.02))
+    junk = TR.ObjectCloud(-1, rest + [0.0, 0.12, -0.08], _box_cloud(rest + [0.0, 0.12, -0.08], 0.02))  # under the table
+    first = _slide_track(20, rest + [0.01, 0.0, 0.0], shift)  # the grasp 1 cm beside the object along the closing axis
+    second = _slide_track(100, rest + shift + [-0.015, 0.0, 0.0], -shift)  # 1.5 cm beside it at its new place
+    inputs = TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 59, (first,)), TR.SegmentGrasps(1, 100, 139, (second,))),
+                                   (cloud, junk), np.zeros((0, 3)), UP, 0.0, FPS)
+    res = TR.run(inputs, TrajectoriesConfig(augment=False))
+    r0, r1 = res.segments
+    assert r0.object_grasp_frame == 20 and r1.object_grasp_frame == TR.CARRIED_FRAME
+    np.testing.assert_allclose(r0.delta_bar_m, [-0.01, 0.0, 0.0], atol=0.003)
+    np.testing.assert_allclose(r1.delta_bar_m, [0.015, 0.0, 0.0], atol=0.003)  # onto the carried object
+    # a cloud of the same object bound at the second onset, farther than another bound at the first
+    later = TR.ObjectCloud(101, rest + shift + [0.0, 0.0, 0.0], _box_cloud(rest + shift, 0.02))
+    near = TR.ObjectCloud(300, second.position_m[0] + [0.0, 0.0, 0.005], _box_cloud(second.position_m[0], 0.02))
+    obj, i = TR.segment_cloud(TR.SegmentGrasps(1, 100, 139, (second,)), (near, later), TrajectoriesConfig(), inputs)
+    assert obj is later and i == 1
+
+
+def test_the_palm_backs_off_a_tall_object_under_a_tilted_approach_and_the_opening_is_its_chord():
+    """A 12 cm tall cylinder of radius 3 cm grasped at its centre from 45° above: the Franka palm,
+    2.7 cm behind the TCP, would go through the cylinder's rim. With the replay's solid the TCP
+    backs off along −z until the palm clears it, and the opening is the cylinder's chord between the fingers."""
+    c = np.array([0.1, 0.0, 0.06])
+    shape = TR.ObjectShape("cylinder", (0.03, 0.06), c, np.eye(3))
+    z = np.array([1.0, 0.0, -1.0]) / np.sqrt(2)  # approach: forwards and down
+    y = np.array([0.0, 1.0, 0.0])
+    R = np.stack([np.cross(y, z), y, z], axis=1)
+    n = 30
+    g = TR.GraspTrack(0, 5, np.arange(20, 20 + n), np.tile(c, (n, 1)), np.tile(quat_from_matrix(R), (n, 1)))
+    pts = shape.surface_points()
+    back = TR.palm_backoff(shape, c, R, 0.005)
+    assert back > 0.02  # at the centre, the palm is inside the rim
+    for with_shape, want_back in ((True, True), (False, False)):
+        cloud = TR.ObjectCloud(20, c, pts, shape if with_shape else None)
+        res = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 20 + n - 1, (g,)),), (cloud,), np.zeros((0, 3)), UP, 0.0, FPS),
+                     TrajectoriesConfig(augment=False, palm_clearance=True))
+        d = np.array(res.segments[0].delta_bar_m)
+        ref = next(k for k in res.candidates if k.kind == TR.REFINED)
+        if want_back:
+            assert abs(d @ z + back) < 0.002 and np.linalg.norm(d - (d @ z) * z) < 0.002  # straight back along −z
+            assert TR.palm_backoff(shape, ref.position_m[0], R, 0.005) < 1e-6  # the palm clears it
+            assert 0.04 < ref.object_width_m <= 0.0601  # the cylinder's chord between the fingers, not the sphere cloud's
+        else:
+            assert np.linalg.norm(d) < 0.002  # without the solid, the cloud's centre is where the TCP is
