@@ -38,6 +38,7 @@ class TrajectoriesConfig(BaseModel):
     table_turn: bool = True  # design: turn a mode about the table normal through its object's centre when its gripper would go under the table during the segment (replay: lay_down 0 of 40, all lifted 4-8 cm off the demonstrated path)
     table_turn_step_deg: float = Field(15.0, gt=0, le=180)  # design: the turns tried, in steps of this many degrees
     table_turn_min_lift_m: float = Field(0.005, ge=0)  # design: a mode that needs no more lift than this over the segment keeps the demonstrated grasp
+    pitch_turn: bool = True  # design: when no turn about the vertical is enough, also pitch the grasp about its closing line, in the same steps (replay: a hand approaching from below was lifted 4 cm, the object off its path)
     augment: bool = True  # paper App. D: collision-aware augmentation of each refined trajectory
     aug_r_min: float = Field(lte.AUG_R_MIN, gt=0)  # paper App. D: r ~ U(0.15 D, 0.25 D)
     aug_r_max: float = Field(lte.AUG_R_MAX, gt=0)  # paper App. D

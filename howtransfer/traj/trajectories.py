@@ -197,9 +197,10 @@ def gripper_lift_needed(g: GraspTrack, table_normal: np.ndarray, table_height_m:
 
 
 def turned(g: GraspTrack, centre_m: np.ndarray, table_normal: np.ndarray, theta: float) -> GraspTrack:
-    """The mode with its onset grasp turned by theta [rad] about the table normal through
-    centre_m (world [m]), carried with the wrist as the mode is: T'(t) = T(t) D with
-    D = T(onset)⁻¹ T'(onset), so the object it holds still follows the demonstrated path."""
+    """The mode with its onset grasp turned by theta [rad] about the table normal (or any axis
+    given there) through centre_m (world [m]), carried with the wrist as the mode is:
+    T'(t) = T(t) D with D = T(onset)⁻¹ T'(onset), so the object it holds still follows the
+    demonstrated path."""
     n = np.asarray(table_normal, float) / np.linalg.norm(table_normal)
     K = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
     Rt = np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * K @ K  # Rodrigues
@@ -224,11 +225,23 @@ def table_turn(g: GraspTrack, centre_m: np.ndarray, inputs: TrajectoriesInputs, 
         return g, 0.0
     best, best_need, best_deg = g, need, 0.0
     k = int(round(180.0 / cfg.table_turn_step_deg))
-    for deg in sorted({round(i * cfg.table_turn_step_deg, 6) for i in range(-k + 1, k + 1) if i}, key=lambda d: (abs(d), d)):
+    yaws = sorted({round(i * cfg.table_turn_step_deg, 6) for i in range(-k + 1, k + 1) if i}, key=lambda d: (abs(d), d))
+    for deg in yaws:
         t = turned(g, centre_m, inputs.table_normal, np.radians(deg))
         nd = gripper_lift_needed(t, inputs.table_normal, inputs.table_height_m)
         if nd < best_need - 1e-3:
             best, best_need, best_deg = t, nd, deg
+    if best_need > cfg.table_turn_min_lift_m and cfg.pitch_turn:
+        # design: no turn about the vertical keeps the hand over the table (an approach from below): also pitch the
+        # grasp about its own closing line (the pads keep their contacts), then turn about the vertical again
+        y0, x0 = quat_to_matrix(g.quat_xyzw[0])[:, 1], g.position_m[0]
+        for pdeg in sorted({round(i * cfg.table_turn_step_deg, 6) for i in range(-k // 2, k // 2 + 1) if i}, key=lambda d: (abs(d), d)):
+            p = turned(g, x0, y0, np.radians(pdeg))
+            for deg in [0.0, *yaws]:
+                t = turned(p, centre_m, inputs.table_normal, np.radians(deg)) if deg else p
+                nd = gripper_lift_needed(t, inputs.table_normal, inputs.table_height_m)
+                if nd < best_need - 1e-3:
+                    best, best_need, best_deg = t, nd, deg
     return best, best_deg
 
 
