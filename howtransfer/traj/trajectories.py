@@ -147,6 +147,7 @@ class SegmentReport:
     clearance_counts: tuple[int, ...] = ()
     accepted: tuple[bool, ...] = ()
     table_turn_deg: tuple[float, ...] = ()  # per mode: its turn about the table normal (table_turn), 0 kept as demonstrated
+    dropped_modes: tuple[int, ...] = ()  # modes left out: the object's solid between their fingers is wider than the stroke (drop_wide_modes)
 
     def to_json(self) -> dict:
         return {"segment": self.segment, "onset": self.onset, "release": self.release, "modes": self.modes,
@@ -155,7 +156,7 @@ class SegmentReport:
                 "augmentations_accepted": int(sum(self.accepted)),
                 "augmentations_rejected": int(len(self.accepted) - sum(self.accepted)),
                 "clearance_counts": list(self.clearance_counts), "accepted": list(self.accepted),
-                "table_turn_deg": list(self.table_turn_deg)}
+                "table_turn_deg": list(self.table_turn_deg), "dropped_modes": list(self.dropped_modes)}
 
 
 @dataclass(frozen=True)
@@ -386,10 +387,19 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
                             tuple(level_closing_axis(g, inputs.table_normal) for g in seg.modes))
     turns: tuple[float, ...] = ()
     if cfg.table_turn:
-        tt = [table_turn(g, obj.centroid_m if obj is not None else g.position_m[0], inputs, cfg) for g in seg.modes]
+        tt = [table_turn(g, obj.centre_m if obj is not None else g.position_m[0], inputs, cfg) for g in seg.modes]
         seg = SegmentGrasps(seg.segment, seg.onset, seg.release, tuple(t[0] for t in tt))
         turns = tuple(t[1] for t in tt)
     corr = [onset_correction(g, obj, cfg) for g in seg.modes]
+    dropped: tuple[int, ...] = ()
+    stroke = EpisodesConfig().gripper_stroke_m
+    wide = [obj is not None and obj.shape is not None and c is not None and c[1] > stroke for c in corr]
+    if cfg.drop_wide_modes and any(wide) and not all(wide):  # design: keep the modes whose fingers can straddle the solid
+        dropped = tuple(g.mode for g, w in zip(seg.modes, wide) if w)
+        keep = [i for i, w in enumerate(wide) if not w]
+        seg = SegmentGrasps(seg.segment, seg.onset, seg.release, tuple(seg.modes[i] for i in keep))
+        corr = [corr[i] for i in keep]
+        turns = tuple(turns[i] for i in keep) if turns else ()
     deltas = [c[0] for c in corr if c is not None]
     delta_bar = np.mean(deltas, axis=0) if deltas and cfg.refine else None  # App. D: δ̄ = mean over the modes
     reason = "" if deltas else NO_OBJECT_CLOUD
@@ -424,7 +434,7 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
     db = None if delta_bar is None else tuple(float(v) for v in delta_bar)
     return out, SegmentReport(seg.segment, seg.onset, seg.release, len(seg.modes), db, reason,
                               None if obj is None else obj.grasp_frame, tuple(c[2] if c else "" for c in corr),
-                              tuple(counts), tuple(accepted), turns)
+                              tuple(counts), tuple(accepted), turns, dropped)
 
 
 def run(inputs: TrajectoriesInputs, config: TrajectoriesConfig) -> TrajectoriesResult:
