@@ -15,7 +15,7 @@ class TrajectoriesConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     refine: bool = True  # paper App. D: contact-aware refinement (off: the propagated trajectory is used as is)
-    correction: Literal["mean", "per_mode"] = "mean"  # paper App. D: every mode moves by δ̄, the mean of the modes' δ; "per_mode" (design): each mode by its own δ (a mode without one: δ̄)
+    correction: Literal["mean", "per_mode"] = "per_mode"  # design: each mode by its own δ (a mode without one: δ̄; with the lateral correction and the replay's solid every mode is centred on the object: 44-demo benchmark 121 -> 124 of 240 verified, lay_down 28 -> 31 of 40); "mean" (paper App. D): every mode moves by δ̄, the mean of the modes' δ
     refine_end: Literal["carried", "fixed"] = "carried"  # design: every frame moves by δ̄ carried with the gripper (R_t R_onsetᵀ δ̄), so the object follows the demonstrated path to where the demo sets it down; "fixed": App. D's LTE with the end kept (replay: off_path on 112 of 240 episodes)
     lambda_c: float = Field(lte.LAMBDA_C, gt=0)  # paper App. D: onset (contact-corrected) constraint weight λc
     lambda_e: float = Field(lte.LAMBDA_E, gt=0)  # paper App. D: segment end constraint weight λe
@@ -39,7 +39,7 @@ class TrajectoriesConfig(BaseModel):
     table_turn: bool = True  # design: turn a mode about the table normal through its object's centre when its gripper would go under the table during the segment (replay: lay_down 0 of 40, all lifted 4-8 cm off the demonstrated path)
     table_turn_step_deg: float = Field(15.0, gt=0, le=180)  # design: the turns tried, in steps of this many degrees
     table_turn_min_lift_m: float = Field(0.005, ge=0)  # design: a mode that needs no more lift than this over the segment keeps the demonstrated grasp
-    pitch_turn: bool = True  # design: when no turn about the vertical is enough, also pitch the grasp about its closing line, in the same steps (replay: a hand approaching from below was lifted 4 cm, the object off its path)
+    pitch_turn: Literal["from_below", "always", "off"] = "from_below"  # design: when no turn about the vertical is enough and the approach comes from below ("always": any approach), also pitch the grasp about its closing line, in the same steps (replay: a hand approaching from below was lifted 4 cm, the object off its path)
     augment: bool = True  # paper App. D: collision-aware augmentation of each refined trajectory
     aug_r_min: float = Field(lte.AUG_R_MIN, gt=0)  # paper App. D: r ~ U(0.15 D, 0.25 D)
     aug_r_max: float = Field(lte.AUG_R_MAX, gt=0)  # paper App. D

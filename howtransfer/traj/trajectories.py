@@ -232,7 +232,9 @@ def table_turn(g: GraspTrack, centre_m: np.ndarray, inputs: TrajectoriesInputs, 
         nd = gripper_lift_needed(t, inputs.table_normal, inputs.table_height_m)
         if nd < best_need - 1e-3:
             best, best_need, best_deg = t, nd, deg
-    if best_need > cfg.table_turn_min_lift_m and cfg.pitch_turn:
+    n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
+    from_below = float(quat_to_matrix(g.quat_xyzw[0])[:, 2] @ n) > 0.0  # the approach axis points up
+    if best_need > cfg.table_turn_min_lift_m and (cfg.pitch_turn == "always" or (cfg.pitch_turn == "from_below" and from_below)):
         # design: no turn about the vertical keeps the hand over the table (an approach from below): also pitch the
         # grasp about its own closing line (the pads keep their contacts), then turn about the vertical again
         y0, x0 = quat_to_matrix(g.quat_xyzw[0])[:, 1], g.position_m[0]
@@ -315,8 +317,10 @@ def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesCo
 
 
 def usable_cloud(c: ObjectCloud, inputs: TrajectoriesInputs, cfg: TrajectoriesConfig) -> bool:
-    """A cloud with points and a finite centre at least ``min_object_height_m`` over the table
-    (replay.scene.cloud_problem's rule for its cylinder: the same clouds make objects there)."""
+    """A cloud with the replay's solid, or (none given) with points and a finite centre at least
+    ``min_object_height_m`` over the table (replay.scene.cloud_problem's rule for its cylinder)."""
+    if c.shape is not None:
+        return True
     n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
     return (len(c.points_m) > 0 and bool(np.isfinite(c.centroid_m).all())
             and float(c.centroid_m @ n - inputs.table_height_m) >= cfg.min_object_height_m)

@@ -510,3 +510,29 @@ def test_the_palm_backs_off_a_tall_object_under_a_tilted_approach_and_the_openin
             assert 0.04 < ref.object_width_m <= 0.0601  # the cylinder's chord between the fingers, not the sphere cloud's
         else:
             assert np.linalg.norm(d) < 0.002  # without the solid, the cloud's centre is where the TCP is
+
+
+def test_a_mode_whose_fingers_cannot_straddle_the_object_is_left_out_when_another_can():
+    """A 10 × 5 cm box standing on the table: a mode closing across its 10 cm length cannot
+    straddle it with the 8 cm stroke (the fingers push it away), one closing across its 5 cm
+    width can; the first is left out and reported. With only the long mode, it is kept."""
+    c = np.array([0.1, 0.0, 0.05])
+    shape = TR.ObjectShape("box", (0.05, 0.025, 0.05), c, np.eye(3))
+    n = 30
+
+    def top(closing):  # a top grasp at the centre closing along ``closing``
+        y = np.asarray(closing, float)
+        z = np.array([0.0, 0.0, -1.0])
+        return np.tile(quat_from_matrix(np.stack([np.cross(y, z), y, z], axis=1)), (n, 1))
+
+    long_ = TR.GraspTrack(0, 9, np.arange(20, 20 + n), np.tile(c, (n, 1)), top([1.0, 0.0, 0.0]))
+    short = TR.GraspTrack(1, 5, np.arange(20, 20 + n), np.tile(c, (n, 1)), top([0.0, 1.0, 0.0]))
+    cloud = TR.ObjectCloud(20, c, shape.surface_points(), shape)
+    for modes, kept, dropped in (((long_, short), {1}, [0]), ((long_,), {0}, [])):
+        res = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 20 + n - 1, modes),), (cloud,), np.zeros((0, 3)), UP, 0.0, FPS),
+                     TrajectoriesConfig(augment=False, table_turn=False, level_closing_axis=False))
+        assert {k.mode for k in res.candidates} == kept
+        assert res.segments[0].to_json()["dropped_modes"] == dropped
+    w = {k.mode: k.object_width_m for k in TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 20 + n - 1, (long_, short)),),
+         (cloud,), np.zeros((0, 3)), UP, 0.0, FPS), TrajectoriesConfig(augment=False, drop_wide_modes=False)).candidates}
+    assert abs(w[0] - 0.10) < 0.005 and abs(w[1] - 0.05) < 0.005  # the box's extent between each mode's fingers
