@@ -143,7 +143,7 @@ class SegmentReport:
     delta_bar_m: tuple[float, float, float] | None
     reason: str
     object_grasp_frame: int | None = None  # the object cloud used (its grasp frame; −1 whole-demo cloud, −2 carried by an earlier segment)
-    correction: tuple[str, ...] = ()  # per mode: "jaws", "centre" (onset_correction) or "" (none)
+    correction: tuple[str, ...] = ()  # per mode: "jaws", "centre", "solid" (onset_correction) or "" (none)
     clearance_counts: tuple[int, ...] = ()
     accepted: tuple[bool, ...] = ()
     table_turn_deg: tuple[float, ...] = ()  # per mode: its turn about the table normal (table_turn), 0 kept as demonstrated
@@ -280,7 +280,9 @@ def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesCo
     segment's object is matched): a coarse cloud (the capsule's sphere of the bound object,
     several cm off the fingertips) is still right about where the object is along the
     axis, so c is its centre projected on the axis, if that is within the half opening.
-    Then (design) the TCP moves along the approach axis (``approach_correction``) and the
+    ``solid`` (design, when the object has the replay's solid and ``shape_width``): c is the
+    solid's centre projected on the axis (the cloud is a sphere 1.4x the object: its chord is
+    not where the simulated object is). Then (design) the TCP moves along the approach axis (``approach_correction``) and the
     hand's depth axis (``lateral_correction``) to the object's centre, and, when the object has
     the replay's solid (``shape``), the width is the solid's between the fingers
     (``shape_width``), and with ``palm_clearance`` the TCP backs off along −z until the palm
@@ -297,7 +299,10 @@ def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesCo
         else np.zeros(3)  # design: the pads close at the object's centre depth, not at the fingertips' (which wrap past it)
     if cfg.lateral_correction:  # design: the pads (2 cm deep along x) close across the object's centre, not on a chord beside it
         depth = depth + float(np.clip((centre - x) @ R0[:, 0], -cfg.lateral_max_m, cfg.lateral_max_m)) * R0[:, 0]
-    if span is not None and span[2] >= cfg.min_cloud_points:
+    if obj.shape is not None and cfg.shape_width:  # design: the replay's solid is the object: its centre on the closing axis too
+        s_c = float(np.clip((centre - x) @ y, -cfg.jaw_half_opening_m, cfg.jaw_half_opening_m))
+        delta, width, how = s_c * y + depth, float("nan"), "solid"
+    elif span is not None and span[2] >= cfg.min_cloud_points:
         delta = 0.5 * (span[0] + span[1]) * y + depth
         moved = lte.jaw_span(obj.points_m, x + delta, y, cfg.jaw_radial_m, cfg.jaw_half_opening_m)
         span = moved if moved is not None and moved[2] >= cfg.min_cloud_points else span  # the chord where the jaws close
