@@ -31,6 +31,8 @@ class TrajectoriesConfig(BaseModel):
     lateral_correction: bool = True  # design: also move the onset along the hand's depth axis (+x, across the pads) to the object's centre (replay: the object centre sat a median 2 cm off the 2 cm deep pads, a grip on a chord that slips)
     lateral_max_m: float = Field(0.05, ge=0)  # design: at most this far along the depth axis
     palm_clearance: bool = False  # design: with the replay's solid of the object, back the TCP off along −z until the palm clears it (replay, 20 demos: lay_down 23 -> 0 of 40 verified, a grip on the near chord slips when the cup is rolled)
+    object_above_table: bool = True  # design: lift the carry where the replay's solid, held as grasped, would go into the table (a solid larger than the demonstrated object is pushed out of the grip when the demo lays it down)
+    object_table_tol_m: float = Field(0.002, ge=0)  # design: deeper than this is lifted (the table check's 2 mm)
     drop_wide_modes: bool = True  # design: a mode whose fingers cannot straddle the replay's solid (wider than the stroke there) is left out when another mode can (replay: such modes pushed the object away or off its path)
     shape_width: bool = True  # design: open to the width of the replay's solid between the fingers, not the sphere cloud's chord (1.41x the object)
     palm_clearance_m: float = Field(0.005, ge=0)  # design: the palm stays this far from the object's solid

@@ -321,6 +321,20 @@ def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesCo
     return delta, width, how
 
 
+def object_above_table(X: np.ndarray, quat_xyzw: np.ndarray, shape: ObjectShape, inputs: TrajectoriesInputs,
+                       cfg: TrajectoriesConfig) -> np.ndarray:
+    """X (T, 3) [m] lifted along the table normal at the frames where the object's solid, held
+    rigidly from the onset (where it rests: its pose in the TCP frame of frame 0 is kept), would
+    go more than ``object_table_tol_m`` into the table (design: the demonstration lays the true
+    object down; the replay's solid is larger, and the table pushes it out of the grip)."""
+    n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
+    R = quat_to_matrix(quat_xyzw)
+    rel = (shape.surface_points(12) - X[0]) @ R[0]  # the solid in the onset TCP frame
+    low = np.einsum("tij,mj,i->tm", R, rel, n).min(axis=1) + X @ n - inputs.table_height_m
+    lift = np.where(-low > cfg.object_table_tol_m, -low, 0.0)
+    return X + lift[:, None] * n
+
+
 def usable_cloud(c: ObjectCloud, inputs: TrajectoriesInputs, cfg: TrajectoriesConfig) -> bool:
     """A cloud with the replay's solid, or (none given) with points and a finite centre at least
     ``min_object_height_m`` over the table (replay.scene.cloud_problem's rule for its cylinder)."""
@@ -426,6 +440,8 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
                 X = lte.carried(g.position_m, d, quat_to_matrix(quat))
             else:
                 X = lte.refine(g.position_m, d, cfg.lambda_c, cfg.lambda_e, cfg.lambda_p)
+            if obj is not None and obj.shape is not None and cfg.object_above_table:
+                X = object_above_table(X, quat, obj.shape, inputs, cfg)
             out.append(Candidate(seg.segment, g.mode, 1, REFINED, g.frames, X, quat, width))
         if not cfg.augment:
             continue
@@ -439,7 +455,10 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
             counts.append(a.clearance_count)
             accepted.append(a.accepted)
         for i, a in enumerate(x for x in augs if x.accepted):
-            out.append(Candidate(seg.segment, g.mode, 2 + i, AUGMENTED, g.frames, a.positions_m, quat, width))
+            Y = a.positions_m
+            if obj is not None and obj.shape is not None and cfg.object_above_table and d is not None:
+                Y = object_above_table(Y, quat, obj.shape, inputs, cfg)
+            out.append(Candidate(seg.segment, g.mode, 2 + i, AUGMENTED, g.frames, Y, quat, width))
     db = None if delta_bar is None else tuple(float(v) for v in delta_bar)
     return out, SegmentReport(seg.segment, seg.onset, seg.release, len(seg.modes), db, reason,
                               None if obj is None else obj.grasp_frame, tuple(c[2] if c else "" for c in corr),

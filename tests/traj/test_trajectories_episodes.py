@@ -536,3 +536,24 @@ def test_a_mode_whose_fingers_cannot_straddle_the_object_is_left_out_when_anothe
     w = {k.mode: k.object_width_m for k in TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 20 + n - 1, (long_, short)),),
          (cloud,), np.zeros((0, 3)), UP, 0.0, FPS), TrajectoriesConfig(augment=False, drop_wide_modes=False)).candidates}
     assert abs(w[0] - 0.10) < 0.005 and abs(w[1] - 0.05) < 0.005  # the box's extent between each mode's fingers
+
+
+def test_a_carry_that_would_push_the_solid_into_the_table_is_lifted_by_the_depth():
+    """A cup laid on its side: the demo lowers the grasp so that the true cup (radius 2.5 cm) ends
+    lying on the table, but the replay's solid has a radius of 3.4 cm. The carry is lifted where
+    the solid would go into the table, by the depth (0.9 cm at the end), and not at all at rest."""
+    n = 40
+    c = np.array([0.1, 0.0, 0.05])
+    shape = TR.ObjectShape("cylinder", (0.034, 0.05), c, np.eye(3))
+    ang = np.linspace(0.0, np.pi / 2, n)  # rolled about world x from upright to lying
+    R0 = np.stack([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]], axis=1)  # the onset TCP orientation (any: the solid keeps its pose in it)
+    Rx = np.stack([np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]) for a in ang])
+    pos = np.c_[np.full(n, 0.1), np.zeros(n), 0.05 + (0.025 - 0.05) * ang / ang[-1]]  # the centre ends 2.5 cm up
+    quat = quat_from_matrix(Rx @ R0)
+    inputs = TR.TrajectoriesInputs((), (), np.zeros((0, 3)), UP, 0.0, FPS)
+    Y = TR.object_above_table(pos, quat, shape, inputs, TrajectoriesConfig())
+    lift = Y[:, 2] - pos[:, 2]
+    np.testing.assert_allclose(Y[:, :2], pos[:, :2])  # only along the normal
+    assert lift[0] == 0.0  # at rest the solid stands on the table
+    assert abs(lift[-1] - 0.009) < 0.001  # lying: 3.4 cm radius at a centre 2.5 cm up
+    assert np.all(np.diff(lift[lift > 0]) > -0.002)  # no jumps back down on the way
