@@ -30,7 +30,9 @@ class TrajectoriesConfig(BaseModel):
     approach_max_m: float = Field(0.05, ge=0)  # design: at most this far along the approach axis
     lateral_correction: bool = True  # design: also move the onset along the hand's depth axis (+x, across the pads) to the object's centre (replay: the object centre sat a median 2 cm off the 2 cm deep pads, a grip on a chord that slips)
     lateral_max_m: float = Field(0.05, ge=0)  # design: at most this far along the depth axis
-    palm_clearance: bool = False  # design: with the replay's solid of the object, back the TCP off along −z until the palm clears it (replay, 20 demos: lay_down 23 -> 0 of 40 verified, a grip on the near chord slips when the cup is rolled)
+    palm_clearance: Literal["off", "hanging", "always"] = "off"  # design: with the replay's solid of the object, back the TCP off along −z until the palm clears it ("always"), or only when the carry lifts the object without turning it ("hanging"); 44-demo benchmark, off -> always / hanging: 145 -> 111 / 148 of 236 verified, drop 22 -> 28 / 28 of 28, tool_use 6 -> 12 / 12, lay_down 37 -> 0 / 37 of 40 (the pads off the centre: a cup laid down turns in the grip), pick_place 18 -> 15 / 9 of 24 (a flat object is dropped)
+    palm_lift_m: float = Field(0.03, ge=0)  # design: "hanging": the TCP rises more than this over its onset (replay.demo_lift_m's 3 cm) ...
+    palm_max_turn_deg: float = Field(30.0, ge=0)  # design: ... and turns less than this
     object_above_table: bool = True  # design: lift the carry where the replay's solid, held as grasped, would go into the table (a solid larger than the demonstrated object is pushed out of the grip when the demo lays it down)
     object_table_tol_m: float = Field(0.002, ge=0)  # design: deeper than this is lifted (the table check's 2 mm)
     drop_wide_modes: bool = True  # design: a mode whose fingers cannot straddle the replay's solid (wider than the stroke there) is left out when another mode can (replay: such modes pushed the object away or off its path)

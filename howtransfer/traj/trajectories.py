@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from howtransfer.geometry import se3
-from howtransfer.geometry.so3 import quat_from_matrix, quat_normalize, quat_to_matrix
+from howtransfer.geometry.so3 import quat_angle, quat_from_matrix, quat_normalize, quat_to_matrix
 from howtransfer.traj import lte
 from howtransfer.traj.config import EpisodesConfig, TrajectoriesConfig
 from howtransfer.traj.gripper_box import lowest_corner_height
@@ -34,6 +34,7 @@ BASE, REFINED, AUGMENTED = "base", "refined", "augmented"
 NO_GRASP = "traj.no_grasp"  # the grasps stage gave this segment no mode (no hand, or a wrist gap)
 NO_OBJECT_CLOUD = "traj.no_object_cloud"  # no object cloud near the grasp, or no point between the jaws: base kept
 TOO_SHORT = "traj.too_short"  # fewer than 5 frames: nothing to augment (LTE needs a centre)
+UP_Z = np.array([0.0, 0.0, 1.0])  # the default table normal of onset_correction
 CARRIED_FRAME = -2  # the grasp frame of an object cloud an earlier segment carried to where it set the object down
 
 
@@ -270,7 +271,24 @@ def finger_width(shape: ObjectShape, x: np.ndarray, R: np.ndarray) -> float:
     return float(2 * np.abs(P[between, 1]).max()) if between.any() else float("nan")
 
 
-def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesConfig
+def palm_backoff_applies(g: GraspTrack, normal: np.ndarray, cfg: TrajectoriesConfig) -> bool:
+    """Whether the palm back-off is used for mode g (``palm_clearance``): "always", or "hanging"
+    (design): only when the carry lifts the object (the TCP rises more than ``palm_lift_m``
+    over its onset) without turning it (the TCP turns less than ``palm_max_turn_deg``). Backing
+    off moves the pads' line off the object's centre: harmless while the object hangs upright
+    from the grip, not when the carry turns it (gravity's torque about the pads: a cup laid down)
+    or drags it over the table (friction's torque: a wipe)."""
+    if cfg.palm_clearance == "off":
+        return False
+    if cfg.palm_clearance == "always":
+        return True
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    rise = float(((g.position_m - g.position_m[0]) @ n).max())
+    turn = float(np.degrees(quat_angle(np.broadcast_to(g.quat_xyzw[0], g.quat_xyzw.shape), g.quat_xyzw).max()))
+    return rise > cfg.palm_lift_m and turn < cfg.palm_max_turn_deg
+
+
+def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesConfig, normal: np.ndarray = UP_Z
                      ) -> tuple[np.ndarray, float, str] | None:
     """(δ (3,) [m], object width on the closing axis [m], how) for mode g at its onset, or None.
 
@@ -285,8 +303,8 @@ def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesCo
     not where the simulated object is). Then (design) the TCP moves along the approach axis (``approach_correction``) and the
     hand's depth axis (``lateral_correction``) to the object's centre, and, when the object has
     the replay's solid (``shape``), the width is the solid's between the fingers
-    (``shape_width``), and with ``palm_clearance`` the TCP backs off along −z until the palm
-    clears it (``palm_backoff_max_m`` at most).
+    (``shape_width``), and where :func:`palm_backoff_applies` the TCP backs off along −z until
+    the palm clears it (``palm_backoff_max_m`` at most).
     """
     if obj is None or len(obj.points_m) == 0:
         return None
@@ -313,7 +331,7 @@ def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesCo
             return None
         ext = (obj.points_m - obj.centroid_m) @ y
         delta, width, how = s_c * y + depth, float(ext.max() - ext.min()), "centre"
-    if obj.shape is not None and cfg.palm_clearance:
+    if obj.shape is not None and palm_backoff_applies(g, normal, cfg):
         delta = delta - min(palm_backoff(obj.shape, x + delta, R0, cfg.palm_clearance_m), cfg.palm_backoff_max_m) * z
     if obj.shape is not None and cfg.shape_width:
         w = finger_width(obj.shape, x + delta, R0)
@@ -413,7 +431,7 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
         tt = [table_turn(g, obj.centre_m if obj is not None else g.position_m[0], inputs, cfg) for g in seg.modes]
         seg = SegmentGrasps(seg.segment, seg.onset, seg.release, tuple(t[0] for t in tt))
         turns = tuple(t[1] for t in tt)
-    corr = [onset_correction(g, obj, cfg) for g in seg.modes]
+    corr = [onset_correction(g, obj, cfg, inputs.table_normal) for g in seg.modes]
     dropped: tuple[int, ...] = ()
     stroke = EpisodesConfig().gripper_stroke_m
     wide = [obj is not None and obj.shape is not None and c is not None and c[1] > stroke for c in corr]

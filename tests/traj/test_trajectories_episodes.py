@@ -501,7 +501,7 @@ def test_the_palm_backs_off_a_tall_object_under_a_tilted_approach_and_the_openin
     for with_shape, want_back in ((True, True), (False, False)):
         cloud = TR.ObjectCloud(20, c, pts, shape if with_shape else None)
         res = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 20 + n - 1, (g,)),), (cloud,), np.zeros((0, 3)), UP, 0.0, FPS),
-                     TrajectoriesConfig(augment=False, palm_clearance=True))
+                     TrajectoriesConfig(augment=False, palm_clearance="always"))
         d = np.array(res.segments[0].delta_bar_m)
         ref = next(k for k in res.candidates if k.kind == TR.REFINED)
         if want_back:
@@ -557,3 +557,21 @@ def test_a_carry_that_would_push_the_solid_into_the_table_is_lifted_by_the_depth
     assert lift[0] == 0.0  # at rest the solid stands on the table
     assert abs(lift[-1] - 0.009) < 0.001  # lying: 3.4 cm radius at a centre 2.5 cm up
     assert np.all(np.diff(lift[lift > 0]) > -0.002)  # no jumps back down on the way
+
+
+def test_the_palm_backs_off_only_while_the_object_hangs_from_the_grip():
+    """``hanging``: a pick that lifts the object upright backs off; a carry that turns the object
+    90° (a cup laid down) or drags it over the table without lifting (a wipe) keeps the pads'
+    line through the object's centre. The default is off."""
+    rng = np.random.default_rng(3)
+    pick = _grasp_track(rng)  # rises 15 cm, no turn
+    wipe = _grasp_track(rng, lift=0.0)
+    ang = np.linspace(0.0, np.pi / 2, len(pick.frames))
+    Rx = np.stack([np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]) for a in ang])
+    lay = TR.GraspTrack(0, 5, pick.frames, pick.position_m, quat_from_matrix(Rx @ quat_to_matrix(pick.quat_xyzw[0])))
+    assert not TR.palm_backoff_applies(pick, UP, TrajectoriesConfig())
+    cfg = TrajectoriesConfig(palm_clearance="hanging")
+    assert TR.palm_backoff_applies(pick, UP, cfg)
+    assert not TR.palm_backoff_applies(lay, UP, cfg) and not TR.palm_backoff_applies(wipe, UP, cfg)
+    assert TR.palm_backoff_applies(lay, UP, TrajectoriesConfig(palm_clearance="always"))
+    assert not TR.palm_backoff_applies(pick, UP, TrajectoriesConfig(palm_clearance="off"))
