@@ -6,16 +6,24 @@ Frames: every pose is T_world_tcp, the parallel-jaw TCP (DESIGN §6: origin betw
 +y closing, +z approach) in the world frame [m]; orientations are the propagated ones,
 renormalised (LTE edits positions only).
 
-Refinement: the segment's object cloud is the one (of scene_geometry's per-grasp clouds)
-nearest the onset grasp; for each mode, its points between the jaws at the onset give the
-contact centre on the closing axis, δ = c − x (:func:`onset_correction`); δ̄ is their mean
-over the segment's modes (App. D). ``refine_end="carried"`` (default, design) moves every frame by
-δ̄ carried rigidly with the gripper (R_t R_onsetᵀ δ̄: the grasped object keeps the demonstrated
-object path to where the demo sets it down); ``"fixed"`` is App. D as written: LTE moves the onset
-by δ̄ and keeps the release. Augmentation deforms the refined trajectory by LTE either way. The extent along the
-closing axis of the points between the jaws once the TCP has moved by its δ (the chord where
-the jaws close, not where the hand was) is the object's width at the grasp (the episodes'
-gripper opening).
+Refinement: the segment's object is chosen as the replay chooses it (:func:`segment_cloud`: a
+cloud bound at the segment's onset first, else the nearest, objects earlier segments set down
+included); each bound cloud carries the solid the replay simulates for it (``shape``:
+replay.scene.object_model's cylinder or hull box), and the grasp is corrected onto that solid.
+For each mode, the contact centre on the closing axis (the solid's centre; without one, the
+middle of the cloud points between the jaws, App. D), along the approach axis and across the
+pads gives δ = c − x (:func:`onset_correction`); each mode moves by its own δ
+(``correction="per_mode"``, default) or by δ̄, their mean over the segment's modes (App. D).
+A mode whose fingers cannot straddle the solid is left out when another can; a carry that
+would push the held solid into the table is lifted (:func:`object_above_table`).
+``refine_end="carried"`` (default, design) moves every frame by the correction carried rigidly
+with the gripper (R_t R_onsetᵀ δ: the grasped object keeps the demonstrated object path to where
+the demo sets it down); ``"fixed"`` is App. D as written: LTE moves the onset and keeps the
+release. Augmentation deforms the refined trajectory by LTE either way. The object's width at
+the grasp (the episodes' gripper opening) is the solid's extent between the fingers once the TCP
+has moved by its δ, or without a solid the chord of the cloud points between the jaws there.
+On the 44-demo benchmark these take the replay from 90 to 145 of 236 verified episodes
+(docs/RESULTS.md, issue 12 session 9).
 """
 
 from __future__ import annotations
