@@ -28,7 +28,7 @@ class TrajectoriesConfig(BaseModel):
     level_closing_axis: bool = True  # design: turn each mode about its approach axis so the jaws close parallel to the table (replay: 39 % of closing axes were near vertical)
     approach_correction: bool = True  # design: also move the onset along the approach axis to the object's centre depth (replay: TCPs 2.9 cm past the object centre)
     approach_max_m: float = Field(0.05, ge=0)  # design: at most this far along the approach axis
-    lateral_correction: bool = True  # design: also move the onset along the hand's depth axis (+x, across the pads) to the object's centre (replay: the object centre sat a median 2 cm off the 2 cm deep pads, a grip on a chord that slips)
+    lateral_correction: bool = True  # design: also move the onset along the hand's depth axis (+x, across the pads) to the object's centre (replay: the object centre sat 1.3-4.9 cm off the 2 cm deep pads, a grip on a chord that slips)
     lateral_max_m: float = Field(0.05, ge=0)  # design: at most this far along the depth axis
     palm_clearance: Literal["off", "hanging", "always"] = "off"  # design: with the replay's solid of the object, back the TCP off along −z until the palm clears it ("always"), or only when the carry lifts the object without turning it ("hanging"); 44-demo benchmark, off -> always / hanging: 145 -> 111 / 148 of 236 verified, drop 22 -> 28 / 28 of 28, tool_use 6 -> 12 / 12, lay_down 37 -> 0 / 37 of 40 (the pads off the centre: a cup laid down turns in the grip), pick_place 18 -> 15 / 9 of 24 (a flat object is dropped)
     palm_lift_m: float = Field(0.03, ge=0)  # design: "hanging": the TCP rises more than this over its onset (replay.demo_lift_m's 3 cm) ...
