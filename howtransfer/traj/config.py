@@ -15,7 +15,7 @@ class TrajectoriesConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     refine: bool = True  # paper App. D: contact-aware refinement (off: the propagated trajectory is used as is)
-    correction: Literal["mean", "per_mode"] = "mean"  # paper App. D: every mode moves by δ̄, the mean of the modes' δ; "per_mode" (design): each mode by its own δ (a mode without one: δ̄)
+    correction: Literal["mean", "per_mode"] = "per_mode"  # design: each mode by its own δ (a mode without one: δ̄; with the lateral correction and the replay's solid every mode is centred on the object: 44-demo benchmark 121 -> 124 of 240 verified, lay_down 28 -> 31 of 40); "mean" (paper App. D): every mode moves by δ̄, the mean of the modes' δ
     refine_end: Literal["carried", "fixed"] = "carried"  # design: every frame moves by δ̄ carried with the gripper (R_t R_onsetᵀ δ̄), so the object follows the demonstrated path to where the demo sets it down; "fixed": App. D's LTE with the end kept (replay: off_path on 112 of 240 episodes)
     lambda_c: float = Field(lte.LAMBDA_C, gt=0)  # paper App. D: onset (contact-corrected) constraint weight λc
     lambda_e: float = Field(lte.LAMBDA_E, gt=0)  # paper App. D: segment end constraint weight λe
@@ -23,13 +23,27 @@ class TrajectoriesConfig(BaseModel):
     jaw_radial_m: float = Field(lte.JAW_RADIAL_M, gt=0)  # design: cloud points this close to the jaw axis are between the jaws
     jaw_half_opening_m: float = Field(lte.JAW_HALF_OPENING_M, gt=0)  # design: ... and this far along it (the whole chord of a hand-sized object)
     object_match_m: float = Field(0.1, gt=0)  # design: a segment's object cloud is the nearest one whose centre is this close to the onset grasp
+    object_match_s: float = Field(0.5, ge=0)  # design: as replay.object_match_s, a cloud bound this close to the segment's onset comes first, then the nearest (a regrasp: the object where the earlier segment set it down)
+    min_object_height_m: float = Field(0.005, ge=0)  # design: as replay.min_object_size_m, a cloud centred lower over the table is no object (the whole-demo track's cloud of a thin object lies under the table)
     level_closing_axis: bool = True  # design: turn each mode about its approach axis so the jaws close parallel to the table (replay: 39 % of closing axes were near vertical)
     approach_correction: bool = True  # design: also move the onset along the approach axis to the object's centre depth (replay: TCPs 2.9 cm past the object centre)
     approach_max_m: float = Field(0.05, ge=0)  # design: at most this far along the approach axis
+    lateral_correction: bool = True  # design: also move the onset along the hand's depth axis (+x, across the pads) to the object's centre (replay: the object centre sat 1.3-4.9 cm off the 2 cm deep pads, a grip on a chord that slips)
+    lateral_max_m: float = Field(0.05, ge=0)  # design: at most this far along the depth axis
+    palm_clearance: Literal["off", "hanging", "always"] = "off"  # design: with the replay's solid of the object, back the TCP off along −z until the palm clears it ("always"), or only when the carry lifts the object without turning it ("hanging"); 44-demo benchmark, off -> always / hanging: 145 -> 111 / 148 of 236 verified, drop 22 -> 28 / 28 of 28, tool_use 6 -> 12 / 12, lay_down 37 -> 0 / 37 of 40 (the pads off the centre: a cup laid down turns in the grip), pick_place 18 -> 15 / 9 of 24 (a flat object is dropped)
+    palm_lift_m: float = Field(0.03, ge=0)  # design: "hanging": the TCP rises more than this over its onset (replay.demo_lift_m's 3 cm) ...
+    palm_max_turn_deg: float = Field(30.0, ge=0)  # design: ... and turns less than this
+    object_above_table: bool = True  # design: lift the carry where the replay's solid, held as grasped, would go into the table (a solid larger than the demonstrated object is pushed out of the grip when the demo lays it down)
+    object_table_tol_m: float = Field(0.002, ge=0)  # design: deeper than this is lifted (the table check's 2 mm)
+    drop_wide_modes: bool = True  # design: a mode whose fingers cannot straddle the replay's solid (wider than the stroke there) is left out when another mode can (replay: such modes pushed the object away or off its path)
+    shape_width: bool = True  # design: open to the width of the replay's solid between the fingers, not the sphere cloud's chord (1.41x the object)
+    palm_clearance_m: float = Field(0.005, ge=0)  # design: the palm stays this far from the object's solid
+    palm_backoff_max_m: float = Field(0.05, ge=0)  # design: at most this far back
     min_cloud_points: int = Field(3, ge=1)  # design: fewer object points between the jaws is no usable cloud
     table_turn: bool = True  # design: turn a mode about the table normal through its object's centre when its gripper would go under the table during the segment (replay: lay_down 0 of 40, all lifted 4-8 cm off the demonstrated path)
     table_turn_step_deg: float = Field(15.0, gt=0, le=180)  # design: the turns tried, in steps of this many degrees
     table_turn_min_lift_m: float = Field(0.005, ge=0)  # design: a mode that needs no more lift than this over the segment keeps the demonstrated grasp
+    pitch_turn: Literal["from_below", "always", "off"] = "from_below"  # design: when no turn about the vertical is enough and the approach comes from below ("always": any approach), also pitch the grasp about its closing line, in the same steps (replay: a hand approaching from below was lifted 4 cm, the object off its path)
     augment: bool = True  # paper App. D: collision-aware augmentation of each refined trajectory
     aug_r_min: float = Field(lte.AUG_R_MIN, gt=0)  # paper App. D: r ~ U(0.15 D, 0.25 D)
     aug_r_max: float = Field(lte.AUG_R_MAX, gt=0)  # paper App. D

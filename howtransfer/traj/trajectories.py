@@ -6,25 +6,34 @@ Frames: every pose is T_world_tcp, the parallel-jaw TCP (DESIGN §6: origin betw
 +y closing, +z approach) in the world frame [m]; orientations are the propagated ones,
 renormalised (LTE edits positions only).
 
-Refinement: the segment's object cloud is the one (of scene_geometry's per-grasp clouds)
-nearest the onset grasp; for each mode, its points between the jaws at the onset give the
-contact centre on the closing axis, δ = c − x (:func:`onset_correction`); δ̄ is their mean
-over the segment's modes (App. D). ``refine_end="carried"`` (default, design) moves every frame by
-δ̄ carried rigidly with the gripper (R_t R_onsetᵀ δ̄: the grasped object keeps the demonstrated
-object path to where the demo sets it down); ``"fixed"`` is App. D as written: LTE moves the onset
-by δ̄ and keeps the release. Augmentation deforms the refined trajectory by LTE either way. The extent along the
-closing axis of the points between the jaws once the TCP has moved by its δ (the chord where
-the jaws close, not where the hand was) is the object's width at the grasp (the episodes'
-gripper opening).
+Refinement: the segment's object is chosen as the replay chooses it (:func:`segment_cloud`: a
+cloud bound at the segment's onset first, else the nearest, objects earlier segments set down
+included); each bound cloud carries the solid the replay simulates for it (``shape``:
+replay.scene.object_model's cylinder or hull box), and the grasp is corrected onto that solid.
+For each mode, the contact centre on the closing axis (the solid's centre; without one, the
+middle of the cloud points between the jaws, App. D), along the approach axis and across the
+pads gives δ = c − x (:func:`onset_correction`); each mode moves by its own δ
+(``correction="per_mode"``, default) or by δ̄, their mean over the segment's modes (App. D).
+A mode whose fingers cannot straddle the solid is left out when another can; a carry that
+would push the held solid into the table is lifted (:func:`object_above_table`).
+``refine_end="carried"`` (default, design) moves every frame by the correction carried rigidly
+with the gripper (R_t R_onsetᵀ δ: the grasped object keeps the demonstrated object path to where
+the demo sets it down); ``"fixed"`` is App. D as written: LTE moves the onset and keeps the
+release. Augmentation deforms the refined trajectory by LTE either way. The object's width at
+the grasp (the episodes' gripper opening) is the solid's extent between the fingers once the TCP
+has moved by its δ, or without a solid the chord of the cloud points between the jaws there.
+On the 44-demo benchmark these take the replay from 90 to 145 of 236 verified episodes
+(docs/RESULTS.md, issue 12 session 9).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from howtransfer.geometry.so3 import quat_from_matrix, quat_normalize, quat_to_matrix
+from howtransfer.geometry import se3
+from howtransfer.geometry.so3 import quat_angle, quat_from_matrix, quat_normalize, quat_to_matrix
 from howtransfer.traj import lte
 from howtransfer.traj.config import EpisodesConfig, TrajectoriesConfig
 from howtransfer.traj.gripper_box import lowest_corner_height
@@ -33,6 +42,8 @@ BASE, REFINED, AUGMENTED = "base", "refined", "augmented"
 NO_GRASP = "traj.no_grasp"  # the grasps stage gave this segment no mode (no hand, or a wrist gap)
 NO_OBJECT_CLOUD = "traj.no_object_cloud"  # no object cloud near the grasp, or no point between the jaws: base kept
 TOO_SHORT = "traj.too_short"  # fewer than 5 frames: nothing to augment (LTE needs a centre)
+UP_Z = np.array([0.0, 0.0, 1.0])  # the default table normal of onset_correction
+CARRIED_FRAME = -2  # the grasp frame of an object cloud an earlier segment carried to where it set the object down
 
 
 @dataclass(frozen=True)
@@ -58,13 +69,48 @@ class SegmentGrasps:
 
 
 @dataclass(frozen=True)
+class ObjectShape:
+    """The solid the replay simulates for an object (howtransfer/replay/scene.py, object_model):
+    ``kind`` "cylinder" (size: radius, half-height [m]) or "box" (half extents x, y, z [m]), its
+    centre (3,) and rotation (3, 3) body -> world [m]."""
+
+    kind: str
+    size_m: tuple[float, ...]
+    centre_m: np.ndarray
+    R: np.ndarray
+
+    def surface_points(self, n: int = 24) -> np.ndarray:
+        """Points (m, 3) on its surface, world [m]: rims, caps and sides (cylinder) or faces (box) on an n-step grid."""
+        u = np.linspace(-1.0, 1.0, n)
+        if self.kind == "cylinder":
+            r, hh = self.size_m
+            a = np.linspace(0.0, 2 * np.pi, 2 * n, endpoint=False)
+            ring = np.c_[np.cos(a), np.sin(a)]
+            side = np.concatenate([np.c_[r * ring, np.full(len(a), z)] for z in hh * u])
+            caps = np.concatenate([np.c_[f * r * ring, np.full(len(a), z)] for z in (-hh, hh) for f in np.linspace(0, 1, n // 3)])
+            local = np.concatenate([side, caps])
+        else:
+            h = np.asarray(self.size_m, float)
+            g = np.stack(np.meshgrid(u, u), axis=-1).reshape(-1, 2)
+            local = np.concatenate([np.insert(g, ax, s, axis=1) for ax in range(3) for s in (-1.0, 1.0)]) * h
+        return local @ self.R.T + self.centre_m
+
+
+@dataclass(frozen=True)
 class ObjectCloud:
     """An object's points (n, 3) at rest and their centre (3,), world [m]; grasp_frame: the
-    frame of the grasp candidate that bound it (−1 for the whole-demo track's cloud)."""
+    frame of the grasp candidate that bound it (−1 for the whole-demo track's cloud, −2 an
+    object an earlier segment set down); shape: the solid the replay simulates for it (None:
+    the replay has none), whose centre is then the object's centre."""
 
     grasp_frame: int
     centroid_m: np.ndarray
     points_m: np.ndarray
+    shape: ObjectShape | None = None
+
+    @property
+    def centre_m(self) -> np.ndarray:
+        return self.shape.centre_m if self.shape is not None else self.centroid_m
 
 
 @dataclass(frozen=True)
@@ -77,6 +123,7 @@ class TrajectoriesInputs:
     clearance_cloud_m: np.ndarray
     table_normal: np.ndarray  # (3,) unit normal of the table plane n·x = table_height_m (world)
     table_height_m: float
+    fps: float = 30.0  # [Hz] of the frames that number segments and grasp frames
 
 
 @dataclass(frozen=True)
@@ -104,11 +151,12 @@ class SegmentReport:
     modes: int
     delta_bar_m: tuple[float, float, float] | None
     reason: str
-    object_grasp_frame: int | None = None  # the object cloud used (its grasp frame; −1 whole-demo cloud)
-    correction: tuple[str, ...] = ()  # per mode: "jaws", "centre" (onset_correction) or "" (none)
+    object_grasp_frame: int | None = None  # the object cloud used (its grasp frame; −1 whole-demo cloud, −2 carried by an earlier segment)
+    correction: tuple[str, ...] = ()  # per mode: "jaws", "centre", "solid" (onset_correction) or "" (none)
     clearance_counts: tuple[int, ...] = ()
     accepted: tuple[bool, ...] = ()
     table_turn_deg: tuple[float, ...] = ()  # per mode: its turn about the table normal (table_turn), 0 kept as demonstrated
+    dropped_modes: tuple[int, ...] = ()  # modes left out: the object's solid between their fingers is wider than the stroke (drop_wide_modes)
 
     def to_json(self) -> dict:
         return {"segment": self.segment, "onset": self.onset, "release": self.release, "modes": self.modes,
@@ -117,7 +165,7 @@ class SegmentReport:
                 "augmentations_accepted": int(sum(self.accepted)),
                 "augmentations_rejected": int(len(self.accepted) - sum(self.accepted)),
                 "clearance_counts": list(self.clearance_counts), "accepted": list(self.accepted),
-                "table_turn_deg": list(self.table_turn_deg)}
+                "table_turn_deg": list(self.table_turn_deg), "dropped_modes": list(self.dropped_modes)}
 
 
 @dataclass(frozen=True)
@@ -159,9 +207,10 @@ def gripper_lift_needed(g: GraspTrack, table_normal: np.ndarray, table_height_m:
 
 
 def turned(g: GraspTrack, centre_m: np.ndarray, table_normal: np.ndarray, theta: float) -> GraspTrack:
-    """The mode with its onset grasp turned by theta [rad] about the table normal through
-    centre_m (world [m]), carried with the wrist as the mode is: T'(t) = T(t) D with
-    D = T(onset)⁻¹ T'(onset), so the object it holds still follows the demonstrated path."""
+    """The mode with its onset grasp turned by theta [rad] about the table normal (or any axis
+    given there) through centre_m (world [m]), carried with the wrist as the mode is:
+    T'(t) = T(t) D with D = T(onset)⁻¹ T'(onset), so the object it holds still follows the
+    demonstrated path."""
     n = np.asarray(table_normal, float) / np.linalg.norm(table_normal)
     K = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
     Rt = np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * K @ K  # Rodrigues
@@ -186,15 +235,68 @@ def table_turn(g: GraspTrack, centre_m: np.ndarray, inputs: TrajectoriesInputs, 
         return g, 0.0
     best, best_need, best_deg = g, need, 0.0
     k = int(round(180.0 / cfg.table_turn_step_deg))
-    for deg in sorted({round(i * cfg.table_turn_step_deg, 6) for i in range(-k + 1, k + 1) if i}, key=lambda d: (abs(d), d)):
+    yaws = sorted({round(i * cfg.table_turn_step_deg, 6) for i in range(-k + 1, k + 1) if i}, key=lambda d: (abs(d), d))
+    for deg in yaws:
         t = turned(g, centre_m, inputs.table_normal, np.radians(deg))
         nd = gripper_lift_needed(t, inputs.table_normal, inputs.table_height_m)
         if nd < best_need - 1e-3:
             best, best_need, best_deg = t, nd, deg
+    n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
+    from_below = float(quat_to_matrix(g.quat_xyzw[0])[:, 2] @ n) > 0.0  # the approach axis points up
+    if best_need > cfg.table_turn_min_lift_m and (cfg.pitch_turn == "always" or (cfg.pitch_turn == "from_below" and from_below)):
+        # design: no turn about the vertical keeps the hand over the table (an approach from below): also pitch the
+        # grasp about its own closing line (the pads keep their contacts), then turn about the vertical again
+        y0, x0 = quat_to_matrix(g.quat_xyzw[0])[:, 1], g.position_m[0]
+        for pdeg in sorted({round(i * cfg.table_turn_step_deg, 6) for i in range(-k // 2, k // 2 + 1) if i}, key=lambda d: (abs(d), d)):
+            p = turned(g, x0, y0, np.radians(pdeg))
+            for deg in [0.0, *yaws]:
+                t = turned(p, centre_m, inputs.table_normal, np.radians(deg)) if deg else p
+                nd = gripper_lift_needed(t, inputs.table_normal, inputs.table_height_m)
+                if nd < best_need - 1e-3:
+                    best, best_need, best_deg = t, nd, deg
     return best, best_deg
 
 
-def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesConfig
+def palm_backoff(shape: ObjectShape, x: np.ndarray, R: np.ndarray, clearance_m: float) -> float:
+    """How far [m] the TCP at (x, R) must back off along −z for the Franka hand's palm (the
+    episodes stage's hand box, EpisodesConfig) to stay ``clearance_m`` clear of the object's solid."""
+    box = EpisodesConfig()
+    P = (shape.surface_points() - x) @ R  # TCP frame
+    hx, hy = box.gripper_half_extent_m
+    palm = box.gripper_z_range_m[1]
+    under = (np.abs(P[:, 0]) < hx) & (np.abs(P[:, 1]) < hy) & (P[:, 2] < palm + clearance_m)
+    return float(max(0.0, (palm + clearance_m - P[under, 2]).max())) if under.any() else 0.0
+
+
+def finger_width(shape: ObjectShape, x: np.ndarray, R: np.ndarray) -> float:
+    """The width [m] the open fingers of a TCP at (x, R) must straddle: twice the object solid's
+    largest reach along ±y within the fingers' depth and length (the episodes stage's finger
+    boxes, EpisodesConfig); NaN when none of it is between them."""
+    box = EpisodesConfig()
+    P = (shape.surface_points() - x) @ R
+    f0, f1 = box.finger_z_range_m
+    between = (np.abs(P[:, 0]) <= box.finger_half_depth_m) & (P[:, 2] >= f0) & (P[:, 2] <= f1)
+    return float(2 * np.abs(P[between, 1]).max()) if between.any() else float("nan")
+
+
+def palm_backoff_applies(g: GraspTrack, normal: np.ndarray, cfg: TrajectoriesConfig) -> bool:
+    """Whether the palm back-off is used for mode g (``palm_clearance``): "always", or "hanging"
+    (design): only when the carry lifts the object (the TCP rises more than ``palm_lift_m``
+    over its onset) without turning it (the TCP turns less than ``palm_max_turn_deg``). Backing
+    off moves the pads' line off the object's centre: harmless while the object hangs upright
+    from the grip, not when the carry turns it (gravity's torque about the pads: a cup laid down)
+    or drags it over the table (friction's torque: a wipe)."""
+    if cfg.palm_clearance == "off":
+        return False
+    if cfg.palm_clearance == "always":
+        return True
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    rise = float(((g.position_m - g.position_m[0]) @ n).max())
+    turn = float(np.degrees(quat_angle(np.broadcast_to(g.quat_xyzw[0], g.quat_xyzw.shape), g.quat_xyzw).max()))
+    return rise > cfg.palm_lift_m and turn < cfg.palm_max_turn_deg
+
+
+def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesConfig, normal: np.ndarray = UP_Z
                      ) -> tuple[np.ndarray, float, str] | None:
     """(δ (3,) [m], object width on the closing axis [m], how) for mode g at its onset, or None.
 
@@ -204,53 +306,149 @@ def onset_correction(g: GraspTrack, obj: ObjectCloud | None, cfg: TrajectoriesCo
     segment's object is matched): a coarse cloud (the capsule's sphere of the bound object,
     several cm off the fingertips) is still right about where the object is along the
     axis, so c is its centre projected on the axis, if that is within the half opening.
+    ``solid`` (design, when the object has the replay's solid and ``shape_width``): c is the
+    solid's centre projected on the axis (the cloud is a sphere 1.4x the object: its chord is
+    not where the simulated object is). Then (design) the TCP moves along the approach axis (``approach_correction``) and the
+    hand's depth axis (``lateral_correction``) to the object's centre, and, when the object has
+    the replay's solid (``shape``), the width is the solid's between the fingers
+    (``shape_width``), and where :func:`palm_backoff_applies` the TCP backs off along −z until
+    the palm clears it (``palm_backoff_max_m`` at most).
     """
     if obj is None or len(obj.points_m) == 0:
         return None
-    y = quat_to_matrix(g.quat_xyzw[0])[:, 1]
+    R0 = quat_to_matrix(g.quat_xyzw[0])
+    y, z = R0[:, 1], R0[:, 2]
     x = g.position_m[0]
+    centre = obj.centre_m
     span = lte.jaw_span(obj.points_m, x, y, cfg.jaw_radial_m, cfg.jaw_half_opening_m)
-    z = quat_to_matrix(g.quat_xyzw[0])[:, 2]
-    depth = float(np.clip((obj.centroid_m - x) @ z, -cfg.approach_max_m, cfg.approach_max_m)) * z if cfg.approach_correction \
+    depth = float(np.clip((centre - x) @ z, -cfg.approach_max_m, cfg.approach_max_m)) * z if cfg.approach_correction \
         else np.zeros(3)  # design: the pads close at the object's centre depth, not at the fingertips' (which wrap past it)
-    if span is not None and span[2] >= cfg.min_cloud_points:
+    if cfg.lateral_correction:  # design: the pads (2 cm deep along x) close across the object's centre, not on a chord beside it
+        depth = depth + float(np.clip((centre - x) @ R0[:, 0], -cfg.lateral_max_m, cfg.lateral_max_m)) * R0[:, 0]
+    if obj.shape is not None and cfg.shape_width:  # design: the replay's solid is the object: its centre on the closing axis too
+        s_c = float(np.clip((centre - x) @ y, -cfg.jaw_half_opening_m, cfg.jaw_half_opening_m))
+        delta, width, how = s_c * y + depth, float("nan"), "solid"
+    elif span is not None and span[2] >= cfg.min_cloud_points:
         delta = 0.5 * (span[0] + span[1]) * y + depth
         moved = lte.jaw_span(obj.points_m, x + delta, y, cfg.jaw_radial_m, cfg.jaw_half_opening_m)
         span = moved if moved is not None and moved[2] >= cfg.min_cloud_points else span  # the chord where the jaws close
-        return delta, float(span[1] - span[0]), "jaws"
-    s_c = float((obj.centroid_m - x) @ y)
-    if abs(s_c) > cfg.jaw_half_opening_m:
-        return None
-    ext = (obj.points_m - obj.centroid_m) @ y
-    return s_c * y + depth, float(ext.max() - ext.min()), "centre"
+        delta, width, how = delta, float(span[1] - span[0]), "jaws"
+    else:
+        s_c = float((centre - x) @ y)
+        if abs(s_c) > cfg.jaw_half_opening_m:
+            return None
+        ext = (obj.points_m - obj.centroid_m) @ y
+        delta, width, how = s_c * y + depth, float(ext.max() - ext.min()), "centre"
+    if obj.shape is not None and palm_backoff_applies(g, normal, cfg):
+        delta = delta - min(palm_backoff(obj.shape, x + delta, R0, cfg.palm_clearance_m), cfg.palm_backoff_max_m) * z
+    if obj.shape is not None and cfg.shape_width:
+        w = finger_width(obj.shape, x + delta, R0)
+        width = w if np.isfinite(w) else width
+    return delta, width, how
 
 
-def segment_cloud(seg: SegmentGrasps, clouds: tuple[ObjectCloud, ...], cfg: TrajectoriesConfig) -> ObjectCloud | None:
-    """The object cloud of a segment: the one whose centre is nearest the onset grasp of mode 0
-    (the jaws close on the object they reach), within ``object_match_m``."""
-    if not clouds or not seg.modes:
-        return None
+def object_above_table(X: np.ndarray, quat_xyzw: np.ndarray, shape: ObjectShape, inputs: TrajectoriesInputs,
+                       cfg: TrajectoriesConfig) -> np.ndarray:
+    """X (T, 3) [m] lifted along the table normal at the frames where the object's solid, held
+    rigidly from the onset (where it rests: its pose in the TCP frame of frame 0 is kept), would
+    go more than ``object_table_tol_m`` into the table (design: the demonstration lays the true
+    object down; the replay's solid is larger, and the table pushes it out of the grip)."""
+    n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
+    R = quat_to_matrix(quat_xyzw)
+    rel = (shape.surface_points(12) - X[0]) @ R[0]  # the solid in the onset TCP frame
+    low = np.einsum("tij,mj,i->tm", R, rel, n).min(axis=1) + X @ n - inputs.table_height_m
+    lift = np.where(-low > cfg.object_table_tol_m, -low, 0.0)
+    return X + lift[:, None] * n
+
+
+def usable_cloud(c: ObjectCloud, inputs: TrajectoriesInputs, cfg: TrajectoriesConfig) -> bool:
+    """A cloud with the replay's solid, or (none given) with points and a finite centre at least
+    ``min_object_height_m`` over the table (replay.scene.cloud_problem's rule for its cylinder)."""
+    if c.shape is not None:
+        return True
+    n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
+    return (len(c.points_m) > 0 and bool(np.isfinite(c.centroid_m).all())
+            and float(c.centroid_m @ n - inputs.table_height_m) >= cfg.min_object_height_m)
+
+
+def segment_cloud(seg: SegmentGrasps, clouds: tuple[ObjectCloud, ...], cfg: TrajectoriesConfig,
+                  inputs: TrajectoriesInputs | None = None, carried: tuple[ObjectCloud, ...] = (),
+                  claimed: set[int] | None = None) -> tuple[ObjectCloud | None, int]:
+    """(the object cloud of a segment, the index of the cloud in ``clouds`` it claims, −1 none),
+    chosen as the replay chooses the segment's object (howtransfer/replay/scene.py, match_objects),
+    so that the grasp is corrected onto the object the replay will simulate: among the usable
+    clouds not yet ``claimed`` and the objects earlier segments carried to where they set them
+    down (``carried``), within ``object_match_m`` of the onset grasp of mode 0, a cloud bound
+    within ``object_match_s`` of the onset comes first, else the nearest (a carried object before
+    a cloud at the same distance). A chosen cloud whose centre lies within a carried object's
+    footprint there is that object seen again: the carried one is used (the replay's body)."""
+    if not seg.modes:
+        return None, -1
+    claimed = claimed or set()
     p = seg.modes[0].position_m[0]
-    d = [float(np.linalg.norm(c.centroid_m - p)) for c in clouds]
-    i = int(np.argmin(d))
-    return clouds[i] if d[i] <= cfg.object_match_m else None
+    fps = inputs.fps if inputs is not None else 30.0
+    cands = [(1, float(np.linalg.norm(c.centroid_m - p)), 0, j) for j, c in enumerate(carried)]
+    cands += [(0 if c.grasp_frame >= 0 and abs(c.grasp_frame - seg.onset) <= cfg.object_match_s * fps else 1,
+               float(np.linalg.norm(c.centroid_m - p)), 1, i) for i, c in enumerate(clouds)
+              if i not in claimed and (inputs is None or usable_cloud(c, inputs, cfg))]
+    cands = [c for c in cands if c[1] <= cfg.object_match_m]
+    if not cands:
+        return None, -1
+    _, _, kind, i = min(cands)
+    if kind == 0:
+        return carried[i], -1
+    c = clouds[i]
+    if carried and inputs is not None:
+        n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
+        for o in carried:
+            v = c.centroid_m - o.centroid_m
+            r = float(np.max(np.linalg.norm((o.points_m - o.centroid_m) - np.outer((o.points_m - o.centroid_m) @ n, n), axis=1)))
+            if np.linalg.norm(v - (v @ n) * n) < r:
+                return o, i
+    return c, i
 
 
-def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: TrajectoriesConfig
-                ) -> tuple[list[Candidate], SegmentReport]:
-    """Base, refined and augmented candidates of one segment, and its report."""
+def carry_cloud(obj: ObjectCloud, g: GraspTrack, inputs: TrajectoriesInputs) -> ObjectCloud:
+    """The object cloud moved rigidly with the (propagated) grasp from the segment's onset to its
+    release and set back on the table at its rest height (where the replay puts the object the
+    demo set down, for a later segment of the same episode), grasp frame CARRIED_FRAME."""
+    T0 = se3.from_pos_quat(g.position_m[0], g.quat_xyzw[0])
+    T1 = se3.from_pos_quat(g.position_m[-1], g.quat_xyzw[-1])
+    M = T1 @ se3.inverse(T0)
+    pts = obj.points_m @ M[:3, :3].T + M[:3, 3]
+    cen = M[:3, :3] @ obj.centroid_m + M[:3, 3]
+    n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
+    lift = float((obj.centroid_m - cen) @ n)
+    shape = None
+    if obj.shape is not None:
+        c = M[:3, :3] @ obj.shape.centre_m + M[:3, 3]
+        shape = replace(obj.shape, centre_m=c + float((obj.shape.centre_m - c) @ n) * n, R=M[:3, :3] @ obj.shape.R)
+    return ObjectCloud(CARRIED_FRAME, cen + lift * n, pts + lift * n, shape)
+
+
+def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: TrajectoriesConfig,
+                obj: ObjectCloud | None = None) -> tuple[list[Candidate], SegmentReport]:
+    """Base, refined and augmented candidates of one segment (its object cloud: ``obj``), and its report."""
     if not seg.modes:
         return [], SegmentReport(seg.segment, seg.onset, seg.release, 0, None, NO_GRASP)
     if cfg.level_closing_axis:
         seg = SegmentGrasps(seg.segment, seg.onset, seg.release,
                             tuple(level_closing_axis(g, inputs.table_normal) for g in seg.modes))
-    obj = segment_cloud(seg, inputs.object_clouds, cfg)
     turns: tuple[float, ...] = ()
     if cfg.table_turn:
-        tt = [table_turn(g, obj.centroid_m if obj is not None else g.position_m[0], inputs, cfg) for g in seg.modes]
+        tt = [table_turn(g, obj.centre_m if obj is not None else g.position_m[0], inputs, cfg) for g in seg.modes]
         seg = SegmentGrasps(seg.segment, seg.onset, seg.release, tuple(t[0] for t in tt))
         turns = tuple(t[1] for t in tt)
-    corr = [onset_correction(g, obj, cfg) for g in seg.modes]
+    corr = [onset_correction(g, obj, cfg, inputs.table_normal) for g in seg.modes]
+    dropped: tuple[int, ...] = ()
+    stroke = EpisodesConfig().gripper_stroke_m
+    wide = [obj is not None and obj.shape is not None and c is not None and c[1] > stroke for c in corr]
+    if cfg.drop_wide_modes and any(wide) and not all(wide):  # design: keep the modes whose fingers can straddle the solid
+        dropped = tuple(g.mode for g, w in zip(seg.modes, wide) if w)
+        keep = [i for i, w in enumerate(wide) if not w]
+        seg = SegmentGrasps(seg.segment, seg.onset, seg.release, tuple(seg.modes[i] for i in keep))
+        corr = [corr[i] for i in keep]
+        turns = tuple(turns[i] for i in keep) if turns else ()
     deltas = [c[0] for c in corr if c is not None]
     delta_bar = np.mean(deltas, axis=0) if deltas and cfg.refine else None  # App. D: δ̄ = mean over the modes
     reason = "" if deltas else NO_OBJECT_CLOUD
@@ -268,6 +466,8 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
                 X = lte.carried(g.position_m, d, quat_to_matrix(quat))
             else:
                 X = lte.refine(g.position_m, d, cfg.lambda_c, cfg.lambda_e, cfg.lambda_p)
+            if obj is not None and obj.shape is not None and cfg.object_above_table:
+                X = object_above_table(X, quat, obj.shape, inputs, cfg)
             out.append(Candidate(seg.segment, g.mode, 1, REFINED, g.frames, X, quat, width))
         if not cfg.augment:
             continue
@@ -281,11 +481,14 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
             counts.append(a.clearance_count)
             accepted.append(a.accepted)
         for i, a in enumerate(x for x in augs if x.accepted):
-            out.append(Candidate(seg.segment, g.mode, 2 + i, AUGMENTED, g.frames, a.positions_m, quat, width))
+            Y = a.positions_m
+            if obj is not None and obj.shape is not None and cfg.object_above_table and d is not None:
+                Y = object_above_table(Y, quat, obj.shape, inputs, cfg)
+            out.append(Candidate(seg.segment, g.mode, 2 + i, AUGMENTED, g.frames, Y, quat, width))
     db = None if delta_bar is None else tuple(float(v) for v in delta_bar)
     return out, SegmentReport(seg.segment, seg.onset, seg.release, len(seg.modes), db, reason,
                               None if obj is None else obj.grasp_frame, tuple(c[2] if c else "" for c in corr),
-                              tuple(counts), tuple(accepted), turns)
+                              tuple(counts), tuple(accepted), turns, dropped)
 
 
 def run(inputs: TrajectoriesInputs, config: TrajectoriesConfig) -> TrajectoriesResult:
@@ -293,8 +496,18 @@ def run(inputs: TrajectoriesInputs, config: TrajectoriesConfig) -> TrajectoriesR
     others go on."""
     cands: list[Candidate] = []
     reports: list[SegmentReport] = []
-    for seg in inputs.segments:
-        c, r = run_segment(seg, inputs, config)
+    carried: list[ObjectCloud] = []  # the objects earlier segments set down (replay: the same bodies)
+    claimed: set[int] = set()
+    for seg in sorted(inputs.segments, key=lambda s: s.onset):
+        obj, i = segment_cloud(seg, inputs.object_clouds, config, inputs, tuple(carried), claimed)
+        if i >= 0:
+            claimed.add(i)
+        c, r = run_segment(seg, inputs, config, obj)
+        if obj is not None:
+            carried = [o for o in carried if o is not obj] + [carry_cloud(obj, seg.modes[0], inputs)]
         cands += c
         reports.append(r)
+    order = {s.segment: i for i, s in enumerate(inputs.segments)}
+    reports.sort(key=lambda r: order[r.segment])
+    cands.sort(key=lambda c: order[c.segment])
     return TrajectoriesResult(tuple(cands), tuple(reports))

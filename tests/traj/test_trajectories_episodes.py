@@ -280,7 +280,7 @@ def test_a_coarse_cloud_off_the_jaws_still_corrects_along_the_closing_axis():
     centre = g.position_m[0] + [0.01, 0.0, -0.05]
     sphere = centre + 0.03 * np.random.default_rng(0).normal(size=(500, 3)) / np.sqrt(3)
     res = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 79, (g,)),), (TR.ObjectCloud(20, centre, sphere),),
-                                       np.zeros((0, 3)), UP, 0.0), TrajectoriesConfig(jaw_radial_m=0.005))
+                                       np.zeros((0, 3)), UP, -0.1), TrajectoriesConfig(jaw_radial_m=0.005))  # the sphere's centre over the table
     rep = res.segments[0]
     assert rep.correction == ("centre",) and rep.reason == ""
     # 1 cm along the closing axis, and 5 cm down the approach axis (the top grasp's −z) to the centre's depth
@@ -414,10 +414,14 @@ def test_a_surface_cloud_wider_than_the_stroke_moves_the_tcp_to_its_centre_not_t
     d = rng.normal(size=(3000, 3))
     shell = centre + 0.06 * d / np.linalg.norm(d, axis=1, keepdims=True)
     cloud = TR.ObjectCloud(20, centre, shell)
-    delta, width, how = TR.onset_correction(g, cloud, TrajectoriesConfig(approach_correction=False))
+    delta, width, how = TR.onset_correction(g, cloud, TrajectoriesConfig(approach_correction=False, lateral_correction=False))
     assert how == "jaws"
     assert abs(delta[0] - along) < 0.004 and abs(delta[1]) < 1e-9 and abs(delta[2]) < 1e-9
     assert 2 * np.sqrt(0.06**2 - 0.025**2) - 0.003 <= width <= 0.12  # the chord within the jaws' 2 cm band, not one end
+    # with the lateral correction (default) the pads also move across to the centre: the chord is the diameter
+    delta, width, how = TR.onset_correction(g, cloud, TrajectoriesConfig(approach_correction=False))
+    assert how == "jaws" and abs(delta[0] - along) < 0.004 and abs(delta[1] - 0.025) < 1e-9 and abs(delta[2]) < 1e-9
+    assert 0.12 - 0.006 <= width <= 0.12
 
 
 def _transits(ep):
@@ -445,3 +449,129 @@ def test_free_space_moves_go_over_what_stands_on_the_table_not_through_it(start_
     low = [ep.position_m[r, 2].max() for ep in direct.episodes for r, z0, z1 in _transits(ep)
            if max(z0, z1) < cfg.transit_height_m - 0.05]
     assert low and max(low) < cfg.transit_height_m - 0.05
+
+
+def _slide_track(onset, start, shift, n=40):
+    """A top grasp at ``start`` (closing axis world x) that lifts the object 10 cm, carries it by
+    ``shift`` and sets it down at its start height."""
+    s = np.linspace(0, 1, n)[:, None]
+    pos = np.asarray(start, float) + s * np.asarray(shift, float) + np.c_[0 * s[:, 0], 0 * s[:, 0], 0.1 * np.sin(np.pi * s[:, 0])]
+    R = np.stack([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]], axis=1)
+    return TR.GraspTrack(0, 5, np.arange(onset, onset + n), pos, np.tile(quat_from_matrix(R), (n, 1)))
+
+
+def test_a_regrasp_corrects_its_second_grasp_onto_the_object_where_the_first_set_it_down():
+    """As the replay does: the second segment's object is the one the first carried to its new
+    place (no cloud was bound there), not a cloud under the table or the first rest place's
+    cloud; and a cloud bound at a segment's onset wins over a nearer one bound at another time."""
+    rest = np.array([0.10, 0.0, 0.04])
+    shift = np.array([0.0, 0.12, 0.0])
+    cloud = TR.ObjectCloud(20, rest, _box_cloud(rest, 0.02))
+    junk = TR.ObjectCloud(-1, rest + [0.0, 0.12, -0.08], _box_cloud(rest + [0.0, 0.12, -0.08], 0.02))  # under the table
+    first = _slide_track(20, rest + [0.01, 0.0, 0.0], shift)  # the grasp 1 cm beside the object along the closing axis
+    second = _slide_track(100, rest + shift + [-0.015, 0.0, 0.0], -shift)  # 1.5 cm beside it at its new place
+    inputs = TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 59, (first,)), TR.SegmentGrasps(1, 100, 139, (second,))),
+                                   (cloud, junk), np.zeros((0, 3)), UP, 0.0, FPS)
+    res = TR.run(inputs, TrajectoriesConfig(augment=False))
+    r0, r1 = res.segments
+    assert r0.object_grasp_frame == 20 and r1.object_grasp_frame == TR.CARRIED_FRAME
+    np.testing.assert_allclose(r0.delta_bar_m, [-0.01, 0.0, 0.0], atol=0.003)
+    np.testing.assert_allclose(r1.delta_bar_m, [0.015, 0.0, 0.0], atol=0.003)  # onto the carried object
+    # a cloud of the same object bound at the second onset, farther than another bound at the first
+    later = TR.ObjectCloud(101, rest + shift + [0.0, 0.0, 0.0], _box_cloud(rest + shift, 0.02))
+    near = TR.ObjectCloud(300, second.position_m[0] + [0.0, 0.0, 0.005], _box_cloud(second.position_m[0], 0.02))
+    obj, i = TR.segment_cloud(TR.SegmentGrasps(1, 100, 139, (second,)), (near, later), TrajectoriesConfig(), inputs)
+    assert obj is later and i == 1
+
+
+def test_the_palm_backs_off_a_tall_object_under_a_tilted_approach_and_the_opening_is_its_chord():
+    """A 12 cm tall cylinder of radius 3 cm grasped at its centre from 45° above: the Franka palm,
+    2.7 cm behind the TCP, would go through the cylinder's rim. With the replay's solid the TCP
+    backs off along −z until the palm clears it, and the opening is the cylinder's chord between the fingers."""
+    c = np.array([0.1, 0.0, 0.06])
+    shape = TR.ObjectShape("cylinder", (0.03, 0.06), c, np.eye(3))
+    z = np.array([1.0, 0.0, -1.0]) / np.sqrt(2)  # approach: forwards and down
+    y = np.array([0.0, 1.0, 0.0])
+    R = np.stack([np.cross(y, z), y, z], axis=1)
+    n = 30
+    g = TR.GraspTrack(0, 5, np.arange(20, 20 + n), np.tile(c, (n, 1)), np.tile(quat_from_matrix(R), (n, 1)))
+    pts = shape.surface_points()
+    back = TR.palm_backoff(shape, c, R, 0.005)
+    assert back > 0.02  # at the centre, the palm is inside the rim
+    for with_shape, want_back in ((True, True), (False, False)):
+        cloud = TR.ObjectCloud(20, c, pts, shape if with_shape else None)
+        res = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 20 + n - 1, (g,)),), (cloud,), np.zeros((0, 3)), UP, 0.0, FPS),
+                     TrajectoriesConfig(augment=False, palm_clearance="always"))
+        d = np.array(res.segments[0].delta_bar_m)
+        ref = next(k for k in res.candidates if k.kind == TR.REFINED)
+        if want_back:
+            assert abs(d @ z + back) < 0.002 and np.linalg.norm(d - (d @ z) * z) < 0.002  # straight back along −z
+            assert TR.palm_backoff(shape, ref.position_m[0], R, 0.005) < 1e-6  # the palm clears it
+            assert 0.04 < ref.object_width_m <= 0.0601  # the cylinder's chord between the fingers, not the sphere cloud's
+        else:
+            assert np.linalg.norm(d) < 0.002  # without the solid, the cloud's centre is where the TCP is
+
+
+def test_a_mode_whose_fingers_cannot_straddle_the_object_is_left_out_when_another_can():
+    """A 10 × 5 cm box standing on the table: a mode closing across its 10 cm length cannot
+    straddle it with the 8 cm stroke (the fingers push it away), one closing across its 5 cm
+    width can; the first is left out and reported. With only the long mode, it is kept."""
+    c = np.array([0.1, 0.0, 0.05])
+    shape = TR.ObjectShape("box", (0.05, 0.025, 0.05), c, np.eye(3))
+    n = 30
+
+    def top(closing):  # a top grasp at the centre closing along ``closing``
+        y = np.asarray(closing, float)
+        z = np.array([0.0, 0.0, -1.0])
+        return np.tile(quat_from_matrix(np.stack([np.cross(y, z), y, z], axis=1)), (n, 1))
+
+    long_ = TR.GraspTrack(0, 9, np.arange(20, 20 + n), np.tile(c, (n, 1)), top([1.0, 0.0, 0.0]))
+    short = TR.GraspTrack(1, 5, np.arange(20, 20 + n), np.tile(c, (n, 1)), top([0.0, 1.0, 0.0]))
+    cloud = TR.ObjectCloud(20, c, shape.surface_points(), shape)
+    for modes, kept, dropped in (((long_, short), {1}, [0]), ((long_,), {0}, [])):
+        res = TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 20 + n - 1, modes),), (cloud,), np.zeros((0, 3)), UP, 0.0, FPS),
+                     TrajectoriesConfig(augment=False, table_turn=False, level_closing_axis=False))
+        assert {k.mode for k in res.candidates} == kept
+        assert res.segments[0].to_json()["dropped_modes"] == dropped
+    w = {k.mode: k.object_width_m for k in TR.run(TR.TrajectoriesInputs((TR.SegmentGrasps(0, 20, 20 + n - 1, (long_, short)),),
+         (cloud,), np.zeros((0, 3)), UP, 0.0, FPS), TrajectoriesConfig(augment=False, drop_wide_modes=False)).candidates}
+    assert abs(w[0] - 0.10) < 0.005 and abs(w[1] - 0.05) < 0.005  # the box's extent between each mode's fingers
+
+
+def test_a_carry_that_would_push_the_solid_into_the_table_is_lifted_by_the_depth():
+    """A cup laid on its side: the demo lowers the grasp so that the true cup (radius 2.5 cm) ends
+    lying on the table, but the replay's solid has a radius of 3.4 cm. The carry is lifted where
+    the solid would go into the table, by the depth (0.9 cm at the end), and not at all at rest."""
+    n = 40
+    c = np.array([0.1, 0.0, 0.05])
+    shape = TR.ObjectShape("cylinder", (0.034, 0.05), c, np.eye(3))
+    ang = np.linspace(0.0, np.pi / 2, n)  # rolled about world x from upright to lying
+    R0 = np.stack([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]], axis=1)  # the onset TCP orientation (any: the solid keeps its pose in it)
+    Rx = np.stack([np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]) for a in ang])
+    pos = np.c_[np.full(n, 0.1), np.zeros(n), 0.05 + (0.025 - 0.05) * ang / ang[-1]]  # the centre ends 2.5 cm up
+    quat = quat_from_matrix(Rx @ R0)
+    inputs = TR.TrajectoriesInputs((), (), np.zeros((0, 3)), UP, 0.0, FPS)
+    Y = TR.object_above_table(pos, quat, shape, inputs, TrajectoriesConfig())
+    lift = Y[:, 2] - pos[:, 2]
+    np.testing.assert_allclose(Y[:, :2], pos[:, :2])  # only along the normal
+    assert lift[0] == 0.0  # at rest the solid stands on the table
+    assert abs(lift[-1] - 0.009) < 0.001  # lying: 3.4 cm radius at a centre 2.5 cm up
+    assert np.all(np.diff(lift[lift > 0]) > -0.002)  # no jumps back down on the way
+
+
+def test_the_palm_backs_off_only_while_the_object_hangs_from_the_grip():
+    """``hanging``: a pick that lifts the object upright backs off; a carry that turns the object
+    90° (a cup laid down) or drags it over the table without lifting (a wipe) keeps the pads'
+    line through the object's centre. The default is off."""
+    rng = np.random.default_rng(3)
+    pick = _grasp_track(rng)  # rises 15 cm, no turn
+    wipe = _grasp_track(rng, lift=0.0)
+    ang = np.linspace(0.0, np.pi / 2, len(pick.frames))
+    Rx = np.stack([np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]) for a in ang])
+    lay = TR.GraspTrack(0, 5, pick.frames, pick.position_m, quat_from_matrix(Rx @ quat_to_matrix(pick.quat_xyzw[0])))
+    assert not TR.palm_backoff_applies(pick, UP, TrajectoriesConfig())
+    cfg = TrajectoriesConfig(palm_clearance="hanging")
+    assert TR.palm_backoff_applies(pick, UP, cfg)
+    assert not TR.palm_backoff_applies(lay, UP, cfg) and not TR.palm_backoff_applies(wipe, UP, cfg)
+    assert TR.palm_backoff_applies(lay, UP, TrajectoriesConfig(palm_clearance="always"))
+    assert not TR.palm_backoff_applies(pick, UP, TrajectoriesConfig(palm_clearance="off"))
