@@ -36,7 +36,7 @@ def load_trajectories_inputs(ctx: StageContext) -> TR.TrajectoriesInputs:
     segs = tuple(TR.SegmentGrasps(k, s, e, tuple(grasps.get(k, ()))) for k, (s, e) in enumerate(I.contact_segments(ctx)))
     _, clear = I.point_clouds(ctx)
     normal, height = I.table_plane(ctx)
-    return TR.TrajectoriesInputs(segs, I.object_clouds(ctx), clear, normal, height, I.fps(ctx))
+    return TR.TrajectoriesInputs(segs, I.object_clouds(ctx, ctx.config.object_model), clear, normal, height, I.fps(ctx))
 
 
 def trajectories_table(res: TR.TrajectoriesResult) -> pa.Table:
