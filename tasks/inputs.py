@@ -141,13 +141,13 @@ def point_clouds(ctx: StageContext) -> tuple[np.ndarray, np.ndarray]:
     return out[0], out[1]
 
 
-def object_clouds(ctx: StageContext, object_model: str = "auto") -> tuple[ObjectCloud, ...]:
+def object_clouds(ctx: StageContext, model: str = "auto") -> tuple[ObjectCloud, ...]:
     """Every object cloud of scene_geometry, world [m]: one per bound grasp candidate (its
-    grasp frame, centre at rest, and the solid the replay simulates for it with that
-    ``object_model``: howtransfer/replay/scene.py), then the whole-demo track's (grasp frame −1)."""
+    grasp frame, centre at rest, and the solid the replay simulates for it with ``model`` as its
+    ``replay.object_model``: howtransfer/replay/scene.py), then the whole-demo track's (grasp frame −1)."""
     normal, height = table_plane(ctx)
     n = np.asarray(normal, float) / np.linalg.norm(normal)
-    rcfg = ReplayConfig(object_model=object_model)
+    rcfg = ReplayConfig(object_model=model)
     out = []
     for c in bound_object_clouds(ctx):
         shape = None

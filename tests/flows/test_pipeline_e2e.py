@@ -170,3 +170,30 @@ def test_evaluate_json_exits_0_every_time_as_a_subprocess(synth):
                            env=env, capture_output=True, text=True, timeout=600)
         assert r.returncode == 0, (i, what, r.returncode, r.stderr[-2000:])
         assert "overall" in json.loads(r.stdout)
+
+
+def test_the_planners_object_model_is_a_key_that_reaches_the_opening_widths(synth, tmp_path):
+    """trajectories.object_model picks the solid the grasps are corrected onto and the opening is
+    sized for (set together with replay.object_model): "cloud" (the mask-area radius, ~1.4× the
+    default cylinder's) must change the pick's widths, and only trajectories and later recompute."""
+    import shutil
+
+    from storage.store import ArtifactStore
+
+    corpus, src = synth
+    out = tmp_path / "copy"
+    shutil.copytree(src, out)
+
+    def widths():
+        e = latest_run(out)["demos"]["s0000_pick_place"]["trajectories"]
+        t = ArtifactStore(str(out)).load("s0000_pick_place", "trajectories", e["key"])
+        return sorted({w for w in t.column("object_width_m").to_pylist() if w is not None})
+
+    base = widths()
+    if not base:
+        pytest.skip("the pick-and-place demo of this corpus has no sized grasp")
+    assert main(["convert", str(corpus), "--out", str(out), *FAST, "--until", "trajectories",
+                 "--set", "trajectories.object_model=cloud"]) == 0
+    st = _status(out)["s0000_pick_place"]
+    assert st["trajectories"] == "computed" and st["contacts"] == "cached"
+    assert widths() != base
