@@ -27,6 +27,7 @@ from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
 from prefect.futures import as_completed
 
+from flows.memory import give_back_freed, map_large_blocks
 from flows.plan import RunProgress, record_if_cached, run_record, select_demos, status_entry  # noqa: F401 - old homes
 from flows.progress import hooked, notify
 from flows.summary import demo_failed, summarize  # noqa: F401 - their old home; plain dicts, no Prefect
@@ -41,6 +42,7 @@ def _stage_task_fn(stage_name: str, demo_id: str, corpus: str, out: str, config_
                    upstream: dict[str, StageResult], force: bool) -> StageResult:
     stage = get_stage(stage_name)
     config = PipelineConfig.model_validate(config_json)
+    map_large_blocks()  # in the process that runs the stage: memory stays flat in the demos (flows/memory.py)
     return run_stage(stage, demo_id, corpus=Path(corpus), store=ArtifactStore(out), config=config,
                      upstream=upstream, schemas=SCHEMAS, force=force, graph=STAGE_BY_NAME)
 
@@ -175,6 +177,10 @@ class Pipeline:
                     and all((result.demo, u) in self.results for u in self._deps[s.name])):
                 self._push(di, result.demo, s.name)
 
+    def demo_finished(self, demo: str) -> bool:
+        """Every stage of ``demo`` has its result."""
+        return all((demo, s.name) in self.results for s in self.stages)
+
     def finished(self) -> bool:
         return len(self.results) == len(self.demos) * len(self.stages)
 
@@ -226,7 +232,12 @@ def convert_flow(corpus: str, out: str, demos: list[str], until: str | None, con
     def submit(demo: str, stage: str, upstream: dict[str, StageResult]):
         return STAGE_TASKS[stage].submit(stage, demo, corpus, out, config_json, upstream, stage in forced)
 
-    run_pipeline(pipe, submit, _first_done, _result_of, max_in_flight, on_result=notify)
+    def on_result(res: StageResult) -> None:
+        notify(res)
+        if pipe.demo_finished(res.demo):  # with the thread runner the stages ran here (flows/memory.py)
+            give_back_freed()
+
+    run_pipeline(pipe, submit, _first_done, _result_of, max_in_flight, on_result=on_result)
     record = run_record(run_id=run_id, command=command, corpus=corpus, until=until, stages=stages,
                         config_json=config_json, seconds=time.perf_counter() - t0, demos=demos,
                         results=pipe.results)
