@@ -109,6 +109,7 @@ def main() -> None:
     n_seg = n_matched = n_refined = n_episodes = 0
     reasons: dict[str, int] = {}
     speed, speed_nopic = [], []
+    cpu, cpu_nopic = [], []  # the same in CPU seconds of this thread: what one core spends, whatever the load
     for demo, st in sorted(rec["demos"].items()):
         tr, ep = st["trajectories"], st["episodes"]
         if tr["status"] not in ("computed", "cached"):
@@ -146,16 +147,17 @@ def main() -> None:
         # speed: both stages recomputed here, one demo at a time
         n_frames = len(ann["wrist"])
         video_s = n_frames / json.loads((corpus / demo / "demo.json").read_text())["fps"]
-        for pic, acc in ((True, speed), (False, speed_nopic)):
+        for pic, acc, cacc in ((True, speed, cpu), (False, speed_nopic, cpu_nopic)):
             cfg = build_config({}, ["hands_2d.backend=precomputed", f"grasps.backend={a.backend}", f"episodes.qa_picture={str(pic).lower()}"])
             ups = {k: StageResult(demo, k, "cached", v["key"]) for k, v in st.items()}
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.thread_time()
             for name in ("trajectories", "episodes"):
                 stage = get_stage(name)
                 res = run_stage(stage, demo, corpus=corpus, store=store, config=cfg, upstream={i: ups[i] for i in stage.inputs},
                                 schemas=SCHEMAS, force=True)
                 ups[name] = res
             acc.append((time.perf_counter() - t1) / video_s)
+            cacc.append((time.thread_time() - c1) / video_s)
 
     print(f"backend {a.backend}: {n_seg} segments, {n_matched} overlap a ground-truth contact, {n_refined} refined; "
           f"{n_episodes} episodes; reasons {reasons}")
@@ -167,7 +169,8 @@ def main() -> None:
                   f"closing line through the object {v[:, 3].mean() * 100:.0f} %")
     if speed:
         print(f"  speed (one core): trajectories + episodes {statistics.median(speed):.3f} s per video second (median, max "
-              f"{max(speed):.3f}); without the QA picture {statistics.median(speed_nopic):.3f} (max {max(speed_nopic):.3f})")
+              f"{max(speed):.3f}); without the QA picture {statistics.median(speed_nopic):.3f} (max {max(speed_nopic):.3f}); "
+              f"CPU of this thread {statistics.median(cpu):.3f} / {statistics.median(cpu_nopic):.3f} (with / without the picture)")
 
 
 if __name__ == "__main__":
