@@ -153,7 +153,9 @@ def test_with_the_panda_the_dataset_also_holds_the_arms_joint_positions(converte
     root, _ = converted
     out = tmp_path / "out"
     shutil.copytree(root / "out", out)  # the module's conversion stays as the other tests read it
-    r = _cli("convert", str(root / "corpus"), "--out", str(out), *FAST, *LOOSE, "--set", "replay.embodiment=panda")
+    # the arm's reach tolerance loosened like LOOSE's checks: this test is about the export of the joints
+    r = _cli("convert", str(root / "corpus"), "--out", str(out), *FAST, *LOOSE, "--set", "replay.embodiment=panda",
+             "--set", "replay.arm_pos_tol_m=0.05", "--set", "replay.arm_rot_tol_rad=0.5")
     assert r.returncode == 0, r.stderr[-3000:]
     rec = json.loads(sorted((out / "runs").glob("*.json"), key=os.path.getmtime)[-1].read_text())
     computed = {s for st in rec["demos"].values() for s, e in st.items() if e["status"] == "computed"}
