@@ -98,7 +98,7 @@ def compute_episodes(ctx: StageContext) -> pa.Table:
     res = E.run(inputs, cfg)
     if cfg.qa_picture and inputs.segments:
         wrist, _ = I.wrist_pose(ctx)
-        clouds = [c.points_m for c in I.object_clouds(ctx) if c.grasp_frame >= 0] or [I.point_clouds(ctx)[0]]
+        clouds = [c.points_m for c in I.bound_object_clouds(ctx)] or [I.point_clouds(ctx)[0]]  # points only: no solids fitted for a picture
         png = trajectories_png(wrist, inputs.candidates, res.episodes, np.concatenate(clouds),
                                title=f"{ctx.demo_id}: {len(inputs.segments)} segments, {len(res.episodes)} episodes")
         ctx.store.write_bytes(DIAGNOSTIC_PATH.format(demo=ctx.demo_id, name="trajectories.png"), png)
