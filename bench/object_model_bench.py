@@ -1,7 +1,9 @@
 """Object-model size error (issue 12) on a synthetic corpus with ground truth: the replay scene's
-object per bound grasp candidate, before (the upright cylinder of the mask-area radius and the
-centroid height, ``replay.object_model=cloud``) and after (the box fitted to the two-view
-visual hull, ``replay.object_model=hull``, howtransfer/contact/hull.py), against the true object.
+object per bound grasp candidate against the true object: "cloud", the upright cylinder of the
+mask-area radius' volume and the centroid height (``replay.object_model=volume``); "fitted",
+that cylinder's radius from the taller of the centroid's and the hull box's heights, capped at
+the hull box's mean footprint half extent (``fitted``, the cylinder of ``auto``, session 10);
+"hull", the box fitted to the two-view visual hull (``hull``, howtransfer/contact/hull.py).
 
     .venv/bin/python bench/object_model_bench.py [--store /tmp/objects_out] [--corpus /tmp/contact_bench/corpus]
 
@@ -48,13 +50,21 @@ def true_volume(obj) -> float:
 
 
 def footprint(P_table: np.ndarray) -> tuple[float, float, float, np.ndarray]:
-    """(long, short extent, height [m], long axis (2,)) of points in the table frame."""
+    """(long, short extent, height [m], long axis (2,)) of points in the table frame: the extents
+    of the smallest-area rectangle (1° steps) around the points' (x, y). Not their principal axes:
+    a square footprint has no principal axes, and extents along an arbitrary pair of them reach
+    up to its diagonal (√2 × its side)."""
     xy = P_table[:, :2] - P_table[:, :2].mean(axis=0)
-    w, V = np.linalg.eigh(np.cov(xy.T))
-    ax = V[:, np.argsort(w)[::-1]]
-    uv = xy @ ax
-    ext = uv.max(axis=0) - uv.min(axis=0)
-    return float(ext[0]), float(ext[1]), float(P_table[:, 2].max()), ax[:, 0]
+    best = None
+    for a in np.radians(np.arange(0.0, 90.0, 1.0)):
+        ax = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        uv = xy @ ax
+        ext = uv.max(axis=0) - uv.min(axis=0)
+        if best is None or ext[0] * ext[1] < best[0]:
+            best = (ext[0] * ext[1], ext, ax)
+    _, ext, ax = best
+    k = int(np.argmax(ext))
+    return float(ext[k]), float(ext[1 - k]), float(P_table[:, 2].max()), ax[:, k]
 
 
 def true_objects(corpus: Path, demo: str):
@@ -129,7 +139,7 @@ def collect(store_dir: Path, corpus: Path) -> list[dict]:
             row = {"demo": demo, "grasp_frame": c.grasp_frame, "object": oid, "kind": objs[oid].kind,
                    "true": {"dims_m": [L, S, H], "volume_m3": true_volume(objs[oid]), "elongated": L > 1.3 * S,
                             "long_axis": ax_true.tolist(), "centre_xy_m": Pt[:, :2].mean(axis=0).tolist()},
-                   "_in": (masks.get(c.grasp_frame), cams, c.centroid_world_m, normal, height, T_tab)}
+                   "_in": (masks.get(c.grasp_frame), cams, c.centroid_world_m, normal, height, T_tab, c.radius_m)}
             bc = RS.BoundCloud(c.grasp_frame, c.centroid_world_m, c.radius_m, np.zeros((0, 3)))
             if RS.cloud_problem(bc, normal, height, rcfg):
                 row["cloud"] = None
@@ -146,12 +156,23 @@ def measure(rows: list[dict], params) -> list[dict]:
     """The rows with the hull box of ``params`` (howtransfer.contact.hull.HullParams) as "hull"."""
     from howtransfer.contact.hull import fit_box
     from howtransfer.geometry.so3 import quat_to_matrix
+    from howtransfer.replay import scene as RS
+    from howtransfer.replay.config import ReplayConfig
 
     out = []
     for row in rows:
-        masks, cams, centroid, normal, height, T_tab = row["_in"]
+        masks, cams, centroid, normal, height, T_tab, radius = row["_in"]
         box = fit_box(masks, cams, centroid, normal, height, params) if masks is not None else None
         r = {k: v for k, v in row.items() if k != "_in"}
+        hb = None if box is None else RS.HullBox(box.centre_world_m, box.quat_xyzw, box.half_extents_m)
+        bc = RS.BoundCloud(row["grasp_frame"], centroid, radius, np.zeros((0, 3)), hb)
+        if RS.cloud_problem(bc, normal, height, ReplayConfig(object_model="fitted")):
+            r["fitted"] = None
+        else:
+            m = RS.fit_cylinder(bc, "o", normal, height, ReplayConfig(object_model="fitted"))
+            rad, hh = m.size_m
+            r["fitted"] = {"dims_m": [2 * rad, 2 * rad, 2 * hh], "volume_m3": math.pi * rad**2 * 2 * hh, "yaw_err_deg": None,
+                           "centre_err_m": (row["cloud"] or {}).get("centre_err_m", float("nan"))}
         if box is None:
             r["hull"] = None
         else:
@@ -187,7 +208,7 @@ def main() -> None:
         return "n/a" if not len(x) else "median {:.2f} (p10 {:.2f}, p90 {:.2f}), n={}".format(
             *np.percentile(x, [50, 10, 90]), len(x))
 
-    for model in ("cloud", "hull"):
+    for model in ("cloud", "fitted", "hull"):
         ok = [r for r in rows if r[model] is not None]
         print(f"  {model}: a model for {len(ok)}/{len(rows)}")
         for k, name in ((0, "long"), (1, "short"), (2, "height")):
@@ -200,13 +221,13 @@ def main() -> None:
     fam: dict[str, list] = defaultdict(list)
     for r in rows:
         fam[r["kind"]].append(r)
-    print("  per true object kind: n, models cloud / hull, size error cloud → hull [cm] (median)")
+    print("  per true object kind: n, models cloud / hull, size error cloud → fitted → hull [cm] (median)")
     for kind, rs in sorted(fam.items()):
         def med(model, rs=rs):
             e = [np.mean(np.abs(np.subtract(r[model]["dims_m"], r["true"]["dims_m"]))) * 100 for r in rs if r[model]]
             return f"{np.median(e):.2f}" if e else "n/a"
         print(f"    {kind:9s} {len(rs):3d}  {sum(r['cloud'] is not None for r in rs):3d} / {sum(r['hull'] is not None for r in rs):3d}"
-              f"   {med('cloud')} → {med('hull')}")
+              f"   {med('cloud')} → {med('fitted')} → {med('hull')}")
 
 
 if __name__ == "__main__":

@@ -145,7 +145,7 @@ def cloud_problem(c: BoundCloud, normal, height_m: float, cfg: ReplayConfig) -> 
     missing or non-finite box, or one thinner than ``min_object_size_m``; else the cylinder's
     (``auto``: the box's when the cylinder's is degenerate)."""
     if cfg.object_model == "auto":
-        cyl = cloud_problem(c, normal, height_m, cfg.model_copy(update={"object_model": "volume"}))
+        cyl = cloud_problem(c, normal, height_m, cfg.model_copy(update={"object_model": "fitted"}))
         if not cyl:
             return ""
         box = cloud_problem(c, normal, height_m, cfg.model_copy(update={"object_model": "hull"}))
@@ -178,11 +178,33 @@ def cylinder_radius(cloud_radius_m: float, half_height_m: float, how: str) -> fl
     return float(math.sqrt(2 * cloud_radius_m**3 / (3 * half_height_m)))
 
 
+def usable_box(c: BoundCloud) -> bool:
+    """Whether the cloud's visual-hull box is there and finite (its size is then a measurement)."""
+    b = c.box
+    return b is not None and all(np.isfinite(x).all() for x in (b.centre_world_m, b.quat_xyzw, b.half_extents_m))
+
+
+def fitted_radius(c: BoundCloud, half_height_m: float) -> float:
+    """The ``fitted`` cylinder's radius [m] (module docstring): the cloud sphere's volume over
+    the taller of the centroid's half-height and the hull box's, at most the mean of the hull
+    box's two footprint half extents (the object's measured horizontal extent). Without a box:
+    the ``volume`` radius."""
+    if not usable_box(c):
+        return cylinder_radius(c.radius_m, half_height_m, "volume")
+    h = np.asarray(c.box.half_extents_m, float)
+    r = cylinder_radius(c.radius_m, max(half_height_m, float(h[2])), "volume")
+    return float(min(r, 0.5 * (h[0] + h[1])))
+
+
 def fit_cylinder(c: BoundCloud, name: str, normal, height_m: float, cfg: ReplayConfig) -> ObjectModel:
     """The upright cylinder of a usable cloud (module docstring): half-height = the centroid's
-    height above the table, centred at the centroid, radius by ``object_model`` (volume / cloud)."""
+    height above the table, centred at the centroid, radius by ``object_model`` (fitted /
+    volume / cloud)."""
     hh = float(np.asarray(c.centroid_m) @ normal - height_m)
-    r = cylinder_radius(c.radius_m, hh, "cloud" if cfg.object_model == "cloud" else "volume")
+    if cfg.object_model == "fitted":
+        r = fitted_radius(c, hh)
+    else:
+        r = cylinder_radius(c.radius_m, hh, "cloud" if cfg.object_model == "cloud" else "volume")
     mass = math.pi * r**2 * 2 * hh * cfg.density_kg_m3
     q = so3.quat_from_matrix(table_rotation(normal))
     return ObjectModel(name, CYLINDER, (r, hh), mass, np.asarray(c.centroid_m, float).copy(), q, int(c.grasp_frame))
@@ -201,7 +223,7 @@ def object_model(c: BoundCloud, name: str, normal, height_m: float, cfg: ReplayC
     """The model of a usable cloud by ``object_model``: the hull box, or the upright cylinder
     (``auto``: the cylinder unless it is degenerate, then the box)."""
     if cfg.object_model == "auto":
-        cyl = cfg.model_copy(update={"object_model": "volume"})
+        cyl = cfg.model_copy(update={"object_model": "fitted"})
         hull = cfg.model_copy(update={"object_model": "hull"})
         use = cyl if not cloud_problem(c, normal, height_m, cyl) else hull
         return object_model(c, name, normal, height_m, use)

@@ -24,7 +24,7 @@ class TrajectoriesConfig(BaseModel):
     jaw_half_opening_m: float = Field(lte.JAW_HALF_OPENING_M, gt=0)  # design: ... and this far along it (the whole chord of a hand-sized object)
     object_match_m: float = Field(0.1, gt=0)  # design: a segment's object cloud is the nearest one whose centre is this close to the onset grasp
     object_match_s: float = Field(0.5, ge=0)  # design: as replay.object_match_s, a cloud bound this close to the segment's onset comes first, then the nearest (a regrasp: the object where the earlier segment set it down)
-    object_model: Literal["auto", "hull", "volume", "cloud"] = "auto"  # design: the solid the grasps are corrected onto and the opening is sized for; set it as replay.object_model (its default), the solid the replay simulates
+    object_model: Literal["auto", "fitted", "hull", "volume", "cloud"] = "auto"  # design: the solid the grasps are corrected onto and the opening is sized for; set it as replay.object_model (its default), the solid the replay simulates
     min_object_height_m: float = Field(0.005, ge=0)  # design: as replay.min_object_size_m, a cloud centred lower over the table is no object (the whole-demo track's cloud of a thin object lies under the table)
     level_closing_axis: bool = True  # design: turn each mode about its approach axis so the jaws close parallel to the table (replay: 39 % of closing axes were near vertical)
     approach_correction: bool = True  # design: also move the onset along the approach axis to the object's centre depth (replay: TCPs 2.9 cm past the object centre)
