@@ -23,6 +23,7 @@ class ReplayConfig(BaseModel):
     min_object_size_m: float = Field(0.005, gt=0)  # design: a cloud radius or centroid height above the table under 5 mm is no object model
     density_kg_m3: float = Field(G.DEFAULT_DENSITY, gt=0)  # design (gripper.DEFAULT_DENSITY): water, a household object's order of magnitude
     object_friction: tuple[float, float, float] = G.DEFAULT_FRICTION  # MuJoCo's default sliding, torsional, rolling friction
+    object_condim: Literal[3, 4, 6] = 4  # design: the objects' contact dimensionality (4: sliding and torsional friction; 6 also rolling, object_friction's third term)
     grip_force_n: float = Field(G.GripperParams().max_force_n, gt=0)  # Franka Hand datasheet: 70 N continuous grasping force
     # checks (howtransfer/replay/checks.py)
     slip_m: float = Field(0.01, gt=0)  # design (issue 12): the object moves at most 1 cm in the TCP frame while carried

@@ -148,10 +148,10 @@ def build_scene(inputs: ReplayInputs, objects: tuple[ObjectModel, ...], ep: E.Ep
     for o in objects:
         if o.kind == BOX:
             G.add_box(spec, o.name, o.size_m, o.rest_position_m, o.rest_quat_xyzw,
-                      density=cfg.density_kg_m3, friction=cfg.object_friction)
+                      density=cfg.density_kg_m3, friction=cfg.object_friction, condim=cfg.object_condim)
         else:
             G.add_cylinder(spec, o.name, *o.size_m, o.rest_position_m, o.rest_quat_xyzw,
-                           density=cfg.density_kg_m3, friction=cfg.object_friction)
+                           density=cfg.density_kg_m3, friction=cfg.object_friction, condim=cfg.object_condim)
     return G.compile_scene(spec)
 
 

@@ -15,9 +15,15 @@ a box, or a box thinner than ``min_object_size_m``, is no model. ``volume`` / ``
 previous model, an **upright cylinder** with half-height h = the centroid's height above the
 table, centred at the centroid, radius sqrt(2 r³ / (3 h)) (the sphere's volume) / r; a flat or
 lying object (a tool: centroid 4–5 cm below the table) gives h < ``min_object_size_m``: no
-model. ``auto`` (default): the ``volume`` cylinder, the hull box where that is degenerate
-(on the benchmark: 39 / 240 verified as with ``volume``, 22 fewer ``no_object_model``; ``hull``
-alone 23: its outliers move the fingers off the object, 54 missed grasps). Against the
+model. ``fitted`` (session 10): that cylinder with the volume spread over the taller of h and
+the hull box's half-height, its radius at most the mean of the box's two footprint half
+extents (the object's measured horizontal extent; without a box the ``volume`` radius). The
+mask's centroid sits low when the lower part of the object is hidden, and h then inflates the
+``volume`` radius (a 5.5 cm box as an 8.7 cm cylinder, a 6.5 cm one as 10.4 cm), wider than
+the fingers' stroke. ``auto`` (default): the ``fitted`` cylinder, the hull box where that is
+degenerate (session 8, with the ``volume`` cylinder: 39 / 240 verified as with ``volume``, 22
+fewer ``no_object_model``; ``hull`` alone 23: its outliers move the fingers off the object, 54
+missed grasps). Against the
 synthetic ground truth (44-demo benchmark, bench/object_model_bench.py) the box has a model for
 35 / 35 bound objects (cylinder 32, none for the 3 tools), sizes within a median 1.1–1.2 cm per
 extent (cylinder 0.9–1.2 cm), volume 1.4× the true one (cylinder 1.1×), centre 0.5 cm off
@@ -198,10 +204,10 @@ def fitted_radius(c: BoundCloud, half_height_m: float) -> float:
 
 def fit_cylinder(c: BoundCloud, name: str, normal, height_m: float, cfg: ReplayConfig) -> ObjectModel:
     """The upright cylinder of a usable cloud (module docstring): half-height = the centroid's
-    height above the table, centred at the centroid, radius by ``object_model`` (fitted /
-    volume / cloud)."""
+    height above the table, centred at the centroid, radius by ``object_model`` (fitted, also
+    for ``auto`` / volume / cloud)."""
     hh = float(np.asarray(c.centroid_m) @ normal - height_m)
-    if cfg.object_model == "fitted":
+    if cfg.object_model in ("fitted", "auto"):
         r = fitted_radius(c, hh)
     else:
         r = cylinder_radius(c.radius_m, hh, "cloud" if cfg.object_model == "cloud" else "volume")

@@ -458,3 +458,26 @@ def test_with_the_panda_based_2_m_away_the_first_step_is_unreachable():
     assert ep.reason == C.UNREACHABLE and ep.step == 0, ep.failures
     assert "cannot reach step 0" in ep.message
     assert replay(inputs).verdict == C.VERIFIED  # the same episode verifies with the floating gripper
+
+
+def test_a_low_centroid_does_not_widen_the_cylinder_past_the_measured_footprint():
+    """A 5.5 cm box whose mask centroid sits 1.5 cm above the table (its lower part hidden) and
+    whose mask-area radius is 4 cm: the volume-keeping cylinder is 10.7 cm wide, wider than the
+    gripper's 8 cm stroke. The default (auto's fitted cylinder) is at most as wide as the
+    visual-hull box's footprint, and no wider than the volume cylinder of the hull's height."""
+    from howtransfer.replay.scene import fit_cylinder, object_model
+
+    box = HullBox(np.array([0.1, 0.0, 0.032]), np.array([0.0, 0.0, 0.0, 1.0]), np.array([0.030, 0.027, 0.032]))
+    low = BoundCloud(10, np.array([0.1, 0.0, 0.015]), 0.04, np.zeros((0, 3)), box)
+    before = fit_cylinder(low, "o", UP, 0.0, ReplayConfig(object_model="volume"))
+    o = object_model(low, "o", UP, 0.0, ReplayConfig())
+    assert 2 * before.size_m[0] > 0.10
+    assert o.kind == "cylinder" and o.size_m[0] <= 0.5 * (0.030 + 0.027) + 1e-12
+    assert o.size_m[0] <= np.sqrt(2 * 0.04**3 / (3 * 0.032)) + 1e-12
+    assert o.half_height_m == pytest.approx(0.015)  # the height stays the centroid's: only the width is capped
+    # the cap does not bite where the cloud's cylinder is already inside the footprint
+    big = replace(box, half_extents_m=np.array([0.06, 0.05, 0.02]))
+    upright = BoundCloud(10, np.array([0.1, 0.0, 0.08]), 0.06, np.zeros((0, 3)), big)
+    assert object_model(upright, "o", UP, 0.0, ReplayConfig()).size_m[0] == pytest.approx(np.sqrt(2 * 0.06**3 / (3 * 0.08)))
+    # without a hull box: the volume cylinder
+    assert fit_cylinder(replace(low, box=None), "o", UP, 0.0, ReplayConfig()).size_m == pytest.approx(before.size_m)
