@@ -22,8 +22,8 @@ class ReplayConfig(BaseModel):
     object_match_s: float = Field(0.5, ge=0)  # design: a cloud bound by a grasp candidate this close to the segment's onset comes first (44 demos: all within 0.4 s)
     min_object_size_m: float = Field(0.005, gt=0)  # design: a cloud radius or centroid height above the table under 5 mm is no object model
     density_kg_m3: float = Field(G.DEFAULT_DENSITY, gt=0)  # design (gripper.DEFAULT_DENSITY): water, a household object's order of magnitude
-    object_friction: tuple[float, float, float] = (1.0, 0.005, 0.01)  # MuJoCo's default sliding and torsional friction; design: rolling friction 1 cm (with object_condim 6). Two views do not tell a box's cross-section from a cylinder's; a box of half width a lying on a face resists rolling up to m g a, its cylinder model rolled away after release (lay_down: 1.3-13 cm, docs/RESULTS.md session 10), so the model resists rolling as a box of half width 1 cm would (the benchmark objects': 1.7-4 cm)
-    object_condim: Literal[3, 4, 6] = 6  # design: the objects' contact dimensionality (6: sliding, torsional and rolling friction; 4: no rolling friction, MuJoCo's objects then roll freely)
+    object_friction: tuple[float, float, float] = G.DEFAULT_FRICTION  # MuJoCo's default sliding, torsional, rolling friction
+    object_condim: Literal[3, 4, 6] = 4  # design: the objects' contact dimensionality (4: sliding and torsional friction; 6 also rolling, object_friction's third term). Tried, not kept (docs/RESULTS.md session 10): 6 with rolling friction 1 cm stops a laid-down cylinder model rolling away (seed 9100: lay_down 39 -> 40 / 40) but also keeps the gripper from tipping a box onto its side (seed 4242: lay_down 20 -> 14 / 20)
     grip_force_n: float = Field(G.GripperParams().max_force_n, gt=0)  # Franka Hand datasheet: 70 N continuous grasping force
     # checks (howtransfer/replay/checks.py)
     slip_m: float = Field(0.01, gt=0)  # design (issue 12): the object moves at most 1 cm in the TCP frame while carried

@@ -483,19 +483,20 @@ def test_a_low_centroid_does_not_widen_the_cylinder_past_the_measured_footprint(
     assert fit_cylinder(replace(low, box=None), "o", UP, 0.0, ReplayConfig()).size_m == pytest.approx(before.size_m)
 
 
-def test_an_object_model_laid_on_its_side_does_not_roll_away_after_release():
-    """The replay's objects resist rolling (ReplayConfig's object_condim / object_friction): a
-    5 cm wide cylinder laid on its side and let go rolling at 7.5 cm/s (as a laid-down object
-    leaves the fingers) stops within 1 cm, where without rolling friction it rolls 10 cm."""
+def test_rolling_friction_keeps_a_laid_down_object_model_from_rolling_away():
+    """replay.object_condim=6 with a rolling friction (object_friction's third term): a 5 cm
+    wide cylinder laid on its side and let go rolling at 7.5 cm/s (as a laid-down object leaves
+    the fingers) stops within 1 cm; with the default (condim 4) it rolls 10 cm."""
     import mujoco
 
-    def rolled(condim: int, friction) -> float:
+    def rolled(cfg: ReplayConfig) -> float:
         spec = mujoco.MjSpec()
         spec.option.timestep = 0.002
         spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.5, 0.5, 0.01], pos=[0, 0, -0.01],
                                 friction=list(G.DEFAULT_FRICTION))
         lying = (np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4))  # its axis along world y
-        G.add_cylinder(spec, "o", 0.025, 0.05, [0, 0, 0.025], lying, friction=friction, condim=condim)
+        G.add_cylinder(spec, "o", 0.025, 0.05, [0, 0, 0.025], lying, friction=cfg.object_friction,
+                       condim=cfg.object_condim)
         m = spec.compile()
         d = mujoco.MjData(m)
         d.qvel[:6] = [3.0 * 0.025, 0, 0, 0, 3.0, 0]  # rolling along +x at 3 rad/s
@@ -503,6 +504,5 @@ def test_an_object_model_laid_on_its_side_does_not_roll_away_after_release():
             mujoco.mj_step(m, d)
         return float(np.linalg.norm(d.qpos[:2]))
 
-    cfg = ReplayConfig()
-    assert rolled(cfg.object_condim, cfg.object_friction) < 0.01
-    assert rolled(4, G.DEFAULT_FRICTION) > 0.05
+    assert rolled(ReplayConfig(object_condim=6, object_friction=(1.0, 0.005, 0.01))) < 0.01
+    assert rolled(ReplayConfig()) > 0.05
