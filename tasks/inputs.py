@@ -8,6 +8,8 @@ the name. Tasks load their inputs here once, call one pure ``run`` and convert t
 from __future__ import annotations
 
 import json
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +22,7 @@ from howtransfer.contact.evidence import Evidence
 from howtransfer.contact.hull import ObjectMasks
 from howtransfer.contact.interactions import Interaction
 from howtransfer.contact.pipeline import per_view
-from howtransfer.contact.proposals import Proposal
+from howtransfer.contact.proposals import Proposal, ViewModel
 from howtransfer.contact.scene_geometry import BoundCandidate
 from howtransfer.contact.stages.object_capsule import ObjectTrack
 from howtransfer.contact.tracking import ViewTrack
@@ -74,6 +76,50 @@ def frames_small(ctx: StageContext, scale: float) -> dict[str, list[np.ndarray]]
     """Every view's RGB frames (H·scale, W·scale, 3) uint8 at ``scale``, the views decoded in
     parallel (ingest)."""
     return per_view(lambda v: [rgb for _, rgb in ctx.frames(v, scale=scale)], ctx.demo_info()["views"])
+
+
+VIEW_MODELS_KEPT = 4  # demos whose view models stay in memory (~2.5 MB each at the default scale)
+_view_models: OrderedDict[tuple, dict[str, ViewModel]] = OrderedDict()
+_view_models_lock = threading.Lock()
+
+
+def _view_models_key(ctx: StageContext, pcfg) -> tuple | None:
+    """What object_proposals' and object_capsule's view models depend on: the frames (ingest),
+    the cameras and table (calibration), the hand (wrist_track) and the proposal config."""
+    try:
+        keys = tuple(ctx.upstream[s][0] for s in ("ingest", "calibration", "wrist_track"))
+    except KeyError:
+        return None
+    return (str(ctx.demo_dir), ctx.demo_id, keys, json.dumps(pcfg.model_dump(mode="json"), sort_keys=True))
+
+
+def known_view_models(ctx: StageContext, pcfg) -> dict[str, ViewModel] | None:
+    """The view models (howtransfer.contact.pipeline.view_models) of this demo's inputs at
+    ``pcfg`` when a stage of this process built them already (object_proposals, then
+    object_capsule of the same demo: the same background models, built once), else None."""
+    key = _view_models_key(ctx, pcfg)
+    with _view_models_lock:
+        vms = _view_models.get(key) if key is not None else None
+        if vms is not None:
+            _view_models.move_to_end(key)
+        return vms
+
+
+def keep_view_models(ctx: StageContext, pcfg, vms: dict[str, ViewModel] | None) -> None:
+    """Remember ``vms`` for :func:`known_view_models` (the last VIEW_MODELS_KEPT demos; their
+    arrays made read-only, so a stage that wrote into them would fail, not differ silently)."""
+    key = _view_models_key(ctx, pcfg)
+    if key is None or not vms:
+        return
+    for vm in vms.values():
+        for a in (vm.background, vm.background_lab, vm.table_bins, vm.off_plane):
+            if isinstance(a, np.ndarray):
+                a.flags.writeable = False
+    with _view_models_lock:
+        _view_models[key] = vms
+        _view_models.move_to_end(key)
+        while len(_view_models) > VIEW_MODELS_KEPT:
+            _view_models.popitem(last=False)
 
 
 def wrist_pose(ctx: StageContext) -> tuple[np.ndarray, np.ndarray]:

@@ -24,7 +24,8 @@ def load_inputs(ctx: StageContext) -> ObjectCapsuleInputs:
     cues = I.hand_cues(ctx)
     pos, quat = I.wrist_pose(ctx)
     return ObjectCapsuleInputs(I.fps(ctx), ctx.cameras(), I.joints_world(ctx), I.frames_small(ctx, pcfg.scale), normal, height,
-                               cues.closure, cues.wrist_speed, tuple(cues.active_ranges), pos, quat, I.object_proposals(ctx), pcfg)
+                               cues.closure, cues.wrist_speed, tuple(cues.active_ranges), pos, quat, I.object_proposals(ctx), pcfg,
+                               I.known_view_models(ctx, pcfg))
 
 
 def track_table(res: ObjectCapsuleResult) -> pa.Table:

@@ -15,7 +15,7 @@ from tasks.base import Stage, StageContext
 def load_inputs(ctx: StageContext, cfg: ObjectProposalsConfig) -> ObjectProposalsInputs:
     normal, height = I.table_plane_calibrated(ctx)
     return ObjectProposalsInputs(ctx.cameras(), I.joints_world(ctx), I.frames_small(ctx, cfg.scale), normal, height,
-                                 tuple(I.hand_cues(ctx).active_ranges))
+                                 tuple(I.hand_cues(ctx).active_ranges), I.known_view_models(ctx, cfg))
 
 
 def to_table(res: ObjectProposalsResult) -> pa.Table:
@@ -39,7 +39,9 @@ def compute(ctx: StageContext) -> pa.Table:
         from howtransfer.contact.sam_backend import check_available
 
         check_available(cfg)
-    return to_table(run(load_inputs(ctx, cfg), cfg))
+    res = run(load_inputs(ctx, cfg), cfg)
+    I.keep_view_models(ctx, cfg, res.view_models)  # object_capsule of this demo builds the same ones
+    return to_table(res)
 
 
 def _sam_backend(section) -> tuple[str, str]:

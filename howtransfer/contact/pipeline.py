@@ -89,13 +89,17 @@ class SceneModels:
 
 
 def scene_models(frames_small: dict[str, Sequence[np.ndarray]], cams: dict[str, CameraModel], joints_world: np.ndarray,
-                 table_normal, table_height: float, cfg: ObjectProposalsConfig) -> SceneModels:
+                 table_normal, table_height: float, cfg: ObjectProposalsConfig,
+                 known_view_models: dict[str, ViewModel] | None = None) -> SceneModels:
     """The per-view models object_proposals and object_capsule both build from the frames at the
-    proposal scale and the hand (joints_world (T, 21, 3) [m]; its wrists bound the work area)."""
+    proposal scale and the hand (joints_world (T, 21, 3) [m]; its wrists bound the work area).
+    known_view_models: the :func:`view_models` of exactly these inputs when already built (the
+    background models are most of the cost; the actor masks are cheap and rebuilt)."""
     shape = next(iter(frames_small.values()))[0].shape[:2]
     kp = {v: project_joints(cams[v], joints_world) for v in cams}
     actors = {v: actor_masks(kp[v], shape, cfg) for v in cams}
-    vms = view_models(frames_small, actors, cams, table_normal, table_height, cfg, wrist_world=joints_world[:, 0])
+    vms = known_view_models if known_view_models is not None else view_models(
+        frames_small, actors, cams, table_normal, table_height, cfg, wrist_world=joints_world[:, 0])
     return SceneModels(kp, actors, vms)
 
 

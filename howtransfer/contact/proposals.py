@@ -125,19 +125,22 @@ def resize(img: np.ndarray, scale: float, nearest: bool = False) -> np.ndarray:
 
 def background_model(frames: Sequence[np.ndarray], actor_masks: Sequence[np.ndarray]) -> np.ndarray:
     """Median of frames (h, w, 3) uint8 over samples where the pixel is not actor; a pixel
-    always covered by the actor takes the plain median. (Sort-based masked median: the
-    actor samples sort last as +inf; ~5x faster than nanmedian.)"""
-    stack = np.stack(frames).astype(np.float32)
+    always covered by the actor takes the plain median. (Sort-based masked median on the
+    uint8 samples, each pixel's samples contiguous: the actor samples sort last as 255; a
+    real 255 sorts among them, but the first k sorted values are still the k valid ones.
+    ~3x faster than sorting float32 along the frame axis, same bytes.)"""
+    stack = np.stack(frames)
     act = np.stack(actor_masks)
     n = len(stack)
-    masked = np.where(act[..., None], np.inf, stack)
-    masked.sort(axis=0)
+    masked = np.ascontiguousarray(np.moveaxis(np.where(act[..., None], np.uint8(255), stack), 0, -1))
+    masked.sort(axis=-1, kind="stable")  # a radix sort for uint8
     k = (n - act.sum(0))[..., None].repeat(3, axis=-1)  # valid samples per pixel
-    lo = np.take_along_axis(masked, np.clip((k - 1) // 2, 0, n - 1)[None], 0)[0]
-    hi = np.take_along_axis(masked, np.clip(k // 2, 0, n - 1)[None], 0)[0]
+    lo = np.take_along_axis(masked, np.clip((k - 1) // 2, 0, n - 1)[..., None], -1)[..., 0].astype(np.float32)
+    hi = np.take_along_axis(masked, np.clip(k // 2, 0, n - 1)[..., None], -1)[..., 0].astype(np.float32)
     bg = 0.5 * (lo + hi)
-    plain = np.median(stack, axis=0)
-    bg = np.where(k > 0, bg, plain)
+    none = k == 0
+    if none.any():
+        bg[none] = np.median(stack[:, none].astype(np.float32), axis=0)
     return np.clip(bg, 0, 255).astype(np.uint8)
 
 

@@ -244,6 +244,7 @@ def fill_views(detections_per_view: Mapping[str, Sequence[HandDetection]],
     for v in out:
         others: dict[int, list[tuple[CameraModel, HandDetection]]] = {}
         hints: dict[int, list[np.ndarray]] = {}
+        mine = {int(d.frame) for d in out[v] if d.handedness == label}
         if v in cams:
             for u, ds in out.items():
                 if u == v or u not in cams:
@@ -254,9 +255,9 @@ def fill_views(detections_per_view: Mapping[str, Sequence[HandDetection]],
                         best[int(d.frame)] = d
                 for f, d in best.items():
                     others.setdefault(f, []).append((cams[u], d))
-                    hints.setdefault(f, []).extend(predicted_boxes(d, cams[u], cams[v], factors))
-        mine = {int(d.frame) for d in out[v] if d.handedness == label}
-        hints = {f: b for f, b in hints.items() if f not in mine and b}
+                    if f not in mine:  # only a missed frame is searched: no PnP solve for the others
+                        hints.setdefault(f, []).extend(predicted_boxes(d, cams[u], cams[v], factors))
+        hints = {f: b for f, b in hints.items() if b}
 
         def lazy(v=v):
             yield from frames[v]()

@@ -14,7 +14,7 @@ from howtransfer.contact import pipeline as P
 from howtransfer.contact.carry import WristPose, carried_object
 from howtransfer.contact.config import ObjectCapsuleConfig, ObjectProposalsConfig
 from howtransfer.contact.interactions import Interaction
-from howtransfer.contact.proposals import Proposal
+from howtransfer.contact.proposals import Proposal, ViewModel
 from howtransfer.contact.tracking import ViewTrack
 from howtransfer.errors import ContactError
 from howtransfer.geometry.camera import CameraModel
@@ -29,7 +29,9 @@ class ObjectCapsuleInputs:
     n·x = h (table_normal_world as calibrated, table_height_m [m]); hand_cues: closure κ
     (T,), wrist_speed_mps (T,), active_ranges (inclusive frames); the smoothed wrist pose
     wrist_position_world_m (T, 3) [m] and wrist_quat_xyzw_world (T, 4) (R_world_wrist);
-    proposals per view (object_proposals) and the proposal config they were made with."""
+    proposals per view (object_proposals) and the proposal config they were made with;
+    view_models: the background / table models of exactly these inputs when already built
+    (pipeline.view_models, as object_proposals built them; None: built here)."""
 
     fps: float
     cams: dict[str, CameraModel]
@@ -44,6 +46,7 @@ class ObjectCapsuleInputs:
     wrist_quat_xyzw_world: np.ndarray
     proposals: dict[str, list[Proposal]]
     proposal_config: ObjectProposalsConfig
+    view_models: dict[str, ViewModel] | None = None
 
 
 @dataclass(frozen=True)
@@ -88,7 +91,7 @@ class ObjectTrack:
 def run(inputs: ObjectCapsuleInputs, cfg: ObjectCapsuleConfig) -> ObjectCapsuleResult:
     pcfg = inputs.proposal_config
     normal, height = inputs.table_normal_world, inputs.table_height_m
-    m = P.scene_models(inputs.frames_small, inputs.cams, inputs.joints_world_m, normal, height, pcfg)
+    m = P.scene_models(inputs.frames_small, inputs.cams, inputs.joints_world_m, normal, height, pcfg, inputs.view_models)
     wp = WristPose(inputs.wrist_position_world_m, inputs.wrist_quat_xyzw_world, normal)
     cap = None
     try:
