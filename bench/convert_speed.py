@@ -110,6 +110,33 @@ def serial(corpus: Path, demos: list[str], until: str, overrides: list[str], pro
             print(f"\n## {name}, by {key}\n" + buf.getvalue())
 
 
+def _tree(root: int) -> list[tuple[int, str, float]]:
+    """(pid, command line, user + sys CPU seconds) of ``root`` and its descendants (Linux /proc)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    parent, info = {}, {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            st = (d / "stat").read_text()
+            fields = st[st.rindex(")") + 2:].split()
+            parent[int(d.name)] = int(fields[1])
+            info[int(d.name)] = (float(fields[11]) + float(fields[12])) / tick
+        except (OSError, ValueError):
+            continue
+    out, todo = [], [root]
+    while todo:
+        pid = todo.pop()
+        if pid in info:
+            try:
+                cmdline = (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode()[:120]
+            except OSError:
+                cmdline = ""
+            out.append((pid, cmdline, info[pid]))
+        todo += [c for c, p in parent.items() if p == pid]
+    return out
+
+
 def cold(corpus: Path, demos: list[str] | None, until: str, overrides: list[str], out: Path | None) -> None:
     out = out or Path(tempfile.mkdtemp(prefix="ht-cold-")) / "out"
     shutil.rmtree(out, ignore_errors=True)
@@ -122,7 +149,12 @@ def cold(corpus: Path, demos: list[str] | None, until: str, overrides: list[str]
                PYOPENGL_PLATFORM=os.environ.get("PYOPENGL_PLATFORM", "osmesa"))
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     w0 = time.perf_counter()
-    subprocess.run(cmd, cwd=REPO, env=env, check=False)
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env)
+    seen: dict[int, tuple[str, float]] = {}  # pid -> (command, CPU seconds at the last sample)
+    while proc.poll() is None:
+        for pid, cmdline, cpu in _tree(proc.pid):
+            seen[pid] = (cmdline, cpu)
+        time.sleep(0.5)
     wall = time.perf_counter() - w0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     user, sys_ = r1.ru_utime - r0.ru_utime, r1.ru_stime - r0.ru_stime
@@ -140,6 +172,10 @@ def cold(corpus: Path, demos: list[str] | None, until: str, overrides: list[str]
     print(f"process wall                 {wall:7.1f} s  {wall / vs:.3f} s / video s")
     print(f"process CPU user + sys       {user + sys_:7.1f} s  {(user + sys_) / vs:.3f} s / video s "
           f"(user {user:.1f}, sys {sys_:.1f})")
+    main = seen.get(proc.pid, ("", 0.0))[1]
+    others = sum(c for pid, (_, c) in seen.items() if pid != proc.pid)
+    print(f"  of which the convert process ≥ {main:.1f} s, its children (Prefect's server) ≥ {others:.1f} s "
+          "(sampled every 0.5 s)")
     print("stage wall seconds summed over the worker threads:")
     for name, s in sorted(per_stage.items(), key=lambda kv: -kv[1]):
         print(f"  {name:18s} {s:7.1f}")
