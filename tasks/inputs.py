@@ -72,10 +72,23 @@ def table_plane_calibrated(ctx: StageContext) -> tuple[np.ndarray, float]:
     return np.asarray(info["table_normal"] or [0.0, 0.0, 1.0], float), float(info["table_height"] or 0.0)
 
 
-def frames_small(ctx: StageContext, scale: float) -> dict[str, list[np.ndarray]]:
+def frames_small(ctx: StageContext, scale: float, indices=None) -> dict[str, list[np.ndarray | None]]:
     """Every view's RGB frames (H·scale, W·scale, 3) uint8 at ``scale``, the views decoded in
-    parallel (ingest)."""
-    return per_view(lambda v: [rgb for _, rgb in ctx.frames(v, scale=scale)], ctx.demo_info()["views"])
+    parallel (ingest). With ``indices``: still a list of all T frames (ingest checked that
+    every view has T), but only those frames are converted; the others are None (a video is
+    decoded up to the last of them, the costly colour conversion and scaling is skipped)."""
+    if indices is None:
+        return per_view(lambda v: [rgb for _, rgb in ctx.frames(v, scale=scale)], ctx.demo_info()["views"])
+    n = int(ctx.demo_info()["n_frames"])
+    want = sorted({int(i) for i in indices if 0 <= int(i) < n})
+
+    def view(v: str) -> list[np.ndarray | None]:
+        out: list[np.ndarray | None] = [None] * n
+        for i, rgb in ctx.frames(v, scale=scale, indices=want):
+            out[i] = rgb
+        return out
+
+    return per_view(view, ctx.demo_info()["views"])
 
 
 VIEW_MODELS_KEPT = 4  # demos whose view models stay in memory (~2.5 MB each at the default scale)

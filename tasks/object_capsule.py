@@ -6,6 +6,7 @@ reference masks (extra ``reference_masks``). No object bound publishes an empty 
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pyarrow as pa
 
@@ -37,15 +38,17 @@ def track_table(res: ObjectCapsuleResult) -> pa.Table:
     for v in sorted(cap.tracks):
         tr = cap.tracks[v]
         for t, m in enumerate(tr.masks):
-            ys, xs = np.nonzero(m)
+            m8 = np.ascontiguousarray(m).view(np.uint8)
+            n_px = cv2.countNonZero(m8)  # the bounding box and area as np.nonzero gives them, faster
+            x0, y0, bw, bh = cv2.boundingRect(m8) if n_px else (0, 0, 0, 0)
             cols["view"].append(v)
             cols["frame"].append(t)
             cols["state"].append(tr.state[t])
             cols["mask_rle"].append(rle.encode(m))
             cols["mask_h"].append(m.shape[0])
             cols["mask_w"].append(m.shape[1])
-            cols["box"].append([xs.min() * s, ys.min() * s, (xs.max() + 1) * s, (ys.max() + 1) * s] if len(xs) else None)
-            cols["area_px"].append(len(xs) * s * s)
+            cols["box"].append([x0 * s, y0 * s, (x0 + bw) * s, (y0 + bh) * s] if n_px else None)
+            cols["area_px"].append(n_px * s * s)
             cols["hand_flow"].append(tr.hand_flow[t].tolist())
             cols["obj_flow"].append(tr.obj_flow[t].tolist())
             cols["obj_support"].append(float(tr.obj_support[t]))

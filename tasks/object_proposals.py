@@ -6,6 +6,7 @@ from __future__ import annotations
 import pyarrow as pa
 
 from howtransfer.contact.config import ObjectProposalsConfig
+from howtransfer.contact.proposals import background_indices, seed_frames
 from howtransfer.contact.stages.object_proposals import ObjectProposalsInputs, ObjectProposalsResult, run
 from schemas.contact import OBJECT_PROPOSALS_SCHEMA
 from tasks import inputs as I
@@ -14,8 +15,11 @@ from tasks.base import Stage, StageContext
 
 def load_inputs(ctx: StageContext, cfg: ObjectProposalsConfig) -> ObjectProposalsInputs:
     normal, height = I.table_plane_calibrated(ctx)
-    return ObjectProposalsInputs(ctx.cameras(), I.joints_world(ctx), I.frames_small(ctx, cfg.scale), normal, height,
-                                 tuple(I.hand_cues(ctx).active_ranges), I.known_view_models(ctx, cfg))
+    ranges = tuple(I.hand_cues(ctx).active_ranges)
+    n = int(ctx.demo_info()["n_frames"])
+    used = set(background_indices(n, cfg.background_frames)) | set(seed_frames(ranges, n, cfg.seed_frames))
+    return ObjectProposalsInputs(ctx.cameras(), I.joints_world(ctx), I.frames_small(ctx, cfg.scale, used), normal, height,
+                                 ranges, I.known_view_models(ctx, cfg))
 
 
 def to_table(res: ObjectProposalsResult) -> pa.Table:

@@ -17,7 +17,9 @@ from howtransfer.geometry.camera import CameraModel
 @dataclass(frozen=True)
 class ObjectProposalsInputs:
     """cams: calibrated views (translations [m]); joints_world_m (T, 21, 3) [m] (NaN unknown);
-    frames_small: per view the T RGB frames at the proposal scale ``cfg.scale``;
+    frames_small: per view the T RGB frames at the proposal scale ``cfg.scale`` (only the
+    background frames, proposals.background_indices, and the seed frames,
+    proposals.seed_frames, are read: the others may be None);
     table_normal_world (3,) unit and table_height_m: the plane n·x = h, world [m];
     active_ranges: hand-active intervals (inclusive frames, hand_cues);
     view_models: the background / table models of exactly these inputs when already built
@@ -25,7 +27,7 @@ class ObjectProposalsInputs:
 
     cams: dict[str, CameraModel]
     joints_world_m: np.ndarray
-    frames_small: dict[str, Sequence[np.ndarray]]
+    frames_small: dict[str, Sequence[np.ndarray | None]]
     table_normal_world: np.ndarray
     table_height_m: float
     active_ranges: tuple[tuple[int, int], ...]
