@@ -137,6 +137,25 @@ def _tree(root: int) -> list[tuple[int, str, float]]:
     return out
 
 
+def _threads(pid: int) -> dict[int, tuple[str, float]]:
+    """{tid: (thread name, user + sys CPU seconds)} of one process (Linux /proc)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    out = {}
+    try:
+        tids = list((Path("/proc") / str(pid) / "task").iterdir())
+    except OSError:
+        return out
+    for t in tids:
+        try:
+            st = (t / "stat").read_text()
+            fields = st[st.rindex(")") + 2:].split()
+            name = (t / "comm").read_text().strip()
+            out[int(t.name)] = (name, (float(fields[11]) + float(fields[12])) / tick)
+        except (OSError, ValueError):
+            continue
+    return out
+
+
 def cold(corpus: Path, demos: list[str] | None, until: str, overrides: list[str], out: Path | None) -> None:
     out = out or Path(tempfile.mkdtemp(prefix="ht-cold-")) / "out"
     shutil.rmtree(out, ignore_errors=True)
@@ -151,9 +170,11 @@ def cold(corpus: Path, demos: list[str] | None, until: str, overrides: list[str]
     w0 = time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=REPO, env=env)
     seen: dict[int, tuple[str, float]] = {}  # pid -> (command, CPU seconds at the last sample)
+    threads: dict[int, tuple[str, float]] = {}  # the convert process's threads: tid -> (name, CPU seconds)
     while proc.poll() is None:
         for pid, cmdline, cpu in _tree(proc.pid):
             seen[pid] = (cmdline, cpu)
+        threads.update(_threads(proc.pid))
         time.sleep(0.5)
     wall = time.perf_counter() - w0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -176,6 +197,12 @@ def cold(corpus: Path, demos: list[str] | None, until: str, overrides: list[str]
     others = sum(c for pid, (_, c) in seen.items() if pid != proc.pid)
     print(f"  of which the convert process ≥ {main:.1f} s, its children (Prefect's server) ≥ {others:.1f} s "
           "(sampled every 0.5 s)")
+    by_name = defaultdict(float)
+    for name, c in threads.values():
+        by_name[name] += c
+    print("  the convert process's threads by name (CPU s at their last sample; threads that lived < 0.5 s are missing):")
+    for name, c in sorted(by_name.items(), key=lambda kv: -kv[1])[:12]:
+        print(f"    {name:24s} {c:7.1f}")
     print("stage wall seconds summed over the worker threads:")
     for name, s in sorted(per_stage.items(), key=lambda kv: -kv[1]):
         print(f"  {name:18s} {s:7.1f}")
