@@ -6,7 +6,9 @@ visual hull, ``replay.object_model=hull``, howtransfer/contact/hull.py), against
     .venv/bin/python bench/object_model_bench.py [--store /tmp/objects_out] [--corpus /tmp/contact_bench/corpus]
 
 The store is a converted copy of the corpus (at least up to object_capsule; the newest run
-record's keys are used). The true object of a candidate is the annotated object nearest (in
+record's keys are used). Without arguments on a fresh machine (``make bench``) it makes both:
+the corpus as bench/contact_bench.py does (44 demos, seed 9100) and the store by converting it
+up to object_capsule with the precomputed hands. The true object of a candidate is the annotated object nearest (in
 the table plane) to the candidate's triangulated centroid, at the candidate's reference frame;
 its primitives are regenerated from the annotations' generator seed and index (as in
 bench/replay_bench.py). Sizes are compared in the table frame (z = the table normal) as sorted
@@ -83,6 +85,21 @@ def _latest_keys(store: Path) -> dict[str, dict]:
         if any("object_capsule" in k for k in keys.values()):
             return keys
     return {}
+
+
+def _prepare(store: Path, corpus: Path) -> None:
+    """Render the corpus (contact_bench's seed 9100) and convert it when they are absent."""
+    if not corpus.is_dir():
+        from flows.sample_corpus import sample_corpus
+
+        print(f"rendering the benchmark corpus into {corpus} (44 demos, seed 9100)", file=sys.stderr)
+        sample_corpus(corpus, demos=44, seed=9100, workers=2)
+    if not (store / "runs").is_dir() or not _latest_keys(store):
+        from flows.convert import convert
+        from schemas.config import build_config
+
+        print(f"converting {corpus} into {store} up to object_capsule", file=sys.stderr)
+        convert(corpus, str(store), config=build_config({}, ["hands_2d.backend=precomputed"]), until="object_capsule")
 
 
 def collect(store_dir: Path, corpus: Path) -> list[dict]:
@@ -171,6 +188,7 @@ def main() -> None:
     ap.add_argument("--corpus", default="/tmp/contact_bench/corpus")
     ap.add_argument("--json", default=None, help="also write the per-object rows here")
     a = ap.parse_args()
+    _prepare(Path(a.store), Path(a.corpus))
 
     from howtransfer.contact.config import SceneGeometryConfig
 

@@ -11,9 +11,13 @@ checkout of the wave-per-stage commit for "before"), and samples every 0.25 s wi
 - when the first demo had every stage finished, from the run record the run rewrites as stages
   finish (at most every 1 s) [s after start];
 - the CLI process's RSS when 25 / 50 / 75 / 100 % of the demos had finished (flat = memory does
-  not grow with the demos done).
+  not grow with the demos done);
+- with ``--runner process`` or ``dask`` (a local cluster the CLI starts), the same for the worker
+  processes that run the stages (the CLI's children started by multiprocessing's spawn): the
+  largest worker's RSS at 25 / 50 / 75 / 100 %, the sum over workers there, and each worker's peak.
 
-Usage: ``.venv/bin/python bench/pipelining_bench.py [--corpus DIR] [--repo DIR] [--until STAGE]``.
+Usage: ``.venv/bin/python bench/pipelining_bench.py [--corpus DIR] [--repo DIR] [--until STAGE]
+[--runner thread|process|dask]``.
 Without ``--corpus`` it uses /tmp/contact_bench/corpus when present, else renders
 ``sample-corpus --demos 40 --seed 9100`` into .cache/corpora/pipelining-40-9100 once.
 """
@@ -63,6 +67,23 @@ def _tree_rss(p: psutil.Process) -> tuple[int, int]:
     return total, own
 
 
+def _workers(p: psutil.Process) -> dict[int, int]:
+    """{pid: RSS} of the descendants multiprocessing spawned (process-pool or dask workers), not
+    its resource tracker or Prefect's server."""
+    found = {}
+    try:
+        kids = p.children(recursive=True)
+    except psutil.Error:
+        return found
+    for k in kids:
+        try:
+            if any("spawn_main" in part for part in k.cmdline()):
+                found[k.pid] = k.memory_info().rss
+        except psutil.Error:
+            pass
+    return found
+
+
 def _demos_done(out: Path, n_stages: int | None) -> tuple[int, int | None]:
     """(demos with every stage finished in the newest run record, that record's stage count)."""
     runs = sorted((out / "runs").glob("*.json")) if (out / "runs").is_dir() else []
@@ -76,14 +97,14 @@ def _demos_done(out: Path, n_stages: int | None) -> tuple[int, int | None]:
     return sum(1 for st in rec.get("demos", {}).values() if n and len(st) == n), n
 
 
-def run(corpus: Path, repo: Path, until: str, workers: int, extra: list[str]) -> dict:
+def run(corpus: Path, repo: Path, until: str, workers: int, extra: list[str], runner: str = "thread") -> dict:
     out = Path(tempfile.mkdtemp(prefix="pipelining-bench-"))
     n_demos = sum(1 for p in corpus.iterdir() if p.is_dir() and not p.name.startswith("."))
     env = {k: v for k, v in os.environ.items() if k != "PREFECT_API_URL"}
     env.update(PYTHONPATH=str(repo), MUJOCO_GL=env.get("MUJOCO_GL", "egl"),
                PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS="300")  # a loaded machine starts it slowly
     cmd = [sys.executable, "-m", "flows.cli", "convert", str(corpus), "--out", str(out), "--quiet",
-           "--workers", str(workers), "--set", "hands_2d.backend=precomputed", "--until", until, *extra]
+           "--workers", str(workers), "--set", "hands_2d.backend=precomputed", "--until", until, "--runner", runner, *extra]
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=repo, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -92,15 +113,22 @@ def run(corpus: Path, repo: Path, until: str, workers: int, extra: list[str]) ->
     first_done = None
     rss_at: dict[int, float] = {}  # quartile -> CLI RSS [MB] when that share of demos had finished
     n_stages = None
+    worker_peak: dict[int, int] = {}
+    worker_at: dict[int, tuple[float, float]] = {}  # quartile -> (largest worker, sum over workers) [MB]
     while proc.poll() is None:
         tree, own = _tree_rss(ps)
         peak_tree, peak_own = max(peak_tree, tree), max(peak_own, own)
+        wk = _workers(ps) if runner != "thread" else {}
+        for pid, rss in wk.items():
+            worker_peak[pid] = max(worker_peak.get(pid, 0), rss)
         done, n_stages = _demos_done(out, n_stages)
         if done > 0 and first_done is None:
             first_done = time.perf_counter() - t0
         for q in (25, 50, 75, 100):
             if done >= 0 and q not in rss_at and done * 100 >= q * n_demos:
                 rss_at[q] = own / 2**20
+                if wk:
+                    worker_at[q] = (max(wk.values()) / 2**20, sum(wk.values()) / 2**20)
         time.sleep(0.25)
     stdout, stderr = proc.communicate()
     wall = time.perf_counter() - t0
@@ -112,7 +140,12 @@ def run(corpus: Path, repo: Path, until: str, workers: int, extra: list[str]) ->
     for st in rec.get("demos", {}).values():
         for e in st.values():
             counts[e["status"]] = counts.get(e["status"], 0) + 1
-    return {"repo": str(repo), "exit": proc.returncode, "demos": n_demos, "until": until, "workers": workers,
+    more = {}
+    if runner != "thread":
+        more = {"worker_rss_mb_at_demos_done_pct": {q: [round(a), round(b)] for q, (a, b) in sorted(worker_at.items())},
+                "worker_peak_rss_mb": sorted(round(v / 2**20) for v in worker_peak.values())}
+    return {"repo": str(repo), "runner": runner, "exit": proc.returncode, "demos": n_demos, "until": until,
+            "workers": workers, **more,
             "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "flow_s": round(rec.get("seconds", float("nan")), 1),
             "first_demo_done_s": None if first_done is None else round(first_done, 1),
             "peak_rss_tree_mb": round(peak_tree / 2**20), "peak_rss_cli_mb": round(peak_own / 2**20),
@@ -126,11 +159,13 @@ def main() -> None:
     ap.add_argument("--repo", default=str(REPO), help="the checkout whose howtransfer runs (default: this one)")
     ap.add_argument("--until", default="contacts")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--runner", choices=("thread", "process", "dask"), default="thread",
+                    help="process / dask: also the RSS of the worker processes")
     ap.add_argument("--load", action="store_true", help="print the load average before and after")
     ap.add_argument("extra", nargs="*", help="more convert options after --")
     a = ap.parse_args()
     load0 = os.getloadavg()
-    r = run(_corpus(a.corpus), Path(a.repo), a.until, a.workers, a.extra)
+    r = run(_corpus(a.corpus), Path(a.repo), a.until, a.workers, a.extra, a.runner)
     r["loadavg_before_after"] = [round(load0[0], 1), round(os.getloadavg()[0], 1)]
     print(json.dumps(r, indent=1))
 

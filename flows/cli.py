@@ -111,6 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repo-id", default="local/howtransfer", help="lerobot: the dataset's repo id")
     p.add_argument("--demos", help="comma-separated demo ids (default: all)")
     p.add_argument("--image-size", default="256x192", help="lerobot: WIDTHxHEIGHT of the rendered camera images")
+    p.add_argument("--verbose", action="store_true",
+                   help="show third-party output (FFmpeg's encoder lines) on stderr instead of the export's log")
 
     p = sub.add_parser("serve", help="serve a Prefect deployment that converts CORPUS on a cron schedule")
     p.add_argument("corpus", help="a local corpus folder")
@@ -161,10 +163,49 @@ def _upload_log(out: str, run_id: str, path: Path) -> None:
               f"it is at {path}", file=user_err())
 
 
+def export_log_path(out: str, log_id: str) -> Path:
+    """An export's log: ``<out>/logs/export-<id>.log`` for a local ``out`` we can write in, else
+    the local temp folder (an export reads ``out``, which may be a read-only store or a bucket;
+    what it writes, the dataset, is local, and so is its log)."""
+    name = f"export-{log_id}.log"
+    if is_local(out):
+        logs = local_path(out) / "logs"
+        if os.access(logs if logs.is_dir() else local_path(out), os.W_OK):
+            return logs / name
+    return Path(tempfile.gettempdir()) / "howtransfer" / "logs" / name
+
+
+@contextmanager
+def _export_output(args, *, keep: bool):
+    """For an export: FFmpeg's encoder lines (lerobot restores FFmpeg's own logger, which prints
+    every encoder's settings and statistics) and other third-party output go to the export's log
+    unless ``--verbose``; the ``log:`` line at the end says where."""
+    if args.verbose:
+        yield
+        return
+    from storage.runs import new_run_id
+
+    path = export_log_path(args.out, new_run_id())
+    with third_party_to_log(path, keep=keep):
+        print(f"howtransfer export {args.format}: third-party output follows", file=sys.stderr)
+        try:
+            yield
+        except ConfigError:  # a usage error, said in one line: nothing in the log to look at
+            raise
+        except BaseException:
+            print(f"log: {path}", file=user_err())
+            raise
+        print(f"log: {path}", file=user_err())
+
+
 @contextmanager
 def _run_output(args, *, keep: bool):
     """For a run: check ``--out`` first (config.bad_out, exit 2), pick the run id, and send
     third-party output to the run's log unless ``--verbose``."""
+    if args.command == "export":
+        with _export_output(args, keep=keep):
+            yield
+        return
     if args.command not in RUN_COMMANDS:
         yield
         return

@@ -27,7 +27,7 @@ from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
 from prefect.futures import as_completed
 
-from flows.memory import give_back_freed, map_large_blocks
+from flows.memory import after_stage, flow_runs_here, give_back_freed, map_large_blocks
 from flows.plan import RunProgress, record_if_cached, run_record, select_demos, status_entry  # noqa: F401 - old homes
 from flows.progress import hooked, notify
 from flows.summary import demo_failed, summarize  # noqa: F401 - their old home; plain dicts, no Prefect
@@ -39,12 +39,15 @@ from tasks.registry import SCHEMAS, STAGE_BY_NAME, STAGES, downstream_of, get_st
 
 
 def _stage_task_fn(stage_name: str, demo_id: str, corpus: str, out: str, config_json: dict,
-                   upstream: dict[str, StageResult], force: bool) -> StageResult:
+                   upstream: dict[str, StageResult], force: bool, trim_every: int = 0) -> StageResult:
     stage = get_stage(stage_name)
     config = PipelineConfig.model_validate(config_json)
     map_large_blocks()  # in the process that runs the stage: memory stays flat in the demos (flows/memory.py)
-    return run_stage(stage, demo_id, corpus=Path(corpus), store=ArtifactStore(out), config=config,
-                     upstream=upstream, schemas=SCHEMAS, force=force, graph=STAGE_BY_NAME)
+    try:
+        return run_stage(stage, demo_id, corpus=Path(corpus), store=ArtifactStore(out), config=config,
+                         upstream=upstream, schemas=SCHEMAS, force=force, graph=STAGE_BY_NAME)
+    finally:
+        after_stage(trim_every)  # a process or dask worker trims itself about once per demo's stages
 
 
 STAGE_TASKS = {
@@ -228,9 +231,10 @@ def convert_flow(corpus: str, out: str, demos: list[str], until: str | None, con
     stages = stages_until(until)
     forced = downstream_of(force_stage) if force_stage else set()  # rerun X: X and everything that reads it
     pipe = Pipeline(demos, stages)
+    flow_runs_here()  # stages run in this process (thread runner) are trimmed per demo below
 
     def submit(demo: str, stage: str, upstream: dict[str, StageResult]):
-        return STAGE_TASKS[stage].submit(stage, demo, corpus, out, config_json, upstream, stage in forced)
+        return STAGE_TASKS[stage].submit(stage, demo, corpus, out, config_json, upstream, stage in forced, len(stages))
 
     def on_result(res: StageResult) -> None:
         notify(res)

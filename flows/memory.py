@@ -15,6 +15,10 @@ bytes and so the RSS grew by 4-6 MB per demo. Two calls keep it flat, both no-op
   The flow calls it when a demo's last stage is in (with the thread runner the stages ran in
   its process). Once per demo, not per stage: pages given back are faulted in again by the next
   allocation, and trimming after every stage cost ~17 % more CPU in the benchmark (220 vs 188 CPU-s).
+- :func:`after_stage`: the same in a worker process of the process or dask runner, where the
+  stages free their memory but the flow never runs: each worker trims itself after every
+  ``every`` stages it ran (the flow passes its stages per demo, so a worker trims about once per
+  demo's worth of work). In the flow's own process (:func:`flow_runs_here`) it does nothing.
 
 A ``MALLOC_MMAP_THRESHOLD_`` set in the environment is the user's choice and is left alone.
 """
@@ -53,3 +57,28 @@ def give_back_freed() -> bool:
     """Return the free pages malloc keeps to the OS; True when some were returned."""
     lib = _glibc()
     return bool(lib is not None and lib.malloc_trim(0))
+
+
+_FLOW_PID: int | None = None  # the process whose flow trims once per demo (stages run there: thread runner)
+_stages_run = 0  # stages this worker process ran since it last trimmed
+
+
+def flow_runs_here() -> None:
+    """Mark this process as the flow's: it trims when a demo is done, so :func:`after_stage` in
+    it (the thread runner's stage tasks) leaves trimming to the flow."""
+    global _FLOW_PID
+    _FLOW_PID = os.getpid()
+
+
+def after_stage(every: int) -> bool:
+    """Called by the stage task when a stage is done. In a worker process (not the flow's), give
+    freed memory back every ``every`` stages run here; True when it trimmed."""
+    global _stages_run
+    if every <= 0 or _FLOW_PID == os.getpid():
+        return False
+    _stages_run += 1  # a dask worker with several threads may lose a count: a trim comes a stage later
+    if _stages_run < every:
+        return False
+    _stages_run = 0
+    give_back_freed()
+    return True

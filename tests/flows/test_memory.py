@@ -48,3 +48,25 @@ def test_memory_a_stage_freed_is_returned_to_the_os():
     kept = _rss_after_stage("none")  # ~700 MB of freed arrays stay with the process
     assert _rss_after_stage("trim") < kept - 300 * 2**20
     assert _rss_after_stage("map") < kept - 300 * 2**20
+
+
+WORKER = """
+import os, sys
+import flows.memory as M
+
+if sys.argv[1] == "flow":
+    M.flow_runs_here()  # the thread runner: the flow trims per demo, its stage tasks do not
+print([M.after_stage(3) for _ in range(7)], M.after_stage(0))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's allocator")
+def test_a_worker_process_trims_itself_once_per_demos_worth_of_stages_and_the_flows_process_never():
+    def trims(where: str) -> str:
+        res = subprocess.run([sys.executable, "-c", WORKER, where], cwd=REPO, capture_output=True, text=True,
+                             env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
+        assert res.returncode == 0, res.stderr[-2000:]
+        return res.stdout.strip()
+
+    assert trims("worker") == "[False, False, True, False, False, True, False] False"
+    assert trims("flow") == "[False, False, False, False, False, False, False] False"
