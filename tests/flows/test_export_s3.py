@@ -32,7 +32,11 @@ FAST = ["--set", "hands_2d.backend=precomputed", "--quiet"]
 # loose replay checks, as in tests/flows/test_export.py: the export is under test, not the replay's success rate
 LOOSE = [f"--set=replay.{k}={v}" for k, v in (("table_penetration_m", 0.05), ("off_path_m", 0.3), ("slip_m", 0.2),
                                               ("place_m", 0.3), ("drop_s", 5.0), ("sim_lift_m", 0.001))]
-OURS = ("left out ", "howtransfer export", " demos -> ", "log: ")  # the lines an export itself prints
+
+
+def _ours(line: str) -> bool:
+    """A line the export itself prints: a demo left out, the counts line, where its log is."""
+    return line.startswith(("left out ", "log: ")) or " verified -> " in line
 
 
 def _free_port() -> int:
@@ -91,7 +95,7 @@ def test_lerobot_export_from_an_s3_store_loads_with_lerobot(s3_run):
         pytest.skip(f"the replay verified none of {report['overall']['episodes']} episodes: {report['overall']['reasons']}")
     _ok(r)
     assert f"-> {verified} verified -> dataset {verified} episodes" in r.stderr
-    noise = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith(OURS)]
+    noise = [ln for ln in r.stderr.splitlines() if ln.strip() and not _ours(ln)]
     assert not noise, noise[:5]  # FFmpeg's encoder lines went to the log named on the last line
     log = Path(r.stderr.strip().splitlines()[-1].removeprefix("log: "))
     assert log.is_file() and "libx264" in log.read_text()
