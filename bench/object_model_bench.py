@@ -95,6 +95,9 @@ def _prepare(store: Path, corpus: Path) -> None:
         print(f"rendering the benchmark corpus into {corpus} (44 demos, seed 9100)", file=sys.stderr)
         sample_corpus(corpus, demos=44, seed=9100, workers=2)
     if not (store / "runs").is_dir() or not _latest_keys(store):
+        import os
+
+        os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")  # not a line per task run
         from flows.convert import convert
         from schemas.config import build_config
 
