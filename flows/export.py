@@ -229,6 +229,13 @@ def _say(msg: str) -> None:
     print(msg, file=user_err())
 
 
+def _result(msg: str) -> None:
+    """The export's result, its counts line, to stdout (as convert's summary; issue 15 item 2)."""
+    import sys
+
+    print(msg, file=sys.stdout, flush=True)
+
+
 def export(fmt: str, out: str, *, dataset: Path | None = None, zarr_path: Path | None = None,
            repo_id: str = "local/howtransfer", demos: list[str] | None = None,
            image_size: tuple[int, int] = (256, 192)) -> int:
@@ -252,14 +259,14 @@ def export(fmt: str, out: str, *, dataset: Path | None = None, zarr_path: Path |
         _say(f"left out {demo}: {why}")
     target = Path(dataset if fmt == "lerobot" else zarr_path)
     if not sel.keys:
-        _say(summary_line(sel, f"no {fmt} export: no verified episode, nothing written"))
+        _result(summary_line(sel, f"no {fmt} export: no verified episode, nothing written"))
         return 1
     options = {"format": fmt, "repo_id": repo_id if fmt == "lerobot" else None,
                "image_size": list(image_size) if fmt == "lerobot" else list(DP3_IMAGE)}
     key = content_key(sel, options)
     existing = existing_content_key(target) if fmt == "lerobot" else existing_dp3_content_key(target)
     if existing == key:
-        _say(summary_line(sel, f"{fmt} unchanged at {target}"))
+        _result(summary_line(sel, f"{fmt} unchanged at {target}"))
         return 0
     eps = list(verified_episodes(sel))
     frames = sum(len(v.state) for v in eps)
@@ -280,7 +287,7 @@ def export(fmt: str, out: str, *, dataset: Path | None = None, zarr_path: Path |
             for v in eps:
                 w.add_episode(EpisodeFrames(v.state, v.action, render_images(v, image_size), v.task, v.lineage,
                                             {JOINTS_KEY: v.joints} if panda else {}))
-        _say(summary_line(sel, f"dataset {len(eps)} episodes, {frames} frames, {target}"))
+        _result(summary_line(sel, f"dataset {len(eps)} episodes, {frames} frames, {target}"))
         return 0
     def dp3_episodes():
         for v in eps:
@@ -290,5 +297,5 @@ def export(fmt: str, out: str, *, dataset: Path | None = None, zarr_path: Path |
     left = write_dp3(target, dp3_episodes(), content_key=key)
     for name in left:
         _say(f"left out {name}: shorter than DP3's 9-step horizon")
-    _say(summary_line(sel, f"dp3 {len(eps) - len(left)} episodes, {frames} steps, {target}"))
+    _result(summary_line(sel, f"dp3 {len(eps) - len(left)} episodes, {frames} steps, {target}"))
     return 0

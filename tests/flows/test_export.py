@@ -87,10 +87,10 @@ def test_lerobot_export_holds_exactly_the_verified_episodes(converted):
     r = _cli("export", "lerobot", str(out), "--dataset", str(ds_dir), "--repo-id", "local/test", "--image-size", "128x96")
     verified = report["overall"]["verified"]
     if verified == 0:  # nothing to export is a clear message, and nothing is left behind
-        assert r.returncode == 1 and "no verified episode" in r.stderr and not ds_dir.exists()
+        assert r.returncode == 1 and "no verified episode" in r.stdout and not ds_dir.exists()
         pytest.skip(f"the replay verified none of {report['overall']['episodes']} episodes: {report['overall']['reasons']}")
     assert r.returncode == 0, r.stderr[-3000:]
-    assert f"-> {verified} verified -> dataset {verified} episodes" in r.stderr
+    assert f"-> {verified} verified -> dataset {verified} episodes" in r.stdout
     assert "Traceback" not in r.stderr
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -108,7 +108,7 @@ def test_lerobot_export_holds_exactly_the_verified_episodes(converted):
              if any(e["verified"] for e in report["demos"][d]["episodes"])}
     assert set(ds.meta.tasks.index) == tasks
     again = _cli("export", "lerobot", str(out), "--dataset", str(ds_dir), "--repo-id", "local/test", "--image-size", "128x96")
-    assert again.returncode == 0 and "unchanged" in again.stderr
+    assert again.returncode == 0 and "unchanged" in again.stdout
 
 
 def test_dp3_export_reads_like_dp3s_replay_buffer(converted):
@@ -233,3 +233,17 @@ def test_export_messages_reach_the_terminal_after_a_run_sent_fd2_to_its_log(tmp_
     err = capfd.readouterr().err
     assert "demos 2 -> dataset 3 episodes" in err and "third-party noise" not in err
     assert "third-party noise" in log.read_text() and "dataset 3 episodes" not in log.read_text()
+
+
+def test_the_exports_counts_line_is_its_result_on_stdout(tmp_path, capfd):
+    """The counts line is the export's result: stdout, as convert's summary, also while fd 2 goes
+    to a run's log; a demo left out is a message on stderr."""
+    from flows import export as X
+    from flows.output import third_party_to_log
+
+    with third_party_to_log(tmp_path / "logs" / "run.log", keep=False):
+        X._result("2 demos -> 3 verified -> dataset 3 episodes")
+        X._say("left out s0001: no verified episode")
+    cap = capfd.readouterr()
+    assert "dataset 3 episodes" in cap.out and "dataset 3 episodes" not in cap.err
+    assert "left out s0001" in cap.err and "left out" not in cap.out

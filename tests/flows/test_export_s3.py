@@ -91,10 +91,10 @@ def test_lerobot_export_from_an_s3_store_loads_with_lerobot(s3_run):
     r = howtransfer(*args, env=env, timeout=1800)
     if verified == 0:
         _ok(r, 1)
-        assert "no verified episode" in r.stderr and not ds_dir.exists()
+        assert "no verified episode" in r.stdout and not ds_dir.exists()
         pytest.skip(f"the replay verified none of {report['overall']['episodes']} episodes: {report['overall']['reasons']}")
     _ok(r)
-    assert f"-> {verified} verified -> dataset {verified} episodes" in r.stderr
+    assert f"-> {verified} verified -> dataset {verified} episodes" in r.stdout
     noise = [ln for ln in r.stderr.splitlines() if ln.strip() and not _ours(ln)]
     assert not noise, noise[:5]  # FFmpeg's encoder lines went to the log named on the last line
     log = Path(r.stderr.strip().splitlines()[-1].removeprefix("log: "))
@@ -108,7 +108,7 @@ def test_lerobot_export_from_an_s3_store_loads_with_lerobot(s3_run):
     assert tuple(sample["observation.images.left"].shape) == (3, 96, 128)
     assert float(sample["observation.images.left"].std()) > 0.02  # rendered, not black
     again = _ok(howtransfer(*args, env=env, timeout=600))
-    assert "unchanged" in again.stderr
+    assert "unchanged" in again.stdout
 
 
 def test_dp3_export_from_an_s3_store_opens_with_zarr(s3_run):
