@@ -7,8 +7,6 @@ import os
 import tempfile
 from pathlib import Path
 
-import pytest
-
 from flows.cli import export_log_path
 
 
@@ -24,10 +22,11 @@ def test_a_bucket_logs_to_the_temp_folder():
     assert export_log_path("s3://bucket/prefix", "X") == TEMP / "export-X.log"
 
 
-def test_a_read_only_folder_logs_to_the_temp_folder(tmp_path):
-    if os.geteuid() == 0:
-        pytest.skip("root writes in a read-only folder")
+def test_a_read_only_folder_logs_to_the_temp_folder(tmp_path, monkeypatch):
     tmp_path.chmod(0o555)
+    if os.geteuid() == 0:  # root writes in any folder: the folder is read-only as far as os.access says
+        real = os.access
+        monkeypatch.setattr(os, "access", lambda p, mode: False if Path(p) == tmp_path and mode & os.W_OK else real(p, mode))
     try:
         assert export_log_path(str(tmp_path), "X") == TEMP / "export-X.log"
     finally:
