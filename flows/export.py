@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -231,8 +232,6 @@ def _say(msg: str) -> None:
 
 def _result(msg: str) -> None:
     """The export's result, its counts line, to stdout (as convert's summary; issue 15 item 2)."""
-    import sys
-
     print(msg, file=sys.stdout, flush=True)
 
 
