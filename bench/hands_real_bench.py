@@ -1,6 +1,6 @@
 """The hand stages on the shared real recordings (issue 14): detection, reprojection, coverage, T_board_wrist.
 
-    .venv/bin/python bench/hands_real_bench.py [--out /tmp/hands_real] [--only handpose3d|caliscope]
+    .venv/bin/python bench/hands_real_bench.py [--out /tmp/hands_real] [--only handpose3d|caliscope] [--set KEY=VALUE]
 
 Runs the real stages ``ingest -> calibration -> hands_2d -> wrist_track`` (MediaPipe, the default
 config; ``hands_2d.hand=auto`` on caliscope, where the board is held in the left hand) on
@@ -122,6 +122,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("/tmp/hands_real"))
     ap.add_argument("--only", choices=("handpose3d", "caliscope"))
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override for both recordings (repeatable), e.g. hands_2d.roi_scale=3")
     a = ap.parse_args()
     if not MODEL.is_file():
         sys.exit(f"MediaPipe model missing at {MODEL}: run `make models`")
@@ -132,13 +134,13 @@ def main() -> None:
             corpus = a.out / "handpose3d_corpus"
             if not (corpus / "handpose3d" / "demo.json").is_file():
                 real_corpus.write_demo(corpus)
-            report("handpose3d_two_view", corpus, "handpose3d", a.out / "handpose3d_artifacts", [])
+            report("handpose3d_two_view", corpus, "handpose3d", a.out / "handpose3d_artifacts", a.sets)
     if a.only in (None, "caliscope"):
         if not (real_corpus.CALISCOPE / real_corpus.CALISCOPE_DEMO).is_dir():
             print(f"caliscope: skipped ({real_corpus.CALISCOPE} is absent)")
         else:
             r = report("caliscope_board_two_view", real_corpus.CALISCOPE, real_corpus.CALISCOPE_DEMO,
-                       a.out / "caliscope_artifacts", ["hands_2d.hand=auto"])
+                       a.out / "caliscope_artifacts", ["hands_2d.hand=auto", *a.sets])
             if r:
                 caliscope_spread(r["track"])
 

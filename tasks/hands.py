@@ -191,7 +191,7 @@ def hands_eval_input(hands: pa.Table, track: pa.Table, annotations: dict | None)
     )
 
 
-HANDS_2D = Stage("hands_2d", "7", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
+HANDS_2D = Stage("hands_2d", "8", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
                  config_section="hands_2d", backend=hands_2d_backend)
 WRIST_TRACK = Stage("wrist_track", "6", ("calibration", "hands_2d"), WRIST_TRACK_SCHEMA, compute_wrist_track,
                     config_section="wrist_track")

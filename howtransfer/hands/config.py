@@ -35,7 +35,19 @@ class Hands2DConfig(BaseModel):
     # (roi_tile_hands expected hand sizes wide) every roi_search_every frames; "off": full frame only
     roi: Literal["auto", "off"] = "auto"
     roi_input_px: int = Field(256, ge=64)
-    roi_scale: float = Field(3.0, ge=1.0)
+    # design (issue 14, session 12): a small hand's region is 6 box sides, so the palm detector
+    # (192 px input) sees the hand about 32 px wide, as it sees a 640x480 frame's hand (where the
+    # full frame works), and the hand is not upscaled; at 3 sides (64 px, upscaled 1.4x) it missed
+    # curled and side-on capsule hands it finds at 6: bench/hands_small_bench.py --demos 4,
+    # left / right 0.87 / 0.88 -> 0.98 / 0.98 (4 sides 0.92 / 0.96, 8 sides 0.98 / 0.97)
+    roi_scale: float = Field(6.0, ge=1.0)
+    # ... and a large hand's (box >= roi_small_frac; second pass, or first pass after a region
+    # found it): 3 sides, as before session 12 (caliscope frame 7, a 150 px hand, is found so)
+    roi_scale_large: float = Field(3.0, ge=1.0)
+    # ... and where a small hand's region at roi_scale finds nothing, one at this many sides is
+    # searched as well (IMAGE mode; None: no retry). Design: a real photo's 34 px hand pasted on a
+    # flat 1280x720 canvas (tests/hands/test_roi.py) is found at 3-5 sides, not at 6 or 8
+    roi_retry_scale: float | None = Field(3.0, ge=1.0)
     roi_min_px: float = Field(96.0, gt=0.0)
     roi_memory: int = Field(15, ge=0)
     roi_tile_hands: float = Field(4.0, gt=0.0)
@@ -53,7 +65,8 @@ class Hands2DConfig(BaseModel):
     # triangulates with the other view's hand of that frame, or unchecked where that view has
     # none. Regions only: frames with a detection cost nothing. "off": one pass
     gap_fill: Literal["auto", "off"] = "auto"
-    # the region's side in box sides (None: roi_scale); smaller: the hand larger in the detector's input
+    # the region's side in box sides for every second-pass search (None: region_scale, i.e.
+    # roi_scale for a small hand, roi_scale_large for a large one); smaller: the hand larger in the detector's input
     gap_scale: float | None = Field(None, ge=1.0)
     gap_memory: int = Field(15, ge=1)
     # ... giving up after this many frames searched in vain in a row, forwards and backwards (a
@@ -78,6 +91,20 @@ class Hands2DConfig(BaseModel):
     def small_hand_px(self, image_size: tuple[int, int]) -> float:
         """A hand box's larger side below which a hand counts as small (roi_small_frac) [px]."""
         return self.roi_small_frac * max(image_size)
+
+    def region_scale(self, box, image_size: tuple[int, int]) -> float:
+        """A region's side in sides of the hand box (x0, y0, x1, y1) it is searched around:
+        ``roi_scale`` for a small hand (:meth:`small_hand_px`), else ``roi_scale_large``."""
+        side = max(float(box[2]) - float(box[0]), float(box[3]) - float(box[1]))
+        return self.roi_scale if side < self.small_hand_px(image_size) else self.roi_scale_large
+
+    def region_scales(self, box, image_size: tuple[int, int]) -> tuple[float, ...]:
+        """The sides (in box sides) of the regions tried in turn around ``box``: :meth:`region_scale`,
+        then, for a small hand, ``roi_retry_scale`` (when set and different)."""
+        first = self.region_scale(box, image_size)
+        retry = self.roi_retry_scale
+        small = first == self.roi_scale and self.roi_scale != self.roi_scale_large
+        return (first, retry) if small and retry is not None and retry != first else (first,)
     gap_depth_factors: tuple[float, ...] = (0.7, 1.0, 1.4)
     # ... and then (off by default: measured in docs/RESULTS.md, issue 14 session 9) a CLAHE of the
     # region's lightness and a lower palm-detection confidence, both only where the other view's

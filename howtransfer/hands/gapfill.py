@@ -97,7 +97,7 @@ def stereo_check(cam: CameraModel, det: HandDetection, others: Sequence[tuple[Ca
 def distinct(boxes: Sequence[np.ndarray]) -> list[np.ndarray]:
     """``boxes`` without those whose centre lies within SAME x the side of one kept before and
     whose size is within 1.5x of it: the region searched around that one holds it (a region is
-    ``roi_scale`` ~ 3 box sides), so it would cost a detector call for nothing."""
+    3-6 box sides, config.region_scale), so it would cost a detector call for nothing."""
     kept: list[np.ndarray] = []
     for b in boxes:
         c, s = (b[:2] + b[2:]) / 2, _side(b)

@@ -146,7 +146,7 @@ class _RegionTracker:
         """Detections in the tracking window around ``last_box`` (moved only when needed)."""
         cfg = self.config
         H, W = rgb.shape[:2]
-        want = roi_mod.around(last_box, cfg.roi_scale, cfg.roi_min_px, (W, H))
+        want = roi_mod.around(last_box, cfg.region_scale(last_box, (W, H)), cfg.roi_min_px, (W, H))
         if self.window is not None:
             cx, cy = (last_box[0] + last_box[2]) / 2, (last_box[1] + last_box[3]) / 2
             x0, y0, x1, y1 = self.window
@@ -190,7 +190,8 @@ def detect_hands_mediapipe(
     (roi.py), scaled to ``roi_input_px``: around the last hand box while it is at most
     ``roi_memory`` frames old (a VIDEO-mode landmarker on a window that moves only when the hand
     leaves its middle, so landmark tracking carries a hand the palm detector misses, e.g. a fist
-    around an object; any label there: the same hand), else in tiles of ``work_area`` ((box (4,) [px], expected hand size
+    around an object; any label there: the same hand; for a small hand, where that window finds
+    nothing, an IMAGE-mode region of ``roi_retry_scale`` box sides too), else in tiles of ``work_area`` ((box (4,) [px], expected hand size
     [px]) from :func:`howtransfer.hands.roi.work_area`; every ``roi_search_every`` frames). When
     the last hand came from a region, that region is tried first and the full frame only when it
     finds nothing (a small hand costs one crop, not a failed full-frame search as well).
@@ -238,6 +239,12 @@ def detect_hands_mediapipe(
                         centre = np.array([(last_box[0] + last_box[2]) / 2, (last_box[1] + last_box[3]) / 2])
                         got = regions.track(mp, rgb, last_box, index, ts)
                         found = [d for d in got if _wrist_in(d.bbox, centre) or _wrist_in(last_box, d.keypoints_2d[0])]
+                        for s in config.region_scales(last_box, (W, H))[1:]:  # a small hand: the retry region
+                            if found:
+                                break
+                            got = regions.search(mp, rgb, roi_mod.around(last_box, s, config.roi_min_px, (W, H)), index)
+                            found = [d for d in got
+                                     if _wrist_in(d.bbox, centre) or _wrist_in(last_box, d.keypoints_2d[0])]
                     elif work_area is not None and index % config.roi_search_every == 0:
                         for box in roi_mod.tiles(work_area[0], config.roi_tile_hands * work_area[1]):
                             found = mine(regions.search(mp, rgb, box, index))
@@ -274,7 +281,9 @@ def detect_hands_image(
 
 class RegionDetector:
     """IMAGE-mode detection in a region around a box, for the second pass on missed frames
-    (:func:`howtransfer.hands.gapfill.fill_gaps`): the region is ``gap_scale`` (else ``roi_scale``) times the box
+    (:func:`howtransfer.hands.gapfill.fill_gaps`): the region is ``gap_scale`` (else
+    :meth:`~howtransfer.hands.config.Hands2DConfig.region_scales`: ``roi_scale`` for a small hand,
+    then ``roi_retry_scale`` where that finds nothing; ``roi_scale_large`` for a large one) times the box
     (at least ``roi_min_px``), scaled to ``roi_input_px``. Variants in order: 0 the configured
     landmarker; then, when configured, the region's lightness contrast-stretched (CLAHE,
     ``gap_clahe``) and a lower palm-detection confidence (``gap_min_confidence``). Detections
@@ -311,15 +320,22 @@ class RegionDetector:
         return self._lm[conf]
 
     def __call__(self, rgb: np.ndarray, box: np.ndarray, frame: int, variant: int) -> list[HandDetection]:
-        import cv2
-        import mediapipe as mp
-
         if not 0 <= variant < len(self.variants):
             return []
         cfg = self.config
         H, W = rgb.shape[:2]
-        scale = cfg.roi_scale if cfg.gap_scale is None else cfg.gap_scale
-        region = roi_mod.around(np.asarray(box, dtype=np.float64), scale, cfg.roi_min_px, (W, H))
+        box = np.asarray(box, dtype=np.float64)
+        for scale in (cfg.region_scales(box, (W, H)) if cfg.gap_scale is None else (cfg.gap_scale,)):
+            found = self._detect(rgb, roi_mod.around(box, scale, cfg.roi_min_px, (W, H)), frame, variant)
+            if found:
+                return found
+        return []
+
+    def _detect(self, rgb: np.ndarray, region: np.ndarray, frame: int, variant: int) -> list[HandDetection]:
+        import cv2
+        import mediapipe as mp
+
+        cfg = self.config
         c = _crop(rgb, region, cfg.roi_input_px)
         if c is None:
             return []

@@ -4,7 +4,8 @@ MediaPipe's palm detector sees the whole frame at 192 x 192: in a 1280 x 720 vie
 becomes 7 px and is missed. Cropping a region a few hands wide and scaling it up to
 ``roi_input_px`` gives the detector a hand a third of its input. Two kinds of region:
 
-- the previous frames' hand box (expanded ``roi_scale`` times), while the hand was seen at most
+- the previous frames' hand box (expanded ``roi_scale`` times for a small hand, ``roi_scale_large``
+  for a large one; Hands2DConfig.region_scales), while the hand was seen at most
   ``roi_memory`` frames ago;
 - the work area: the part of the table both views see (from the calibration and the table plane),
   up to ``height_m`` above it, split into overlapping tiles about ``tile_hands`` expected hand
