@@ -12,7 +12,8 @@ Renders synthetic demos (howtransfer.synth, seed 0, one per family in order) wit
 hand is visible (>= half of its keypoints unoccluded and inside the image) with a detection within
 15 px of it (median keypoint error against the true projection, any label), the share kept as
 the active right hand (labels voted along each view's tracks; and also across the views with the
-cameras, ``hands_2d.relabel_views``, the default), and milliseconds per frame (one process, rendering excluded). Needs `make models`.
+cameras, ``hands_2d.relabel_views``, the default), and milliseconds per frame, wall and this
+process's CPU (``time.process_time``, all threads; one process, rendering excluded). Needs `make models`.
 """
 
 from __future__ import annotations
@@ -66,12 +67,12 @@ def main() -> None:
                 frames[v].append(rgb[v])
         areas = work_area(d.cameras, [0.0, 0.0, 1.0], 0.0)
         palm = {v: np.median(np.ptp(d.keypoints_2d_clean[v][:, [0, 5, 9, 13, 17], 0], axis=1)) for v in d.cameras}
-        dets, ms = {}, {}  # "gap" starts from "auto"'s detections and times
+        dets, ms, cpu = {}, {}, {}  # "gap" starts from "auto"'s detections and times
         for mode in MODES:
             if mode == "gap":  # the second pass on the regions' detections (hands_2d.gap_fill=auto)
                 hc = Hands2DConfig(gap_clahe=args.gap_clahe, gap_min_confidence=args.gap_min_confidence,
                                    gap_scale=args.gap_scale)
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 with RegionDetector(hc, model_asset_path=str(MODEL)) as rd:
                     dets = fill_views(dets, {v: (lambda fs=frames[v]: enumerate(fs)) for v in d.cameras}, d.cameras,
                                       "right", rd, memory=hc.gap_memory, patience=hc.gap_patience,
@@ -79,15 +80,18 @@ def main() -> None:
                                       small_px={v: hc.small_hand_px(c.image_size) for v, c in d.cameras.items()},
                                       n_variants=len(rd.variants), n_frames=d.n_frames)
                 extra = 1000 * (time.perf_counter() - t0) / (d.n_frames * len(d.cameras))
+                extra_cpu = 1000 * (time.process_time() - c0) / (d.n_frames * len(d.cameras))
                 ms = {v: ms[v] + extra for v in d.cameras}
+                cpu = {v: cpu[v] + extra_cpu for v in d.cameras}
             else:
                 hc = Hands2DConfig(roi=mode)
-                dets, ms = {}, {}
+                dets, ms, cpu = {}, {}, {}
                 for v in d.cameras:
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     dets[v] = list(detect_hands_mediapipe(enumerate(frames[v]), d.fps, hc, model_asset_path=str(MODEL),
                                                           work_area=areas.get(v)))
                     ms[v] = 1000 * (time.perf_counter() - t0) / d.n_frames
+                    cpu[v] = 1000 * (time.process_time() - c0) / d.n_frames
             _, views = select_active_hand(dets, d.n_frames, "right", hc.track_gate_px, relabel_tracks=True)
             _, views_x = select_active_hand(dets, d.n_frames, "right", hc.track_gate_px, relabel_tracks=True,
                                             cameras=d.cameras)
@@ -108,7 +112,8 @@ def main() -> None:
                         print(f"{d.demo_id} {v:5s} second pass: {len(e2)} hands added, median error "
                               f"{np.median(e2):.1f} px, {np.mean(np.array(e2) < 15):.2f} within 15 px")
                 row = (vis.sum(), (found & vis).sum(), (vh.detected & vis).sum(), ms[v] * d.n_frames, d.n_frames,
-                       (views_x[v].detected & vis).sum(), (palm_ok & vis).sum(), (anyd & vis).sum())
+                       (views_x[v].detected & vis).sum(), (palm_ok & vis).sum(), (anyd & vis).sum(),
+                       cpu[v] * d.n_frames)
                 tot.setdefault((mode, v), []).append(row)
                 print(f"{d.demo_id} {v:5s} palm {palm[v]:4.0f} px  roi={mode:4s}: hand found (within 15 px) in "
                       f"{row[1] / row[0]:.2f} of {row[0]} visible frames, as the right hand in {row[2] / row[0]:.2f}, "
@@ -118,16 +123,16 @@ def main() -> None:
           "found within 15 px (in brackets: kept as the active right hand after the label vote per view's "
           "tracks / after the vote across views, relabel_views)\n")
     print("| view | full frame (roi=off, gap_fill=off) | regions (roi=auto, gap_fill=off) | regions + second pass "
-          "(roi=auto, gap_fill=auto) | ms/frame off / auto / + second pass |")
-    print("|---|---|---|---|---|")
+          "(roi=auto, gap_fill=auto) | ms wall / frame off / auto / + second pass | ms CPU / frame |")
+    print("|---|---|---|---|---|---|")
     for v in ("left", "right"):
         cells = []
         for mode in MODES:
             a = np.sum(tot[(mode, v)], axis=0)
-            cells.append((a[1] / a[0], a[2] / a[0], a[3] / a[4], a[5] / a[0], a[6] / a[0], a[7] / a[0]))
+            cells.append((a[1] / a[0], a[2] / a[0], a[3] / a[4], a[5] / a[0], a[6] / a[0], a[7] / a[0], a[8] / a[4]))
         print(f"| {v} | " + " | ".join(f"{c[0]:.2f} ({c[1]:.2f} / {c[3]:.2f}) [{c[4]:.2f}; {c[5]:.2f}]"
                                        for c in cells) + " | "
-              + " / ".join(f"{c[2]:.1f}" for c in cells) + " |")
+              + " / ".join(f"{c[2]:.1f}" for c in cells) + " | " + " / ".join(f"{c[6]:.1f}" for c in cells) + " |")
     print("\n[in square brackets: the hand found with its wrist and 4 knuckles within 15 px (median), whatever "
           "its fingers; then any hand returned, however far off]")
 
