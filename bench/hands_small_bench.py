@@ -75,7 +75,8 @@ def main() -> None:
                 t0, c0 = time.perf_counter(), time.process_time()
                 with RegionDetector(hc, model_asset_path=str(MODEL)) as rd:
                     dets = fill_views(dets, {v: (lambda fs=frames[v]: enumerate(fs)) for v in d.cameras}, d.cameras,
-                                      "right", rd, memory=hc.gap_memory, patience=hc.gap_patience,
+                                      "right", {v: rd.view((areas.get(v) or (None, None))[1]) for v in d.cameras},
+                                      memory=hc.gap_memory, patience=hc.gap_patience,
                                       skip_gaps=hc.gap_skip_frames(d.fps), factors=hc.gap_depth_factors,
                                       small_px={v: hc.small_hand_px(c.image_size) for v, c in d.cameras.items()},
                                       n_variants=len(rd.variants), n_frames=d.n_frames)

@@ -77,12 +77,13 @@ def compute_hands_2d(ctx: StageContext) -> pa.Table:
     n, fps = int(info["n_frames"]), float(info["fps"])
     predictor = load_wilor_predictor(cfg) if cfg.backend == "wilor" else None
     areas = (work_area(ctx.cameras(), info["table_normal"], info["table_height"])
-             if cfg.backend == "mediapipe" and cfg.roi == "auto" else {})
+             if cfg.backend == "mediapipe" and "auto" in (cfg.roi, cfg.gap_fill) else {})
     dets = {view: _detect(ctx, view, fps, n, cfg, predictor, areas) for view in info["views"]}
     if cfg.backend == "mediapipe" and cfg.gap_fill == "auto":
         with RegionDetector(cfg, model_asset_path=str(mediapipe_model_path(cfg))) as detect:
             dets = fill_views(dets, {v: (lambda v=v: ctx.frames(v)) for v in dets}, ctx.cameras(),
-                              choose_label(dets, cfg.hand), detect, memory=cfg.gap_memory, patience=cfg.gap_patience,
+                              choose_label(dets, cfg.hand), {v: detect.view((areas.get(v) or (None, None))[1]) for v in dets},
+                              memory=cfg.gap_memory, patience=cfg.gap_patience,
                               skip_gaps=cfg.gap_skip_frames(fps),
                               small_px={v: cfg.small_hand_px(c.image_size) for v, c in ctx.cameras().items()},
                               factors=cfg.gap_depth_factors, n_variants=len(detect.variants), n_frames=n)

@@ -48,6 +48,14 @@ class Hands2DConfig(BaseModel):
     # searched as well (IMAGE mode; None: no retry). Design: a real photo's 34 px hand pasted on a
     # flat 1280x720 canvas (tests/hands/test_roi.py) is found at 3-5 sides, not at 6 or 8
     roi_retry_scale: float | None = Field(3.0, ge=1.0)
+    # ... both only in a view whose expected hand (the work area's: a 0.18 m hand at the table's
+    # depth, roi.py) is under this x the small-hand size (None, or no work area: any view). Design:
+    # the small-hands bench's 1280x720 views expect 97-110 px (~1x 102 px); the 640x480 make-demo
+    # views 87-134 px (1.7-2.6x 51 px), where a box under 51 px is a fist or a partial hand that the
+    # full frame lost for a frame: there the wide region found it but the full frame's tracking,
+    # re-acquired after it, was worse (regrasp's right view 3.7 -> 8.7 px over 57 frames; make-demo
+    # contact F1 0.962 -> 0.948 with MediaPipe; docs/RESULTS.md issue 14 session 12)
+    roi_wide_expected: float | None = Field(1.5, gt=0.0)
     roi_min_px: float = Field(96.0, gt=0.0)
     roi_memory: int = Field(15, ge=0)
     roi_tile_hands: float = Field(4.0, gt=0.0)
@@ -92,16 +100,19 @@ class Hands2DConfig(BaseModel):
         """A hand box's larger side below which a hand counts as small (roi_small_frac) [px]."""
         return self.roi_small_frac * max(image_size)
 
-    def region_scale(self, box, image_size: tuple[int, int]) -> float:
+    def region_scale(self, box, image_size: tuple[int, int], expected_px: float | None = None) -> float:
         """A region's side in sides of the hand box (x0, y0, x1, y1) it is searched around:
-        ``roi_scale`` for a small hand (:meth:`small_hand_px`), else ``roi_scale_large``."""
+        ``roi_scale`` for a small hand (:meth:`small_hand_px`) in a view whose expected hand size
+        ``expected_px`` (None: unknown) is under ``roi_wide_expected`` x that, else ``roi_scale_large``."""
         side = max(float(box[2]) - float(box[0]), float(box[3]) - float(box[1]))
-        return self.roi_scale if side < self.small_hand_px(image_size) else self.roi_scale_large
+        small_px = self.small_hand_px(image_size)
+        wide_view = expected_px is None or self.roi_wide_expected is None or expected_px < self.roi_wide_expected * small_px
+        return self.roi_scale if side < small_px and wide_view else self.roi_scale_large
 
-    def region_scales(self, box, image_size: tuple[int, int]) -> tuple[float, ...]:
+    def region_scales(self, box, image_size: tuple[int, int], expected_px: float | None = None) -> tuple[float, ...]:
         """The sides (in box sides) of the regions tried in turn around ``box``: :meth:`region_scale`,
-        then, for a small hand, ``roi_retry_scale`` (when set and different)."""
-        first = self.region_scale(box, image_size)
+        then, for a small hand given ``roi_scale``, ``roi_retry_scale`` (when set and different)."""
+        first = self.region_scale(box, image_size, expected_px)
         retry = self.roi_retry_scale
         small = first == self.roi_scale and self.roi_scale != self.roi_scale_large
         return (first, retry) if small and retry is not None and retry != first else (first,)

@@ -228,7 +228,8 @@ def fill_gaps(frames: Iterable[tuple[int, np.ndarray]], detections: Sequence[Han
 
 def fill_views(detections_per_view: Mapping[str, Sequence[HandDetection]],
                frames: Mapping[str, Callable[[], Iterable[tuple[int, np.ndarray]]]],
-               cameras: Mapping[str, CameraModel] | None, label: str, detect: Detect, *, memory: int,
+               cameras: Mapping[str, CameraModel] | None, label: str, detect: Detect | Mapping[str, Detect], *,
+               memory: int,
                patience: int | None = None, skip_gaps: int = 0, small_px: Mapping[str, float] | None = None,
                factors: Sequence[float] = (1.0,), n_variants: int = 1, n_frames: int | None = None
                ) -> dict[str, list[HandDetection]]:
@@ -237,7 +238,8 @@ def fill_views(detections_per_view: Mapping[str, Sequence[HandDetection]],
     (without a camera for a view: its own detections only, unchecked).
 
     frames: {view: () -> (index, RGB) iterator} (called once per view, only when a search is due);
-    small_px: {view: hand size [px] below which short gaps are searched too} (see :func:`fill_gaps`).
+    small_px: {view: hand size [px] below which short gaps are searched too} (see :func:`fill_gaps`);
+    detect: one detector for every view, or {view: detector}.
     """
     out = {v: list(ds) for v, ds in detections_per_view.items()}
     cams = cameras or {}
@@ -265,7 +267,7 @@ def fill_views(detections_per_view: Mapping[str, Sequence[HandDetection]],
         def check(d: HandDetection, v=v, others=others) -> bool | None:
             return stereo_check(cams[v], d, others.get(int(d.frame), [])) if v in cams else None
 
-        out[v] += fill_gaps(lazy(), out[v], label, detect, memory=memory, patience=patience, skip_gaps=skip_gaps,
+        out[v] += fill_gaps(lazy(), out[v], label, detect[v] if isinstance(detect, Mapping) else detect, memory=memory, patience=patience, skip_gaps=skip_gaps,
                             small_px=(small_px or {}).get(v), n_variants=n_variants,
                             hints=hints,
                             check=check, n_frames=n_frames)

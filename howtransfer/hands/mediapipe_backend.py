@@ -142,11 +142,11 @@ class _RegionTracker:
         # normalised x spans the region's width: u = x w - 0.5 + x0 (pixel centres, as for a full frame)
         return _to_detections(res, frame, w, h, 1.0, self.config.mirror_handedness, offset=off, source="roi")
 
-    def track(self, mp, rgb, last_box, frame, ts) -> list[HandDetection]:
+    def track(self, mp, rgb, last_box, frame, ts, expected_px: float | None = None) -> list[HandDetection]:
         """Detections in the tracking window around ``last_box`` (moved only when needed)."""
         cfg = self.config
         H, W = rgb.shape[:2]
-        want = roi_mod.around(last_box, cfg.region_scale(last_box, (W, H)), cfg.roi_min_px, (W, H))
+        want = roi_mod.around(last_box, cfg.region_scale(last_box, (W, H), expected_px), cfg.roi_min_px, (W, H))
         if self.window is not None:
             cx, cy = (last_box[0] + last_box[2]) / 2, (last_box[1] + last_box[3]) / 2
             x0, y0, x1, y1 = self.window
@@ -207,6 +207,7 @@ def detect_hands_mediapipe(
 
     last_ts = -1
     last_box, last_frame, last_roi = None, -10**9, False
+    expected = None if work_area is None else float(work_area[1])  # the view's expected hand size [px]
     regions = _RegionTracker(config, model_asset_path, model_asset_buffer)
     try:
         with _landmarker(config, model_asset_path, model_asset_buffer, "VIDEO") as lm:
@@ -237,9 +238,9 @@ def detect_hands_mediapipe(
                     found: list[HandDetection] = []
                     if recent:  # the hand seen lately: track it in its region; any label there (flips)
                         centre = np.array([(last_box[0] + last_box[2]) / 2, (last_box[1] + last_box[3]) / 2])
-                        got = regions.track(mp, rgb, last_box, index, ts)
+                        got = regions.track(mp, rgb, last_box, index, ts, expected)
                         found = [d for d in got if _wrist_in(d.bbox, centre) or _wrist_in(last_box, d.keypoints_2d[0])]
-                        for s in config.region_scales(last_box, (W, H))[1:]:  # a small hand: the retry region
+                        for s in config.region_scales(last_box, (W, H), expected)[1:]:  # small: the retry region
                             if found:
                                 break
                             got = regions.search(mp, rgb, roi_mod.around(last_box, s, config.roi_min_px, (W, H)), index)
@@ -319,13 +320,20 @@ class RegionDetector:
             self._lm[conf] = _landmarker(cfg, self.path, self.buffer, "IMAGE")
         return self._lm[conf]
 
-    def __call__(self, rgb: np.ndarray, box: np.ndarray, frame: int, variant: int) -> list[HandDetection]:
+    def view(self, expected_px: float | None):
+        """This detector for a view whose expected hand size is ``expected_px`` [px] (the work
+        area's; None: unknown), which decides whether its small hands get wide regions
+        (:meth:`~howtransfer.hands.config.Hands2DConfig.region_scale`)."""
+        return lambda rgb, box, frame, variant: self(rgb, box, frame, variant, expected_px=expected_px)
+
+    def __call__(self, rgb: np.ndarray, box: np.ndarray, frame: int, variant: int, *,
+                 expected_px: float | None = None) -> list[HandDetection]:
         if not 0 <= variant < len(self.variants):
             return []
         cfg = self.config
         H, W = rgb.shape[:2]
         box = np.asarray(box, dtype=np.float64)
-        for scale in (cfg.region_scales(box, (W, H)) if cfg.gap_scale is None else (cfg.gap_scale,)):
+        for scale in (cfg.region_scales(box, (W, H), expected_px) if cfg.gap_scale is None else (cfg.gap_scale,)):
             found = self._detect(rgb, roi_mod.around(box, scale, cfg.roi_min_px, (W, H)), frame, variant)
             if found:
                 return found

@@ -150,6 +150,17 @@ def test_bad_input_gives_no_hint_never_a_crash(missing):
         assert [x.frame for x in out["a"]] == [0, 2, 1] and out["b"] == []
 
 
+def test_each_view_can_have_its_own_detector():
+    """{view: detector}: a view is searched only with its own (the region detector bound to that
+    view's expected hand size, RegionDetector.view)."""
+    a, b = Finder(range(3)), Finder(range(3))
+    out = fill_views({"a": [_hand(0), _hand(2)], "b": [_hand(0), _hand(2)]},
+                     {"a": lambda: _frames(3), "b": lambda: _frames(3)}, None, "right", {"a": a, "b": b},
+                     memory=3, n_frames=3)
+    assert [x.frame for x in out["a"]] == [0, 2, 1] and [x.frame for x in out["b"]] == [0, 2, 1]
+    assert [f for f, _ in a.calls] == [1] and [f for f, _ in b.calls] == [1]
+
+
 def test_boxes_one_region_covers_are_searched_once():
     a = np.array([100.0, 100.0, 140.0, 140.0])
     boxes = distinct([a, a + 10, a + [0, 0, 60, 60], a + 100])  # shifted a quarter: same; 2.5x larger; far

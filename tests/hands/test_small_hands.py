@@ -23,6 +23,22 @@ def test_a_small_hand_gets_a_wide_region_and_a_large_one_the_tight_region():
     assert cfg.roi_scale > cfg.roi_scale_large
     tuned = Hands2DConfig(roi_scale=4.0, roi_scale_large=2.0)
     assert (tuned.region_scale(small, (1280, 720)), tuned.region_scale(large, (1280, 720))) == (4.0, 2.0)
+    # small hands get the retry region too, large ones not
+    assert cfg.region_scales(small, (1280, 720)) == (cfg.roi_scale, cfg.roi_retry_scale)
+    assert cfg.region_scales(large, (1280, 720)) == (cfg.roi_scale_large,)
+    assert Hands2DConfig(roi_retry_scale=None).region_scales(small, (1280, 720)) == (cfg.roi_scale,)
+
+
+def test_wide_regions_only_in_views_that_expect_small_hands():
+    """A view whose calibration expects large hands (a 640x480 close-up) keeps the tight region for
+    a box that is small for a frame (a fist, a partial hand); a far view expecting ~100 px hands
+    in 1280x720 gets the wide one; without a work area the box alone decides."""
+    cfg = Hands2DConfig()
+    box = np.array([300.0, 200.0, 340.0, 240.0])  # 40 px
+    assert cfg.region_scales(box, (640, 480), expected_px=120.0) == (cfg.roi_scale_large,)
+    assert cfg.region_scale(box, (1280, 720), expected_px=100.0) == cfg.roi_scale
+    assert cfg.region_scale(box, (640, 480)) == cfg.roi_scale
+    assert Hands2DConfig(roi_wide_expected=None).region_scale(box, (640, 480), expected_px=120.0) == cfg.roi_scale
 
 
 def _rendered(seed: int, index: int, family: str, step: int):
