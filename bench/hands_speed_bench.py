@@ -7,7 +7,8 @@ On the rendered videos of the default synthetic corpus (640x480, 30 fps; generat
 decoding + MediaPipe HandLandmarker for several settings of hands_2d: num_hands 2 (before issue 14)
 or 1 (the default now: in VIDEO mode the palm detector then runs only while no hand is tracked),
 roi off / auto, and the default stage (num_hands 1, roi auto, then the second pass on missed frames,
-``hands_2d.gap_fill``, both views of a demo, with the cameras). CPU time of this process
+``hands_2d.gap_fill``, both views of a demo, with the cameras and the work area from the table
+plane, as tasks/hands.py runs them). CPU time of this process
 (``time.process_time``) and wall time; one view at a time unless ``--threads`` (both views of a
 demo in two threads, each with its own landmarker: wall time per view-frame). The machine's other
 load shows in wall time, not in CPU time. Needs `make models`.
@@ -81,18 +82,25 @@ def _run_gap(videos: list[tuple[Path, float]], cfg: Hands2DConfig) -> tuple[floa
     """Both views of one demo as the stage runs them: the first pass per view, then the second
     pass on missed frames (hands_2d.gap_fill; it decodes a view again only when a frame misses).
     (cpu s, wall s, frames with a hand, region calls of the second pass)."""
+    import json
+
     from howtransfer.hands.active_hand import choose_label
     from howtransfer.hands.gapfill import fill_views
     from howtransfer.hands.mediapipe_backend import RegionDetector
+    from howtransfer.hands.roi import work_area
 
     c0, w0 = time.process_time(), time.perf_counter()
     cams = _cameras(videos[0][0].parent)
+    table = json.loads((videos[0][0].parent / "demo.json").read_text()).get("table") or {}
+    areas = work_area(cams, table.get("normal"), table.get("height"))  # as tasks/hands.py: tiles, region sizes
     paths = dict(zip(cams, videos, strict=True))
-    dets = {v: list(detect_hands_mediapipe(iter_frames(p), fps, cfg, model_asset_path=str(MODEL)))
+    dets = {v: list(detect_hands_mediapipe(iter_frames(p), fps, cfg, model_asset_path=str(MODEL),
+                                           work_area=areas.get(v)))
             for v, (p, fps) in paths.items()}
     with RegionDetector(cfg, model_asset_path=str(MODEL)) as rd:
         out = fill_views(dets, {v: (lambda p=p: iter_frames(p)) for v, (p, _) in paths.items()}, cams,
-                         choose_label(dets, cfg.hand), rd, memory=cfg.gap_memory, patience=cfg.gap_patience,
+                         choose_label(dets, cfg.hand), {v: rd.view((areas.get(v) or (None, None))[1]) for v in cams},
+                         memory=cfg.gap_memory, patience=cfg.gap_patience,
                          skip_gaps=cfg.gap_skip_frames(videos[0][1]), factors=cfg.gap_depth_factors,
                          small_px={v: cfg.small_hand_px(c.image_size) for v, c in cams.items()},
                          n_variants=len(rd.variants))
