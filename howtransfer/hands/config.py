@@ -37,9 +37,10 @@ class Hands2DConfig(BaseModel):
     roi_input_px: int = Field(256, ge=64)
     # design (issue 14, session 12): a small hand's region is 6 box sides, so the palm detector
     # (192 px input) sees the hand about 32 px wide, as it sees a 640x480 frame's hand (where the
-    # full frame works), and the hand is not upscaled; at 3 sides (64 px, upscaled 1.4x) it missed
-    # curled and side-on capsule hands it finds at 6: bench/hands_small_bench.py --demos 4,
-    # left / right 0.87 / 0.88 -> 0.98 / 0.98 (4 sides 0.92 / 0.96, 8 sides 0.98 / 0.97)
+    # full frame works), from a downscaled region; at 3 sides (the region upscaled to roi_input_px,
+    # the hand ~64 px) it missed curled, side-on and fist capsule hands it finds at 6:
+    # bench/hands_small_bench.py --demos 4, left / right with the second pass 0.87 / 0.88 -> 0.99 / 0.98
+    # (every region at 4 sides 0.92 / 0.96, at 8 sides 0.98 / 0.97; docs/RESULTS.md issue 14 session 12)
     roi_scale: float = Field(6.0, ge=1.0)
     # ... and a large hand's (box >= roi_small_frac; second pass, or first pass after a region
     # found it): 3 sides, as before session 12 (caliscope frame 7, a 150 px hand, is found so)
