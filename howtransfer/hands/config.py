@@ -93,6 +93,27 @@ class Hands2DConfig(BaseModel):
         """``--set hands_2d.roi=off`` and a YAML ``roi: off`` arrive as False (YAML 1.1 booleans)."""
         return {False: "off", True: "auto"}.get(v, v) if isinstance(v, bool) else v
 
+    gap_depth_factors: tuple[float, ...] = (0.7, 1.0, 1.4)
+    # ... and then (off by default: measured in docs/RESULTS.md, issue 14 session 9) a CLAHE of the
+    # region's lightness and a lower palm-detection confidence, both only where the other view's
+    # hand can check what is found
+    gap_clahe: bool = False
+    gap_min_confidence: float | None = Field(None, ge=0.0, le=1.0)
+    # WiLoR (paper App. B: frozen detector + WiLoR): local files, never downloaded
+    wilor_checkpoint: str | None = None
+    wilor_config: str | None = None
+    wilor_detector: str | None = None  # YOLO hand detector weights shipped with WiLoR
+    mano_dir: str | None = None  # folder with MANO_RIGHT.pkl (and MANO_LEFT.pkl)
+    wilor_device: str = "cpu"
+    # active-hand tracking: a detection farther than this from the previous choice starts a new track
+    track_gate_px: float = Field(150.0, gt=0.0)
+    # design (issue 14): labels made consistent along each view's tracks before choosing the hand
+    # (MediaPipe flips the label of a hand seen edge-on for a few frames); False: per detection
+    relabel_tracks: bool = True
+    # design (issue 14): ... and across the views: tracks of two views that triangulate as one
+    # hand pool their votes (MediaPipe mislabels a small hand in one view; active_hand.py)
+    relabel_views: bool = True
+
     def gap_skip_frames(self, fps: float) -> int:
         """Missed runs of at most this many frames between two large hands are not searched again."""
         return int(np.floor(self.gap_min_s * float(fps) + 1e-9))
@@ -117,26 +138,6 @@ class Hands2DConfig(BaseModel):
         retry = self.roi_retry_scale
         small = first == self.roi_scale and self.roi_scale != self.roi_scale_large
         return (first, retry) if small and retry is not None and retry != first else (first,)
-    gap_depth_factors: tuple[float, ...] = (0.7, 1.0, 1.4)
-    # ... and then (off by default: measured in docs/RESULTS.md, issue 14 session 9) a CLAHE of the
-    # region's lightness and a lower palm-detection confidence, both only where the other view's
-    # hand can check what is found
-    gap_clahe: bool = False
-    gap_min_confidence: float | None = Field(None, ge=0.0, le=1.0)
-    # WiLoR (paper App. B: frozen detector + WiLoR): local files, never downloaded
-    wilor_checkpoint: str | None = None
-    wilor_config: str | None = None
-    wilor_detector: str | None = None  # YOLO hand detector weights shipped with WiLoR
-    mano_dir: str | None = None  # folder with MANO_RIGHT.pkl (and MANO_LEFT.pkl)
-    wilor_device: str = "cpu"
-    # active-hand tracking: a detection farther than this from the previous choice starts a new track
-    track_gate_px: float = Field(150.0, gt=0.0)
-    # design (issue 14): labels made consistent along each view's tracks before choosing the hand
-    # (MediaPipe flips the label of a hand seen edge-on for a few frames); False: per detection
-    relabel_tracks: bool = True
-    # design (issue 14): ... and across the views: tracks of two views that triangulate as one
-    # hand pool their votes (MediaPipe mislabels a small hand in one view; active_hand.py)
-    relabel_views: bool = True
 
 
 class WristTrackConfig(BaseModel):
