@@ -388,6 +388,41 @@ class _Ctx:
     tip_height: np.ndarray  # (T,) mean fingertip height over the table [m] (NaN where a tip is missing)
 
 
+@dataclass(frozen=True)
+class MaskBinding:
+    """The object of one grasp candidate from its two views' reference masks: centroid
+    (3,) world [m], mean radius [m], ray gap [m], clearance_m: how far its lowest point is
+    above the table [m] (negative: below), reason: "" when bound, else the first failed check."""
+
+    centroid_world: np.ndarray
+    radius: float
+    ray_gap: float
+    clearance_m: float
+    reason: str
+
+
+def bind_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: float, normal: np.ndarray, table_height: float,
+               cfg: ObjectCapsuleConfig) -> MaskBinding:
+    """Triangulate the reference masks (non-empty, at ``scale``) and check the B.5 hard
+    constraints: the centroid rays meet (ray_inconsistent), the object rests on the table
+    (not_on_table: a graspable object rests on the table before it is grasped), the views'
+    radii agree (size_inconsistent), the radius is a one-hand object's (size_implausible)."""
+    n = np.asarray(normal, dtype=np.float64)
+    X, gap, rs = triangulate_masks(cams, masks, scale)
+    r = float(np.mean(rs))
+    clearance = float(X @ n) - table_height - r
+    reason = ""
+    if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
+        reason = "ray_inconsistent"
+    elif clearance > cfg.rest_margin_m:
+        reason = "not_on_table"
+    elif max(rs) > cfg.max_radius_ratio * min(rs):
+        reason = "size_inconsistent"
+    elif r > cfg.max_object_radius_m:
+        reason = "size_implausible"
+    return MaskBinding(X, r, float(gap), float(clearance), reason)
+
+
 def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Interaction:
     """Bind the object at grasp hypothesis ``tg`` of ``span`` and measure V_t on [tg, stop)."""
     cfg, pcfg, n = c.cfg, c.pcfg, c.n
@@ -423,20 +458,12 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
             continue
         masks[v], labs[v] = m, to_lab(c.frames_small[v][tr])
     reason = ""
-    X, r, gap = np.full(3, np.nan), np.nan, np.nan
+    X, r, gap, clearance = np.full(3, np.nan), np.nan, np.nan, np.nan
     if len(masks) < len(views):
         reason = "no_mask" if refs else "no_reference"
     else:
-        X, gap, rs = triangulate_masks([c.cams[v] for v in views], [masks[v] for v in views], pcfg.scale)  # masks are non-empty components
-        r = float(np.mean(rs))
-        if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
-            reason = "ray_inconsistent"
-        elif float(X @ n) - c.table_height - r > cfg.rest_margin_m:
-            reason = "not_on_table"  # a graspable object rests on the table before it is grasped
-        elif max(rs) > cfg.max_radius_ratio * min(rs):
-            reason = "size_inconsistent"
-        elif r > cfg.max_object_radius_m:
-            reason = "size_implausible"
+        mb = bind_masks([c.cams[v] for v in views], [masks[v] for v in views], pcfg.scale, n, c.table_height, cfg)
+        X, r, gap, clearance, reason = mb.centroid_world, mb.radius, mb.ray_gap, mb.clearance_m, mb.reason
     prox = np.inf
     if np.isfinite(X).all():
         d = np.linalg.norm(tips[ok_t] - X, axis=-1).min(axis=1) - r
@@ -453,7 +480,7 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
     # airborne: the fingers close far above the table, or the bound "object" floats: nothing
     # resting on the table was grasped (a waving hand, a sleeve blob)
     g_h = float(np.mean(tips[tg], axis=0) @ n) - c.table_height if np.isfinite(tips[tg]).all() else float(gp @ n) - c.table_height
-    airborne = g_h > cfg.max_grasp_height_m or (np.isfinite(X).all() and float(X @ n) - c.table_height - r > cfg.airborne_margin_m)
+    airborne = g_h > cfg.max_grasp_height_m or bool(clearance > cfg.airborne_margin_m)
     if airborne and not reason:
         reason = "grasp_in_air"
     return Interaction(span, tg, refs, masks, X, r, gap, prox, disp, reason, bool(airborne))
