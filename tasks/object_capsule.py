@@ -109,6 +109,6 @@ def compute(ctx: StageContext) -> StageOutput:
     return to_output(run(load_inputs(ctx), cfg), cfg)
 
 
-OBJECT_CAPSULE = Stage("object_capsule", "10", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
+OBJECT_CAPSULE = Stage("object_capsule", "11", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
                        OBJECT_CAPSULE_SCHEMA, compute, config_section="object_capsule",
                        extras=(("interactions", OBJECT_INTERACTIONS_SCHEMA), ("reference_masks", OBJECT_REFERENCE_MASKS_SCHEMA)))

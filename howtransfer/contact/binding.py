@@ -95,6 +95,41 @@ def triangulate_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: f
     return x, gap, [radius_m(c, o[1], x) for c, o in zip(cams, obs)]
 
 
+MIN_RAY_AXIS_SIN = 0.17  # design: rays within 10° of the table normal (sin < 0.17) run along the vertical and locate no height on it
+
+
+def silhouette_floor(cams: list[CameraModel], masks: list[np.ndarray], scale: float, point_world: np.ndarray, normal,
+                     quantile: float) -> float:
+    """The object's lowest point [m, along the unit ``normal``] on the line through
+    ``point_world`` along ``normal`` (the vertical through the triangulated centroid), seen as
+    ``masks`` (bool, at ``scale``): each mask pixel's viewing ray passes that line closest at
+    one height; a view's floor is the ``quantile`` percentile of its pixels' heights; the
+    object's is the highest of the views' floors, where the two silhouette cones meet (the
+    lower end of their visual hull on that line). An oblique view sees past the object's
+    bottom, so this is at most ~ radius × tan(elevation) of the less steep view too low; it
+    does not grow with the object's height as centroid − radius does. NaN when no view has a
+    ray off the line's direction."""
+    n = np.asarray(normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    X = np.asarray(point_world, dtype=np.float64).reshape(3)
+    floors = []
+    for cam, m in zip(cams, masks):
+        ys, xs = np.nonzero(m)
+        if not len(xs):
+            continue
+        uv = np.stack([(xs + 0.5) / scale - 0.5, (ys + 0.5) / scale - 0.5], axis=1)
+        o, d = cam.ray_world(uv)
+        c = d @ n
+        sin2 = 1.0 - c * c
+        ok = np.isfinite(c) & (sin2 >= MIN_RAY_AXIS_SIN**2)
+        if not ok.any():
+            continue
+        w = o - X
+        s = (float(w @ n) - c[ok] * (d[ok] @ w)) / sin2[ok]  # height on the line of its closest point to each ray
+        floors.append(float(np.percentile(s, quantile)))
+    return float(X @ n + max(floors)) if floors else float("nan")
+
+
 def triangulate_mask_series(cams: list[CameraModel], masks: list[list[np.ndarray | None]], scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`triangulate_masks` for T frames at once: masks per camera (T entries, None or
     empty where unseen) -> (centroids (T, 3) [m], ray gaps (T,) [m], mean radius (T,) [m]),

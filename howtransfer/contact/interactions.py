@@ -44,7 +44,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from howtransfer.contact.binding import triangulate_masks
+from howtransfer.contact.binding import silhouette_floor, triangulate_masks
 from howtransfer.contact.config import ObjectCapsuleConfig, ObjectProposalsConfig
 from howtransfer.contact.cues import FINGERTIPS
 from howtransfer.contact.decode import Interval, frames, hysteresis, mask_to_intervals
@@ -406,11 +406,16 @@ def bind_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: float, n
     """Triangulate the reference masks (non-empty, at ``scale``) and check the B.5 hard
     constraints: the centroid rays meet (ray_inconsistent), the object rests on the table
     (not_on_table: a graspable object rests on the table before it is grasped), the views'
-    radii agree (size_inconsistent), the radius is a one-hand object's (size_implausible)."""
+    radii agree (size_inconsistent), the radius is a one-hand object's (size_implausible).
+    The clearance is the object's lowest point on the vertical through the centroid
+    (:func:`silhouette_floor`), so a tall object standing on the table rests there; the
+    centroid's height − radius grows with the object's height. Where no view locates a
+    height on that vertical, centroid − radius."""
     n = np.asarray(normal, dtype=np.float64)
     X, gap, rs = triangulate_masks(cams, masks, scale)
     r = float(np.mean(rs))
-    clearance = float(X @ n) - table_height - r
+    floor = silhouette_floor(cams, masks, scale, X, n, cfg.rest_quantile)
+    clearance = (floor if np.isfinite(floor) else float(X @ n) - r) - table_height
     reason = ""
     if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
         reason = "ray_inconsistent"

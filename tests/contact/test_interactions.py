@@ -320,3 +320,62 @@ def test_an_object_is_seen_where_it_was_set_down_once_the_hand_has_left(vm):
     hand = np.zeros((60, 80), bool)
     hand[10:50, 10:70] = True  # the hand never leaves the place: unobserved, not seen
     assert not object_seen_at({"top": with_obj}, {"top": [hand] * T}, {"top": vm}, {"top": cam}, *args)
+
+
+def _look_at_camera(name, azimuth_deg, elevation_deg, distance=0.8):
+    """A 640x480 view of the table origin from (azimuth, elevation) [deg], OpenCV axes."""
+    az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
+    target = np.array([0.0, 0.0, 0.05])
+    c = target + distance * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    z = (target - c) / np.linalg.norm(target - c)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = np.stack([x, np.cross(z, x), z], axis=1), c
+    return CameraModel(name, np.array([[615.0, 0, 319.5], [0, 615.0, 239.5], [0, 0, 1]]), np.zeros(5), T, (640, 480))
+
+
+def _cylinder_mask(cam, base, radius, height, scale):
+    """The silhouette (bool, at ``scale``) of an upright cylinder standing on ``base`` (3,) [m]."""
+    import cv2
+
+    a = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    ring = np.stack([radius * np.cos(a), radius * np.sin(a), np.zeros_like(a)], axis=1)
+    pts = np.concatenate([base + ring, base + ring + [0.0, 0.0, height]])
+    uv = (cam.project(pts) + 0.5) * scale - 0.5
+    m = np.zeros((int(480 * scale), int(640 * scale)), np.uint8)
+    cv2.fillConvexPoly(m, cv2.convexHull(np.round(uv).astype(np.int32)), 1)
+    return m.astype(bool)
+
+
+RIGS = [((60, 30), (110, 55)), ((20, 45), (80, 62)), ((150, 28), (200, 40)), ((-30, 35), (30, 50))]  # (azimuth, elevation) per view [deg], the synthetic corpus's ranges
+
+
+def _bind_cylinder(rig, base, radius, height):
+    from howtransfer.contact.interactions import bind_masks
+
+    scale = ObjectProposalsConfig().scale
+    cams = [_look_at_camera(name, *v) for name, v in zip(("left", "right"), rig)]
+    masks = [_cylinder_mask(c, np.asarray(base, float), radius, height, scale) for c in cams]
+    return bind_masks(cams, masks, scale, np.array([0.0, 0.0, 1.0]), 0.0, ObjectCapsuleConfig())
+
+
+@pytest.mark.parametrize("rig", RIGS)
+def test_a_tall_object_standing_on_the_table_binds(rig):
+    """A 20 cm bottle (3 cm radius) standing on the table: its masks' centroid sits ~11 cm
+    up and its equivalent-disc radius is ~6 cm, so centroid − radius (the old rest test)
+    put it 4.5–5.7 cm over the table and rejected it as not_on_table. Its lowest point is
+    at the table, within the less steep view's reach past its bottom (radius × tan elevation)."""
+    mb = _bind_cylinder(rig, [0.02, -0.01, 0.0], 0.03, 0.20)
+    assert mb.reason == ""
+    assert -0.03 * np.tan(np.deg2rad(min(e for _, e in rig))) - 0.005 <= mb.clearance_m <= 0.005
+
+
+@pytest.mark.parametrize("rig", RIGS)
+@pytest.mark.parametrize(("radius", "height", "lift"), [(0.04, 0.094, 0.10), (0.03, 0.20, 0.08)], ids=["mug_10cm_up", "bottle_8cm_up"])
+def test_an_object_held_in_the_air_is_not_on_the_table(rig, radius, height, lift):
+    """A mug held 10 cm above the table, a tall bottle 8 cm above it: their lowest points
+    float more than rest_margin_m (4 cm) up, whatever their height."""
+    mb = _bind_cylinder(rig, [0.0, 0.01, lift], radius, height)
+    assert mb.reason == "not_on_table"
+    assert mb.clearance_m > ObjectCapsuleConfig().rest_margin_m
