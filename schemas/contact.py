@@ -69,7 +69,7 @@ OBJECT_CAPSULE_SCHEMA = artifact_schema("object_capsule", 4, [
 
 # object_capsule's extra table "interactions": one row per grasp candidate (a κ closure episode)
 # and its bound object at rest, world [m], NaN where unknown (paper App. B.6).
-OBJECT_INTERACTIONS_SCHEMA = artifact_schema("object_capsule.interactions", 1, [
+OBJECT_INTERACTIONS_SCHEMA = artifact_schema("object_capsule.interactions", 2, [
     pa.field("candidate", pa.int32(), nullable=False),  # index in grasp-frame order
     pa.field("span_start", pa.int32(), nullable=False),  # closure episode, inclusive frames
     pa.field("span_end", pa.int32(), nullable=False),
@@ -79,6 +79,7 @@ OBJECT_INTERACTIONS_SCHEMA = artifact_schema("object_capsule.interactions", 1, [
     pa.field("centroid_world", pa.list_(F64, 3), nullable=False),  # object at rest [m], NaN unbound
     pa.field("radius_m", F64, nullable=False),
     pa.field("ray_gap_m", F64, nullable=False),
+    pa.field("clearance_m", F64, nullable=False),  # the object's lowest point over the table [m] (the rest test), NaN without two masks
     pa.field("proximity_m", F64, nullable=False),  # nearest fingertip to the object surface around t_g (inf: no hand)
     pa.field("displaced_score", F64, nullable=False),  # D_k: how surely the rest place was vacated
     pa.field("displaced", pa.list_(F64), nullable=False),  # V_t (T,), NaN outside the candidate / unobservable

@@ -344,7 +344,7 @@ def object_interactions(ctx: StageContext) -> tuple[Interaction, ...]:
             masks.setdefault(r["candidate"], {})[r["view"]] = rle.decode(r["mask_rle"], (r["mask_h"], r["mask_w"]))
     return tuple(Interaction((r["span_start"], r["span_end"]), r["grasp_frame"], refs.get(r["candidate"], {}),
                              masks.get(r["candidate"], {}), np.array(r["centroid_world"], float), r["radius_m"], r["ray_gap_m"],
-                             r["proximity_m"], np.array(r["displaced"], float), r["reason"], r["airborne"]) for r in rows_)
+                             r["proximity_m"], np.array(r["displaced"], float), r["reason"], r["airborne"], r["clearance_m"]) for r in rows_)
 
 
 def object_placed(ctx: StageContext) -> np.ndarray:

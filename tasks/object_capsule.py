@@ -78,6 +78,7 @@ def interactions_table(interactions: tuple[Interaction, ...], cfg: ObjectCapsule
         "centroid_world": pa.array([np.asarray(it.centroid_world, float).tolist() for it in its], pa.list_(pa.float64(), 3)),
         "radius_m": pa.array([float(it.radius) for it in its], pa.float64()),
         "ray_gap_m": pa.array([float(it.ray_gap) for it in its], pa.float64()),
+        "clearance_m": pa.array([float(it.clearance_m) for it in its], pa.float64()),
         "proximity_m": pa.array([float(it.proximity_m) for it in its], pa.float64()),
         "displaced_score": pa.array([float(displaced_score(it, cfg)) for it in its], pa.float64()),
         "displaced": pa.array([np.asarray(it.displaced, float).tolist() for it in its], pa.list_(pa.float64())),

@@ -96,24 +96,30 @@ def triangulate_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: f
 
 
 MIN_RAY_AXIS_SIN = 0.17  # design: rays within 10° of the table normal (sin < 0.17) run along the vertical and locate no height on it
+HIDDEN_PROBE_M = (0.005, 0.01, 0.015, 0.02)  # design: a view's floor is hidden when the vertical 0.5–2 cm below it projects into the hand region
 
 
 def silhouette_floor(cams: list[CameraModel], masks: list[np.ndarray], scale: float, point_world: np.ndarray, normal,
-                     quantile: float) -> float:
+                     quantile: float, hidden: list[np.ndarray | None] | None = None) -> float:
     """The object's lowest point [m, along the unit ``normal``] on the line through
     ``point_world`` along ``normal`` (the vertical through the triangulated centroid), seen as
-    ``masks`` (bool, at ``scale``): each mask pixel's viewing ray passes that line closest at
-    one height; a view's floor is the ``quantile`` percentile of its pixels' heights; the
-    object's is the highest of the views' floors, where the two silhouette cones meet (the
-    lower end of their visual hull on that line). An oblique view sees past the object's
-    bottom, so this is at most ~ radius × tan(elevation) of the less steep view too low; it
-    does not grow with the object's height as centroid − radius does. NaN when no view has a
-    ray off the line's direction."""
+    ``masks`` (bool, at ``scale``).
+
+    Per view, each mask pixel's viewing ray passes that line closest at one height; the view's
+    floor is the ``quantile`` percentile of those heights. A view's floor is *hidden* when the
+    line just below it (``HIDDEN_PROBE_M``) projects into that view's ``hidden`` region (bool,
+    same shape as its mask: the hand and forearm region, which the reference mask leaves out,
+    so it may cover the object's lower part). The object's floor is the highest floor of the
+    views that see theirs, where the silhouette cones meet (the lower end of their visual hull
+    on that line); when every view's floor is hidden, the lowest of them (the object reaches at
+    least that low). An oblique view sees past the object's bottom, so this is up to
+    ~ radius × tan(elevation) too low; it does not grow with the object's height as the
+    centroid's height − radius does. NaN when no view has a ray off the line's direction."""
     n = np.asarray(normal, dtype=np.float64)
     n = n / np.linalg.norm(n)
     X = np.asarray(point_world, dtype=np.float64).reshape(3)
-    floors = []
-    for cam, m in zip(cams, masks):
+    seen, covered = [], []
+    for k, (cam, m) in enumerate(zip(cams, masks)):
         ys, xs = np.nonzero(m)
         if not len(xs):
             continue
@@ -126,8 +132,22 @@ def silhouette_floor(cams: list[CameraModel], masks: list[np.ndarray], scale: fl
             continue
         w = o - X
         s = (float(w @ n) - c[ok] * (d[ok] @ w)) / sin2[ok]  # height on the line of its closest point to each ray
-        floors.append(float(np.percentile(s, quantile)))
-    return float(X @ n + max(floors)) if floors else float("nan")
+        floor = float(np.percentile(s, quantile))
+        h = None if hidden is None else hidden[k]
+        (covered if h is not None and _projects_into(cam, X + np.outer(floor - np.asarray(HIDDEN_PROBE_M), n), h, scale) else seen).append(floor)
+    if seen:
+        return float(X @ n + max(seen))
+    return float(X @ n + min(covered)) if covered else float("nan")
+
+
+def _projects_into(cam: CameraModel, points_world: np.ndarray, region: np.ndarray, scale: float) -> bool:
+    """Whether any of the points (N, 3) [m] projects into the bool ``region`` (at ``scale``)."""
+    uv = cam.project(points_world)
+    ok = np.isfinite(uv).all(axis=1)
+    px = np.round((uv[ok] + 0.5) * scale - 0.5).astype(int)
+    H, W = region.shape
+    px = px[(px[:, 0] >= 0) & (px[:, 0] < W) & (px[:, 1] >= 0) & (px[:, 1] < H)]
+    return bool(len(px)) and bool(region[px[:, 1], px[:, 0]].any())
 
 
 def triangulate_mask_series(cams: list[CameraModel], masks: list[list[np.ndarray | None]], scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -66,7 +66,9 @@ class Interaction:
     the hand), no_mask (no object component at the place in some view), ray_inconsistent,
     not_on_table, size_inconsistent, size_implausible, grasp_in_air. These leave V_t, read
     at the place, valid; ``airborne`` (fingertips at t_g above ``max_grasp_height_m``, or
-    the bound object's clearance above ``airborne_margin_m``) vetoes the coupling.
+    the bound object's clearance above ``airborne_margin_m``) vetoes the coupling;
+    clearance_m: the object's lowest point over the table [m] (:func:`bind_masks`; NaN without
+    two masks).
     """
 
     span: Interval
@@ -80,6 +82,7 @@ class Interaction:
     displaced: np.ndarray
     reason: str
     airborne: bool = False
+    clearance_m: float = float("nan")
 
     @property
     def bound(self) -> bool:
@@ -402,19 +405,20 @@ class MaskBinding:
 
 
 def bind_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: float, normal: np.ndarray, table_height: float,
-               cfg: ObjectCapsuleConfig) -> MaskBinding:
+               cfg: ObjectCapsuleConfig, hidden: list[np.ndarray | None] | None = None) -> MaskBinding:
     """Triangulate the reference masks (non-empty, at ``scale``) and check the B.5 hard
     constraints: the centroid rays meet (ray_inconsistent), the object rests on the table
     (not_on_table: a graspable object rests on the table before it is grasped), the views'
     radii agree (size_inconsistent), the radius is a one-hand object's (size_implausible).
     The clearance is the object's lowest point on the vertical through the centroid
-    (:func:`silhouette_floor`), so a tall object standing on the table rests there; the
-    centroid's height − radius grows with the object's height. Where no view locates a
-    height on that vertical, centroid − radius."""
+    (:func:`silhouette_floor`; ``hidden``: per view the region the mask leaves out because the
+    hand may cover the object there), so a tall object standing on the table rests there; the
+    centroid's height − radius grows with the object's height. Where no view locates a height
+    on that vertical, centroid − radius."""
     n = np.asarray(normal, dtype=np.float64)
     X, gap, rs = triangulate_masks(cams, masks, scale)
     r = float(np.mean(rs))
-    floor = silhouette_floor(cams, masks, scale, X, n, cfg.rest_quantile)
+    floor = silhouette_floor(cams, masks, scale, X, n, cfg.rest_quantile, hidden)
     clearance = (floor if np.isfinite(floor) else float(X @ n) - r) - table_height
     reason = ""
     if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
@@ -440,7 +444,7 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
         return Interaction(span, tg, {}, {}, np.full(3, np.nan), np.nan, np.nan, np.inf, disp, "no_hand", False)
     tg = min(ok_t, key=lambda t: abs(t - tg))
     gp = tips[tg].mean(axis=0)
-    refs, masks, labs = {}, {}, {}
+    refs, masks, labs, hidden = {}, {}, {}, {}
     for v in views:
         kp = c.keypoints_px[v][tg] * pcfg.scale
         size = _hand_size_px(kp)
@@ -462,12 +466,13 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
         if m is None:
             continue
         masks[v], labs[v] = m, to_lab(c.frames_small[v][tr])
+        hidden[v] = c.actors[v][tr] if earlier is None else c.actors[v][tr] | earlier[1]  # what the reference mask leaves out for the hand
     reason = ""
     X, r, gap, clearance = np.full(3, np.nan), np.nan, np.nan, np.nan
     if len(masks) < len(views):
         reason = "no_mask" if refs else "no_reference"
     else:
-        mb = bind_masks([c.cams[v] for v in views], [masks[v] for v in views], pcfg.scale, n, c.table_height, cfg)
+        mb = bind_masks([c.cams[v] for v in views], [masks[v] for v in views], pcfg.scale, n, c.table_height, cfg, [hidden[v] for v in views])
         X, r, gap, clearance, reason = mb.centroid_world, mb.radius, mb.ray_gap, mb.clearance_m, mb.reason
     prox = np.inf
     if np.isfinite(X).all():
@@ -488,7 +493,7 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
     airborne = g_h > cfg.max_grasp_height_m or bool(clearance > cfg.airborne_margin_m)
     if airborne and not reason:
         reason = "grasp_in_air"
-    return Interaction(span, tg, refs, masks, X, r, gap, prox, disp, reason, bool(airborne))
+    return Interaction(span, tg, refs, masks, X, r, gap, prox, disp, reason, bool(airborne), float(clearance))
 
 
 def object_seen_at(frames_small: dict[str, Sequence[np.ndarray]], actors: dict[str, Sequence[np.ndarray]], vms: dict[str, ViewModel],

@@ -351,13 +351,22 @@ def _cylinder_mask(cam, base, radius, height, scale):
 RIGS = [((60, 30), (110, 55)), ((20, 45), (80, 62)), ((150, 28), (200, 40)), ((-30, 35), (30, 50))]  # (azimuth, elevation) per view [deg], the synthetic corpus's ranges
 
 
-def _bind_cylinder(rig, base, radius, height):
+def _bind_cylinder(rig, base, radius, height, hand_over_lower=None):
+    """bind_masks on an upright cylinder's two silhouettes; ``hand_over_lower`` (a fraction):
+    in the second view a hand region covers that lower part of the object and the rows below
+    it, and the reference mask leaves it out, as object_capsule's does."""
     from howtransfer.contact.interactions import bind_masks
 
     scale = ObjectProposalsConfig().scale
     cams = [_look_at_camera(name, *v) for name, v in zip(("left", "right"), rig)]
     masks = [_cylinder_mask(c, np.asarray(base, float), radius, height, scale) for c in cams]
-    return bind_masks(cams, masks, scale, np.array([0.0, 0.0, 1.0]), 0.0, ObjectCapsuleConfig())
+    hidden = [np.zeros_like(m) for m in masks]
+    if hand_over_lower is not None:
+        ys = np.flatnonzero(masks[1].any(axis=1))
+        cut = int(round(ys[-1] - hand_over_lower * (ys[-1] - ys[0])))
+        hidden[1][cut:, :] = True
+        masks[1] &= ~hidden[1]
+    return bind_masks(cams, masks, scale, np.array([0.0, 0.0, 1.0]), 0.0, ObjectCapsuleConfig(), hidden)
 
 
 @pytest.mark.parametrize("rig", RIGS)
@@ -379,3 +388,13 @@ def test_an_object_held_in_the_air_is_not_on_the_table(rig, radius, height, lift
     mb = _bind_cylinder(rig, [0.0, 0.01, lift], radius, height)
     assert mb.reason == "not_on_table"
     assert mb.clearance_m > ObjectCapsuleConfig().rest_margin_m
+
+
+@pytest.mark.parametrize("rig", RIGS)
+def test_a_tall_object_whose_lower_part_the_hand_hides_in_one_view_binds(rig):
+    """The hand covers the bottle's lower 40 % in one view at the reference frame (s0007 and
+    s0019 of the benchmark): that view's mask ends 8 cm over the table, where the hand region
+    begins, so it does not bound the object's bottom; the other view sees it reach the table."""
+    mb = _bind_cylinder(rig, [0.02, -0.01, 0.0], 0.03, 0.20, hand_over_lower=0.4)
+    assert mb.reason == ""
+    assert mb.clearance_m <= 0.005
