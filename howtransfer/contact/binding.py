@@ -99,45 +99,68 @@ MIN_RAY_AXIS_SIN = 0.17  # design: rays within 10° of the table normal (sin < 0
 HIDDEN_PROBE_M = (0.005, 0.01, 0.015, 0.02)  # design: a view's floor is hidden when the vertical 0.5–2 cm below it projects into the hand region
 
 
-def silhouette_floor(cams: list[CameraModel], masks: list[np.ndarray], scale: float, point_world: np.ndarray, normal,
-                     quantile: float, hidden: list[np.ndarray | None] | None = None) -> float:
-    """The object's lowest point [m, along the unit ``normal``] on the line through
-    ``point_world`` along ``normal`` (the vertical through the triangulated centroid), seen as
-    ``masks`` (bool, at ``scale``).
+@dataclass(frozen=True)
+class VerticalExtent:
+    """An object's extent on the vertical through its triangulated centroid (heights along the
+    table normal, world [m]): floor (its lowest point, NaN unknown), top (its highest), and per
+    view whether the view sees its floor (False: the hand region hides it)."""
+
+    floor_m: float
+    top_m: float
+    floor_seen: tuple[bool, ...]
+
+
+def vertical_extent(cams: list[CameraModel], masks: list[np.ndarray], scale: float, point_world: np.ndarray, normal,
+                    quantile: float, hidden: list[np.ndarray | None] | None = None) -> VerticalExtent:
+    """The object's lowest and highest points on the line through ``point_world`` along the
+    unit ``normal`` (the vertical through the triangulated centroid), seen as ``masks`` (bool,
+    at ``scale``).
 
     Per view, each mask pixel's viewing ray passes that line closest at one height; the view's
-    floor is the ``quantile`` percentile of those heights. A view's floor is *hidden* when the
-    line just below it (``HIDDEN_PROBE_M``) projects into that view's ``hidden`` region (bool,
-    same shape as its mask: the hand and forearm region, which the reference mask leaves out,
-    so it may cover the object's lower part). The object's floor is the highest floor of the
-    views that see theirs, where the silhouette cones meet (the lower end of their visual hull
-    on that line); when every view's floor is hidden, the lowest of them (the object reaches at
-    least that low). An oblique view sees past the object's bottom, so this is up to
-    ~ radius × tan(elevation) too low; it does not grow with the object's height as the
-    centroid's height − radius does. NaN when no view has a ray off the line's direction."""
+    floor / top is the ``quantile`` / (100 − ``quantile``) percentile of those heights. A view's
+    floor is *hidden* when the line just below it (``HIDDEN_PROBE_M``) projects into that view's
+    ``hidden`` region (bool, same shape as its mask: the hand and forearm region, which the
+    reference mask leaves out, so it may cover the object's lower part). The object's floor is
+    the highest floor of the views that see theirs, where the silhouette cones meet (the lower
+    end of their visual hull on that line); when every view's floor is hidden, the lowest of
+    them (the object reaches at least that low). Its top is the lowest of the views' tops. An
+    oblique view sees past the object's bottom and top, so the floor is up to ~ radius ×
+    tan(elevation) too low and the top as much too high; neither grows with the object's
+    height as the centroid's height − radius does. Views without a ray off the line's direction
+    (or an empty mask) give nothing: NaN floor and top when none does."""
     n = np.asarray(normal, dtype=np.float64)
     n = n / np.linalg.norm(n)
     X = np.asarray(point_world, dtype=np.float64).reshape(3)
-    seen, covered = [], []
+    views = []  # (floor, top, seen) of the views that locate heights on the line
+    seen = []
     for k, (cam, m) in enumerate(zip(cams, masks)):
         ys, xs = np.nonzero(m)
-        if not len(xs):
-            continue
         uv = np.stack([(xs + 0.5) / scale - 0.5, (ys + 0.5) / scale - 0.5], axis=1)
-        o, d = cam.ray_world(uv)
+        o, d = cam.ray_world(uv) if len(xs) else (np.zeros(3), np.zeros((0, 3)))
         c = d @ n
         sin2 = 1.0 - c * c
         ok = np.isfinite(c) & (sin2 >= MIN_RAY_AXIS_SIN**2)
         if not ok.any():
+            seen.append(False)
             continue
         w = o - X
         s = (float(w @ n) - c[ok] * (d[ok] @ w)) / sin2[ok]  # height on the line of its closest point to each ray
-        floor = float(np.percentile(s, quantile))
+        lo, hi = (float(x) for x in np.percentile(s, [quantile, 100.0 - quantile]))
         h = None if hidden is None else hidden[k]
-        (covered if h is not None and _projects_into(cam, X + np.outer(floor - np.asarray(HIDDEN_PROBE_M), n), h, scale) else seen).append(floor)
-    if seen:
-        return float(X @ n + max(seen))
-    return float(X @ n + min(covered)) if covered else float("nan")
+        views.append((lo, hi, not (h is not None and _projects_into(cam, X + np.outer(lo - np.asarray(HIDDEN_PROBE_M), n), h, scale))))
+        seen.append(views[-1][2])
+    if not views:
+        return VerticalExtent(float("nan"), float("nan"), tuple(seen))
+    vis = [lo for lo, _, v in views if v]
+    floor = max(vis) if vis else min(lo for lo, _, _ in views)
+    base = float(X @ n)
+    return VerticalExtent(base + floor, base + min(hi for _, hi, _ in views), tuple(seen))
+
+
+def silhouette_floor(cams: list[CameraModel], masks: list[np.ndarray], scale: float, point_world: np.ndarray, normal,
+                     quantile: float, hidden: list[np.ndarray | None] | None = None) -> float:
+    """The object's lowest point [m, along the unit ``normal``] (:func:`vertical_extent`)."""
+    return vertical_extent(cams, masks, scale, point_world, normal, quantile, hidden).floor_m
 
 
 def _projects_into(cam: CameraModel, points_world: np.ndarray, region: np.ndarray, scale: float) -> bool:

@@ -44,7 +44,14 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from howtransfer.contact.binding import silhouette_floor, triangulate_masks
+from howtransfer.contact.binding import (
+    MIN_RAY_AXIS_SIN,
+    VerticalExtent,
+    mask_centroid_area,
+    radius_m,
+    triangulate_masks,
+    vertical_extent,
+)
 from howtransfer.contact.config import ObjectCapsuleConfig, ObjectProposalsConfig
 from howtransfer.contact.cues import FINGERTIPS
 from howtransfer.contact.decode import Interval, frames, hysteresis, mask_to_intervals
@@ -414,12 +421,16 @@ def bind_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: float, n
     (:func:`silhouette_floor`; ``hidden``: per view the region the mask leaves out because the
     hand may cover the object there), so a tall object standing on the table rests there; the
     centroid's height − radius grows with the object's height. Where no view locates a height
-    on that vertical, centroid − radius."""
+    on that vertical, centroid − radius. Where the hand hides the floor in some views but not
+    in all (``hidden_centroid``), the centroid and radius come from the views that see it
+    (:func:`_centroid_from_seen`)."""
     n = np.asarray(normal, dtype=np.float64)
     X, gap, rs = triangulate_masks(cams, masks, scale)
     r = float(np.mean(rs))
-    floor = silhouette_floor(cams, masks, scale, X, n, cfg.rest_quantile, hidden)
-    clearance = (floor if np.isfinite(floor) else float(X @ n) - r) - table_height
+    ext = vertical_extent(cams, masks, scale, X, n, cfg.rest_quantile, hidden)
+    clearance = (ext.floor_m if np.isfinite(ext.floor_m) else float(X @ n) - r) - table_height
+    if cfg.hidden_centroid and np.isfinite(ext.top_m) and any(ext.floor_seen) and not all(ext.floor_seen):
+        X, r = _centroid_from_seen(cams, masks, scale, n, ext, max(ext.floor_m, table_height), X, r)
     reason = ""
     if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
         reason = "ray_inconsistent"
@@ -430,6 +441,31 @@ def bind_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: float, n
     elif r > cfg.max_object_radius_m:
         reason = "size_implausible"
     return MaskBinding(X, r, float(gap), float(clearance), reason)
+
+
+def _centroid_from_seen(cams: list[CameraModel], masks: list[np.ndarray], scale: float, n: np.ndarray, ext: VerticalExtent,
+                        floor_m: float, X: np.ndarray, r: float) -> tuple[np.ndarray, float]:
+    """Where the hand hides the lower part of the object in some view, that view's mask
+    centroid, and so the triangulated one, sits too high (s0019's mug: 4.4 cm): the centroid
+    becomes the point of the views that see the floor's mask-centroid rays at mid-height of
+    the object's extent (``floor_m`` … ``ext.top_m``), the radius their mean. (X, r) unchanged
+    where no such ray reaches that height."""
+    mid = 0.5 * (floor_m + ext.top_m)
+    pts, rad = [], []
+    for cam, m, seen in zip(cams, masks, ext.floor_seen):
+        ca = mask_centroid_area(m, scale) if seen else None
+        if ca is None:
+            continue
+        o, d = cam.ray_world(ca[0].reshape(1, 2))
+        dn = float(d[0] @ n)
+        if abs(dn) < MIN_RAY_AXIS_SIN:
+            continue
+        p = o + (mid - float(o @ n)) / dn * d[0]
+        pts.append(p)
+        rad.append(radius_m(cam, ca[1], p))
+    if not pts:
+        return X, r
+    return np.mean(pts, axis=0), float(np.mean(rad))
 
 
 def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Interaction:

@@ -394,7 +394,11 @@ def test_an_object_held_in_the_air_is_not_on_the_table(rig, radius, height, lift
 def test_a_tall_object_whose_lower_part_the_hand_hides_in_one_view_binds(rig):
     """The hand covers the bottle's lower 40 % in one view at the reference frame (s0007 and
     s0019 of the benchmark): that view's mask ends 8 cm over the table, where the hand region
-    begins, so it does not bound the object's bottom; the other view sees it reach the table."""
+    begins, so it does not bound the object's bottom; the other view sees it reach the table.
+    The truncated mask's centroid sits high, so the triangulated centroid does too (2–2.5 cm
+    here); the centroid comes from the view that sees the whole object, at its mid-height."""
     mb = _bind_cylinder(rig, [0.02, -0.01, 0.0], 0.03, 0.20, hand_over_lower=0.4)
     assert mb.reason == ""
     assert mb.clearance_m <= 0.005
+    assert abs(mb.centroid_world[2] - 0.10) < 0.012
+    assert np.linalg.norm(mb.centroid_world[:2] - [0.02, -0.01]) < 0.025
