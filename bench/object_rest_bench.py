@@ -8,6 +8,9 @@ and true bottom over the table (0 when it rests there).
 
     .venv/bin/python bench/object_rest_bench.py --store /tmp/shared/s9100_ours --corpus /tmp/shared/c9100
 
+Without ``--store`` / ``--corpus`` it renders contact_bench's corpus and converts it up to
+object_capsule first, as bench/object_model_bench.py does.
+
 Reads the stored candidates; nothing is reconverted. ``--json`` prints the rows.
 """
 
@@ -37,7 +40,6 @@ def rows(store_dir: Path, corpus: Path) -> list[dict]:
     from traj_bench import object_points
 
     from howtransfer.geometry import se3
-    from howtransfer.geometry.camera import CameraModel
 
     out = []
     for demo, keys in sorted(_latest_keys(store_dir).items()):
@@ -47,7 +49,6 @@ def rows(store_dir: Path, corpus: Path) -> list[dict]:
         meta = json.loads((corpus / demo / "demo.json").read_text())
         n = np.asarray(meta["table"]["normal"], float)
         n, h = n / np.linalg.norm(n), float(meta["table"]["height"])
-        cams = {v: CameraModel(v, c["K"], c["dist"], c["T_world_camera"], tuple(c["image_size"])) for v, c in meta["views"].items()}
         for c in _candidates(store_dir, demo, keys["object_capsule"]):
             X = np.asarray(c["centroid_world"], float)
             row = {"demo": demo, "grasp_frame": int(c["grasp_frame"]), "reason": c["reason"], "airborne": bool(c["airborne"])}
@@ -69,16 +70,18 @@ def rows(store_dir: Path, corpus: Path) -> list[dict]:
                     row.update({"object": oid, "kind": objs[oid].kind, "true_height_m": float(z.max() - z.min()),
                                 "true_bottom_m": float(z.min()), "centroid_offset_m": d})
             out.append(row)
-    _ = cams
     return out
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--store", required=True)
-    ap.add_argument("--corpus", required=True)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--store", default="/tmp/objects_out", help="a converted store (converted up to object_capsule when absent)")
+    ap.add_argument("--corpus", default="/tmp/contact_bench/corpus", help="its corpus (rendered when absent: 44 demos, seed 9100)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
+    from object_model_bench import _prepare
+
+    _prepare(Path(a.store), Path(a.corpus))
     rs = rows(Path(a.store), Path(a.corpus))
     if a.json:
         print(json.dumps(rs, indent=1))

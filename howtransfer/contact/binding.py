@@ -102,12 +102,14 @@ HIDDEN_PROBE_M = (0.005, 0.01, 0.015, 0.02)  # design: a view's floor is hidden 
 @dataclass(frozen=True)
 class VerticalExtent:
     """An object's extent on the vertical through its triangulated centroid (heights along the
-    table normal, world [m]): floor (its lowest point, NaN unknown), top (its highest), and per
-    view whether the view sees its floor (False: the hand region hides it)."""
+    table normal, world [m]): floor (its lowest point, NaN unknown), top (its highest); per view
+    whether the view sees its floor (False: the hand region hides it, or the view locates no
+    height on the vertical) and whether the hand region hides it."""
 
     floor_m: float
     top_m: float
     floor_seen: tuple[bool, ...]
+    floor_hidden: tuple[bool, ...]
 
 
 def vertical_extent(cams: list[CameraModel], masks: list[np.ndarray], scale: float, point_world: np.ndarray, normal,
@@ -131,8 +133,8 @@ def vertical_extent(cams: list[CameraModel], masks: list[np.ndarray], scale: flo
     n = np.asarray(normal, dtype=np.float64)
     n = n / np.linalg.norm(n)
     X = np.asarray(point_world, dtype=np.float64).reshape(3)
-    views = []  # (floor, top, seen) of the views that locate heights on the line
-    seen = []
+    views = []  # (floor, top, hidden) of the views that locate heights on the line
+    seen, hid = [], []
     for k, (cam, m) in enumerate(zip(cams, masks)):
         ys, xs = np.nonzero(m)
         uv = np.stack([(xs + 0.5) / scale - 0.5, (ys + 0.5) / scale - 0.5], axis=1)
@@ -142,19 +144,22 @@ def vertical_extent(cams: list[CameraModel], masks: list[np.ndarray], scale: flo
         ok = np.isfinite(c) & (sin2 >= MIN_RAY_AXIS_SIN**2)
         if not ok.any():
             seen.append(False)
+            hid.append(False)
             continue
         w = o - X
         s = (float(w @ n) - c[ok] * (d[ok] @ w)) / sin2[ok]  # height on the line of its closest point to each ray
         lo, hi = (float(x) for x in np.percentile(s, [quantile, 100.0 - quantile]))
         h = None if hidden is None else hidden[k]
-        views.append((lo, hi, not (h is not None and _projects_into(cam, X + np.outer(lo - np.asarray(HIDDEN_PROBE_M), n), h, scale))))
-        seen.append(views[-1][2])
+        covered = h is not None and _projects_into(cam, X + np.outer(lo - np.asarray(HIDDEN_PROBE_M), n), h, scale)
+        views.append((lo, hi, covered))
+        seen.append(not covered)
+        hid.append(covered)
     if not views:
-        return VerticalExtent(float("nan"), float("nan"), tuple(seen))
-    vis = [lo for lo, _, v in views if v]
+        return VerticalExtent(float("nan"), float("nan"), tuple(seen), tuple(hid))
+    vis = [lo for lo, _, covered in views if not covered]
     floor = max(vis) if vis else min(lo for lo, _, _ in views)
     base = float(X @ n)
-    return VerticalExtent(base + floor, base + min(hi for _, hi, _ in views), tuple(seen))
+    return VerticalExtent(base + floor, base + min(hi for _, hi, _ in views), tuple(seen), tuple(hid))
 
 
 def silhouette_floor(cams: list[CameraModel], masks: list[np.ndarray], scale: float, point_world: np.ndarray, normal,

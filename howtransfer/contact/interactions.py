@@ -429,7 +429,7 @@ def bind_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: float, n
     r = float(np.mean(rs))
     ext = vertical_extent(cams, masks, scale, X, n, cfg.rest_quantile, hidden)
     clearance = (ext.floor_m if np.isfinite(ext.floor_m) else float(X @ n) - r) - table_height
-    if cfg.hidden_centroid and np.isfinite(ext.top_m) and any(ext.floor_seen) and not all(ext.floor_seen):
+    if cfg.hidden_centroid and np.isfinite(ext.top_m) and any(ext.floor_seen) and any(ext.floor_hidden):
         X, r = _centroid_from_seen(cams, masks, scale, n, ext, max(ext.floor_m, table_height), X, r)
     reason = ""
     if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
