@@ -4,7 +4,8 @@ was stored with, its clearance over the table by the old test (mask centroid's h
 equivalent-disc radius) and by the new one (the lowest point of the two views' silhouettes on
 the vertical through the centroid, binding.silhouette_floor, stored by object_capsule v11 as
 ``clearance_m``; absent before), and the true object nearest to the centroid: its kind, height
-and true bottom over the table (0 when it rests there).
+and true bottom over the table (0 when it rests there); and how far the stored centroid is from
+the one the two masks triangulate to (object_capsule.hidden_centroid moves it).
 
     .venv/bin/python bench/object_rest_bench.py --store /tmp/shared/s9100_ours --corpus /tmp/shared/c9100
 
@@ -35,6 +36,29 @@ def _candidates(store_dir: Path, demo: str, key: str) -> list[dict]:
     return pq.read_table(store_dir / "artifacts" / demo / "object_capsule.interactions" / f"{key}.parquet").to_pylist()
 
 
+def _triangulated(store_dir: Path, demo: str, key: str, meta: dict) -> dict[int, np.ndarray]:
+    """Per candidate with two reference masks, the centroid the masks triangulate to (what the
+    stored one is unless the hand hid the object's lower part in a view)."""
+    import pyarrow.parquet as pq
+
+    from howtransfer.contact import rle
+    from howtransfer.contact.binding import triangulate_masks
+    from howtransfer.geometry.camera import CameraModel
+
+    cams = {v: CameraModel(v, c["K"], c["dist"], c["T_world_camera"], tuple(c["image_size"])) for v, c in meta["views"].items()}
+    views = sorted(cams)[:2]
+    masks: dict[int, dict[str, np.ndarray]] = {}
+    for r in pq.read_table(store_dir / "artifacts" / demo / "object_capsule.reference_masks" / f"{key}.parquet").to_pylist():
+        if r["mask_rle"] is not None:
+            masks.setdefault(r["candidate"], {})[r["view"]] = rle.decode(r["mask_rle"], (r["mask_h"], r["mask_w"]))
+    out = {}
+    for k, ms in masks.items():
+        if all(v in ms for v in views):
+            scale = ms[views[0]].shape[0] / cams[views[0]].image_size[1]
+            out[k] = triangulate_masks([cams[v] for v in views], [ms[v] for v in views], scale)[0]
+    return out
+
+
 def rows(store_dir: Path, corpus: Path) -> list[dict]:
     from object_model_bench import _latest_keys, true_objects
     from traj_bench import object_points
@@ -49,9 +73,12 @@ def rows(store_dir: Path, corpus: Path) -> list[dict]:
         meta = json.loads((corpus / demo / "demo.json").read_text())
         n = np.asarray(meta["table"]["normal"], float)
         n, h = n / np.linalg.norm(n), float(meta["table"]["height"])
+        tri = _triangulated(store_dir, demo, keys["object_capsule"], meta)
         for c in _candidates(store_dir, demo, keys["object_capsule"]):
             X = np.asarray(c["centroid_world"], float)
             row = {"demo": demo, "grasp_frame": int(c["grasp_frame"]), "reason": c["reason"], "airborne": bool(c["airborne"])}
+            if c["candidate"] in tri and np.isfinite(X).all():
+                row["centroid_moved_m"] = float(np.linalg.norm(X - tri[c["candidate"]]))
             if np.isfinite(X).all():
                 row.update({"centroid_height_m": float(X @ n) - h, "radius_m": float(c["radius_m"]),
                             "old_clearance_m": float(X @ n) - h - float(c["radius_m"]),
@@ -91,15 +118,15 @@ def main() -> None:
 
     margin = ObjectCapsuleConfig().rest_margin_m
     print(f"rest_margin_m {100 * margin:.1f} cm; heights over the table [cm]")
-    print("| demo | t_g | reason | nearest true object (kind, height, bottom) | centroid's offset | centroid h | r | old: h − r | stored clearance |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| demo | t_g | reason | nearest true object (kind, height, bottom) | centroid's offset | centroid h | r | old: h − r | stored clearance | centroid moved |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rs:
         if "old_clearance_m" not in r:
-            print(f"| {r['demo']} | {r['grasp_frame']} | {r['reason'] or 'bound'} | | | | | | |")
+            print(f"| {r['demo']} | {r['grasp_frame']} | {r['reason'] or 'bound'} | | | | | | | |")
             continue
         obj = f"{r.get('object', '?')} ({r.get('kind', '?')}, {cm(r.get('true_height_m'))}, {cm(r.get('true_bottom_m'))})"
         print(f"| {r['demo']} | {r['grasp_frame']} | {r['reason'] or 'bound'} | {obj} | {cm(r.get('centroid_offset_m'))} | {cm(r['centroid_height_m'])} "
-              f"| {cm(r['radius_m'])} | {cm(r['old_clearance_m'])} | {cm(r['clearance_m'])} |")
+              f"| {cm(r['radius_m'])} | {cm(r['old_clearance_m'])} | {cm(r['clearance_m'])} | {cm(r.get('centroid_moved_m'))} |")
     tri = [r for r in rs if "old_clearance_m" in r]
     reasons: dict[str, int] = {}
     for r in rs:
