@@ -2,7 +2,7 @@
 synthetic store with ground truth: for every candidate with two reference masks, the reason it
 was stored with, its clearance over the table by the old test (mask centroid's height − the
 equivalent-disc radius) and by the new one (the lowest point of the two views' silhouettes on
-the vertical through the centroid, binding.silhouette_floor, stored by object_capsule v11 as
+the vertical through the centroid, binding.vertical_extent, stored by object_capsule v11 as
 ``clearance_m``; absent before), and the true object nearest to the centroid: its kind, height
 and true bottom over the table (0 when it rests there); and how far the stored centroid is from
 the one the two masks triangulate to (object_capsule.hidden_centroid moves it).

@@ -162,12 +162,6 @@ def vertical_extent(cams: list[CameraModel], masks: list[np.ndarray], scale: flo
     return VerticalExtent(base + floor, base + min(hi for _, hi, _ in views), tuple(seen), tuple(hid))
 
 
-def silhouette_floor(cams: list[CameraModel], masks: list[np.ndarray], scale: float, point_world: np.ndarray, normal,
-                     quantile: float, hidden: list[np.ndarray | None] | None = None) -> float:
-    """The object's lowest point [m, along the unit ``normal``] (:func:`vertical_extent`)."""
-    return vertical_extent(cams, masks, scale, point_world, normal, quantile, hidden).floor_m
-
-
 def _projects_into(cam: CameraModel, points_world: np.ndarray, region: np.ndarray, scale: float) -> bool:
     """Whether any of the points (N, 3) [m] projects into the bool ``region`` (at ``scale``)."""
     uv = cam.project(points_world)

@@ -418,7 +418,7 @@ def bind_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: float, n
     (not_on_table: a graspable object rests on the table before it is grasped), the views'
     radii agree (size_inconsistent), the radius is a one-hand object's (size_implausible).
     The clearance is the object's lowest point on the vertical through the centroid
-    (:func:`silhouette_floor`; ``hidden``: per view the region the mask leaves out because the
+    (:func:`vertical_extent`; ``hidden``: per view the region the mask leaves out because the
     hand may cover the object there), so a tall object standing on the table rests there; the
     centroid's height − radius grows with the object's height. Where no view locates a height
     on that vertical, centroid − radius. Where the hand hides the floor in some views but not
