@@ -76,7 +76,7 @@ class ObjectCapsuleConfig(_Section):
     max_actor_overlap: float = 0.5  # paper App. B.5: actor-overlap threshold
     table_margin_m: float = 0.05  # design: triangulated centroid may lie at most this below the table
     max_object_radius_m: float = 0.07  # design: size plausibility: one-hand objects have an equivalent-disc radius ≤ 7 cm (larger proposals were arm / background blobs)
-    rest_margin_m: float = 0.04  # design: a manipulated object rests on the table before it is grasped: its lowest point (a candidate's binding, binding.vertical_extent) / the track's centroid height − radius (require_object) ≤ this over the table
+    rest_margin_m: float = 0.04  # design: a manipulated object rests on the table before it is grasped: the lower of its lowest point on the vertical through its centroid (binding.vertical_extent) and its centroid height − radius (a candidate's binding, interactions.bind_masks) / the track's centroid height − radius (require_object) ≤ this over the table
     hidden_centroid: bool = True  # design: where the hand hides the object's lower part in one view, the centroid from the other view's mask at the object's mid-height (interactions.bind_masks)
     rest_quantile: float = 2.0  # design: a view's object floor is this percentile of its mask pixels' heights on the vertical through the centroid (a few stray pixels do not lower it)
     max_radius_ratio: float = 2.0  # paper App. B.5 (cross-view inconsistency); design value: the two views' radii at the triangulated point agree within this factor

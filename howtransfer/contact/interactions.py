@@ -417,18 +417,19 @@ def bind_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: float, n
     constraints: the centroid rays meet (ray_inconsistent), the object rests on the table
     (not_on_table: a graspable object rests on the table before it is grasped), the views'
     radii agree (size_inconsistent), the radius is a one-hand object's (size_implausible).
-    The clearance is the object's lowest point on the vertical through the centroid
+    The clearance is the lower of two estimates of the object's lowest point, each too high in
+    its own failure: the centroid's height − radius grows with the object's height (a tall
+    object standing on the table); the lowest point on the vertical through the centroid
     (:func:`vertical_extent`; ``hidden``: per view the region the mask leaves out because the
-    hand may cover the object there), so a tall object standing on the table rests there; the
-    centroid's height − radius grows with the object's height. Where no view locates a height
-    on that vertical, centroid − radius. Where the hand hides the floor in some views but not
+    hand may cover the object there) is too high where both masks miss the object's lower part
+    (a shaded base the colour model takes for table). An object held in the air is high by both. Where the hand hides the floor in some views but not
     in all (``hidden_centroid``), the centroid and radius come from the views that see it
     (:func:`_centroid_from_seen`)."""
     n = np.asarray(normal, dtype=np.float64)
     X, gap, rs = triangulate_masks(cams, masks, scale)
     r = float(np.mean(rs))
     ext = vertical_extent(cams, masks, scale, X, n, cfg.rest_quantile, hidden)
-    clearance = (ext.floor_m if np.isfinite(ext.floor_m) else float(X @ n) - r) - table_height
+    clearance = min(ext.floor_m, float(X @ n) - r) - table_height if np.isfinite(ext.floor_m) else float(X @ n) - r - table_height
     if cfg.hidden_centroid and np.isfinite(ext.top_m) and any(ext.floor_seen) and any(ext.floor_hidden):
         X, r = _centroid_from_seen(cams, masks, scale, n, ext, max(ext.floor_m, table_height), X, r)
     reason = ""

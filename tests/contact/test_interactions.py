@@ -402,3 +402,4 @@ def test_a_tall_object_whose_lower_part_the_hand_hides_in_one_view_binds(rig):
     assert mb.clearance_m <= 0.005
     assert abs(mb.centroid_world[2] - 0.10) < 0.012
     assert np.linalg.norm(mb.centroid_world[:2] - [0.02, -0.01]) < 0.025
+
