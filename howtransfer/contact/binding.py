@@ -95,6 +95,83 @@ def triangulate_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: f
     return x, gap, [radius_m(c, o[1], x) for c, o in zip(cams, obs)]
 
 
+MIN_RAY_AXIS_SIN = 0.17  # design: rays within 10° of the table normal (sin < 0.17) run along the vertical and locate no height on it
+HIDDEN_PROBE_M = (0.005, 0.01, 0.015, 0.02)  # design: a view's floor is hidden when the vertical 0.5–2 cm below it projects into the hand region
+
+
+@dataclass(frozen=True)
+class VerticalExtent:
+    """An object's extent on the vertical through its triangulated centroid (heights along the
+    table normal, world [m]): floor (its lowest point, NaN unknown), top (its highest); per view
+    whether the view sees its floor (False: the hand region hides it, or the view locates no
+    height on the vertical) and whether the hand region hides it."""
+
+    floor_m: float
+    top_m: float
+    floor_seen: tuple[bool, ...]
+    floor_hidden: tuple[bool, ...]
+
+
+def vertical_extent(cams: list[CameraModel], masks: list[np.ndarray], scale: float, point_world: np.ndarray, normal,
+                    quantile: float, hidden: list[np.ndarray | None] | None = None) -> VerticalExtent:
+    """The object's lowest and highest points on the line through ``point_world`` along the
+    unit ``normal`` (the vertical through the triangulated centroid), seen as ``masks`` (bool,
+    at ``scale``).
+
+    Per view, each mask pixel's viewing ray passes that line closest at one height; the view's
+    floor / top is the ``quantile`` / (100 − ``quantile``) percentile of those heights. A view's
+    floor is *hidden* when the line just below it (``HIDDEN_PROBE_M``) projects into that view's
+    ``hidden`` region (bool, same shape as its mask: the hand and forearm region, which the
+    reference mask leaves out, so it may cover the object's lower part). The object's floor is
+    the highest floor of the views that see theirs, where the silhouette cones meet (the lower
+    end of their visual hull on that line); when every view's floor is hidden, the lowest of
+    them (the object reaches at least that low). Its top is the lowest of the views' tops. An
+    oblique view sees past the object's bottom and top, so the floor is up to ~ radius ×
+    tan(elevation) too low and the top as much too high; neither grows with the object's
+    height as the centroid's height − radius does. Views without a ray off the line's direction
+    (or an empty mask) give nothing: NaN floor and top when none does."""
+    n = np.asarray(normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    X = np.asarray(point_world, dtype=np.float64).reshape(3)
+    views = []  # (floor, top, hidden) of the views that locate heights on the line
+    seen, hid = [], []
+    for k, (cam, m) in enumerate(zip(cams, masks)):
+        ys, xs = np.nonzero(m)
+        uv = np.stack([(xs + 0.5) / scale - 0.5, (ys + 0.5) / scale - 0.5], axis=1)
+        o, d = cam.ray_world(uv) if len(xs) else (np.zeros(3), np.zeros((0, 3)))
+        c = d @ n
+        sin2 = 1.0 - c * c
+        ok = np.isfinite(c) & (sin2 >= MIN_RAY_AXIS_SIN**2)
+        if not ok.any():
+            seen.append(False)
+            hid.append(False)
+            continue
+        w = o - X
+        s = (float(w @ n) - c[ok] * (d[ok] @ w)) / sin2[ok]  # height on the line of its closest point to each ray
+        lo, hi = (float(x) for x in np.percentile(s, [quantile, 100.0 - quantile]))
+        h = None if hidden is None else hidden[k]
+        covered = h is not None and _projects_into(cam, X + np.outer(lo - np.asarray(HIDDEN_PROBE_M), n), h, scale)
+        views.append((lo, hi, covered))
+        seen.append(not covered)
+        hid.append(covered)
+    if not views:
+        return VerticalExtent(float("nan"), float("nan"), tuple(seen), tuple(hid))
+    vis = [lo for lo, _, covered in views if not covered]
+    floor = max(vis) if vis else min(lo for lo, _, _ in views)
+    base = float(X @ n)
+    return VerticalExtent(base + floor, base + min(hi for _, hi, _ in views), tuple(seen), tuple(hid))
+
+
+def _projects_into(cam: CameraModel, points_world: np.ndarray, region: np.ndarray, scale: float) -> bool:
+    """Whether any of the points (N, 3) [m] projects into the bool ``region`` (at ``scale``)."""
+    uv = cam.project(points_world)
+    ok = np.isfinite(uv).all(axis=1)
+    px = np.round((uv[ok] + 0.5) * scale - 0.5).astype(int)
+    H, W = region.shape
+    px = px[(px[:, 0] >= 0) & (px[:, 0] < W) & (px[:, 1] >= 0) & (px[:, 1] < H)]
+    return bool(len(px)) and bool(region[px[:, 1], px[:, 0]].any())
+
+
 def triangulate_mask_series(cams: list[CameraModel], masks: list[list[np.ndarray | None]], scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`triangulate_masks` for T frames at once: masks per camera (T entries, None or
     empty where unseen) -> (centroids (T, 3) [m], ray gaps (T,) [m], mean radius (T,) [m]),

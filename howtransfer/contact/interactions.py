@@ -44,7 +44,14 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from howtransfer.contact.binding import triangulate_masks
+from howtransfer.contact.binding import (
+    MIN_RAY_AXIS_SIN,
+    VerticalExtent,
+    mask_centroid_area,
+    radius_m,
+    triangulate_masks,
+    vertical_extent,
+)
 from howtransfer.contact.config import ObjectCapsuleConfig, ObjectProposalsConfig
 from howtransfer.contact.cues import FINGERTIPS
 from howtransfer.contact.decode import Interval, frames, hysteresis, mask_to_intervals
@@ -66,7 +73,9 @@ class Interaction:
     the hand), no_mask (no object component at the place in some view), ray_inconsistent,
     not_on_table, size_inconsistent, size_implausible, grasp_in_air. These leave V_t, read
     at the place, valid; ``airborne`` (fingertips at t_g above ``max_grasp_height_m``, or
-    the bound object's clearance above ``airborne_margin_m``) vetoes the coupling.
+    the bound object's clearance above ``airborne_margin_m``) vetoes the coupling;
+    clearance_m: the object's lowest point over the table [m] (:func:`bind_masks`; NaN without
+    two masks).
     """
 
     span: Interval
@@ -80,6 +89,7 @@ class Interaction:
     displaced: np.ndarray
     reason: str
     airborne: bool = False
+    clearance_m: float = float("nan")
 
     @property
     def bound(self) -> bool:
@@ -388,6 +398,77 @@ class _Ctx:
     tip_height: np.ndarray  # (T,) mean fingertip height over the table [m] (NaN where a tip is missing)
 
 
+@dataclass(frozen=True)
+class MaskBinding:
+    """The object of one grasp candidate from its two views' reference masks: centroid
+    (3,) world [m], mean radius [m], ray gap [m], clearance_m: how far its lowest point is
+    above the table [m] (negative: below), reason: "" when bound, else the first failed check."""
+
+    centroid_world: np.ndarray
+    radius: float
+    ray_gap: float
+    clearance_m: float
+    reason: str
+
+
+def bind_masks(cams: list[CameraModel], masks: list[np.ndarray], scale: float, normal: np.ndarray, table_height: float,
+               cfg: ObjectCapsuleConfig, hidden: list[np.ndarray | None] | None = None) -> MaskBinding:
+    """Triangulate the reference masks (non-empty, at ``scale``) and check the B.5 hard
+    constraints: the centroid rays meet (ray_inconsistent), the object rests on the table
+    (not_on_table: a graspable object rests on the table before it is grasped), the views'
+    radii agree (size_inconsistent), the radius is a one-hand object's (size_implausible).
+    The clearance is the lower of two estimates of the object's lowest point, each too high in
+    its own failure: the centroid's height − radius grows with the object's height (a tall
+    object standing on the table); the lowest point on the vertical through the centroid
+    (:func:`vertical_extent`; ``hidden``: per view the region the mask leaves out because the
+    hand may cover the object there) is too high where both masks miss the object's lower part
+    (a shaded base the colour model takes for table). An object held in the air is high by both. Where the hand hides the floor in some views but not
+    in all (``hidden_centroid``), the centroid and radius come from the views that see it
+    (:func:`_centroid_from_seen`)."""
+    n = np.asarray(normal, dtype=np.float64)
+    X, gap, rs = triangulate_masks(cams, masks, scale)
+    r = float(np.mean(rs))
+    ext = vertical_extent(cams, masks, scale, X, n, cfg.rest_quantile, hidden)
+    clearance = min(ext.floor_m, float(X @ n) - r) - table_height if np.isfinite(ext.floor_m) else float(X @ n) - r - table_height
+    if cfg.hidden_centroid and np.isfinite(ext.top_m) and any(ext.floor_seen) and any(ext.floor_hidden):
+        X, r = _centroid_from_seen(cams, masks, scale, n, ext, max(ext.floor_m, table_height), X, r)
+    reason = ""
+    if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
+        reason = "ray_inconsistent"
+    elif clearance > cfg.rest_margin_m:
+        reason = "not_on_table"
+    elif max(rs) > cfg.max_radius_ratio * min(rs):
+        reason = "size_inconsistent"
+    elif r > cfg.max_object_radius_m:
+        reason = "size_implausible"
+    return MaskBinding(X, r, float(gap), float(clearance), reason)
+
+
+def _centroid_from_seen(cams: list[CameraModel], masks: list[np.ndarray], scale: float, n: np.ndarray, ext: VerticalExtent,
+                        floor_m: float, X: np.ndarray, r: float) -> tuple[np.ndarray, float]:
+    """Where the hand hides the lower part of the object in some view, that view's mask
+    centroid, and so the triangulated one, sits too high (s0019's mug: 4.4 cm): the centroid
+    becomes the point of the views that see the floor's mask-centroid rays at mid-height of
+    the object's extent (``floor_m`` … ``ext.top_m``), the radius their mean. (X, r) unchanged
+    where no such ray reaches that height."""
+    mid = 0.5 * (floor_m + ext.top_m)
+    pts, rad = [], []
+    for cam, m, seen in zip(cams, masks, ext.floor_seen):
+        ca = mask_centroid_area(m, scale) if seen else None
+        if ca is None:
+            continue
+        o, d = cam.ray_world(ca[0].reshape(1, 2))
+        dn = float(d[0] @ n)
+        if abs(dn) < MIN_RAY_AXIS_SIN:
+            continue
+        p = o + (mid - float(o @ n)) / dn * d[0]
+        pts.append(p)
+        rad.append(radius_m(cam, ca[1], p))
+    if not pts:
+        return X, r
+    return np.mean(pts, axis=0), float(np.mean(rad))
+
+
 def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Interaction:
     """Bind the object at grasp hypothesis ``tg`` of ``span`` and measure V_t on [tg, stop)."""
     cfg, pcfg, n = c.cfg, c.pcfg, c.n
@@ -400,7 +481,7 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
         return Interaction(span, tg, {}, {}, np.full(3, np.nan), np.nan, np.nan, np.inf, disp, "no_hand", False)
     tg = min(ok_t, key=lambda t: abs(t - tg))
     gp = tips[tg].mean(axis=0)
-    refs, masks, labs = {}, {}, {}
+    refs, masks, labs, hidden = {}, {}, {}, {}
     for v in views:
         kp = c.keypoints_px[v][tg] * pcfg.scale
         size = _hand_size_px(kp)
@@ -422,21 +503,14 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
         if m is None:
             continue
         masks[v], labs[v] = m, to_lab(c.frames_small[v][tr])
+        hidden[v] = c.actors[v][tr] if earlier is None else c.actors[v][tr] | earlier[1]  # what the reference mask leaves out for the hand
     reason = ""
-    X, r, gap = np.full(3, np.nan), np.nan, np.nan
+    X, r, gap, clearance = np.full(3, np.nan), np.nan, np.nan, np.nan
     if len(masks) < len(views):
         reason = "no_mask" if refs else "no_reference"
     else:
-        X, gap, rs = triangulate_masks([c.cams[v] for v in views], [masks[v] for v in views], pcfg.scale)  # masks are non-empty components
-        r = float(np.mean(rs))
-        if gap > min(cfg.max_ray_distance_rel * r, cfg.max_ray_distance_m):
-            reason = "ray_inconsistent"
-        elif float(X @ n) - c.table_height - r > cfg.rest_margin_m:
-            reason = "not_on_table"  # a graspable object rests on the table before it is grasped
-        elif max(rs) > cfg.max_radius_ratio * min(rs):
-            reason = "size_inconsistent"
-        elif r > cfg.max_object_radius_m:
-            reason = "size_implausible"
+        mb = bind_masks([c.cams[v] for v in views], [masks[v] for v in views], pcfg.scale, n, c.table_height, cfg, [hidden[v] for v in views])
+        X, r, gap, clearance, reason = mb.centroid_world, mb.radius, mb.ray_gap, mb.clearance_m, mb.reason
     prox = np.inf
     if np.isfinite(X).all():
         d = np.linalg.norm(tips[ok_t] - X, axis=-1).min(axis=1) - r
@@ -453,10 +527,10 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
     # airborne: the fingers close far above the table, or the bound "object" floats: nothing
     # resting on the table was grasped (a waving hand, a sleeve blob)
     g_h = float(np.mean(tips[tg], axis=0) @ n) - c.table_height if np.isfinite(tips[tg]).all() else float(gp @ n) - c.table_height
-    airborne = g_h > cfg.max_grasp_height_m or (np.isfinite(X).all() and float(X @ n) - c.table_height - r > cfg.airborne_margin_m)
+    airborne = g_h > cfg.max_grasp_height_m or bool(clearance > cfg.airborne_margin_m)
     if airborne and not reason:
         reason = "grasp_in_air"
-    return Interaction(span, tg, refs, masks, X, r, gap, prox, disp, reason, bool(airborne))
+    return Interaction(span, tg, refs, masks, X, r, gap, prox, disp, reason, bool(airborne), float(clearance))
 
 
 def object_seen_at(frames_small: dict[str, Sequence[np.ndarray]], actors: dict[str, Sequence[np.ndarray]], vms: dict[str, ViewModel],
