@@ -41,6 +41,8 @@ class TrajectoriesConfig(BaseModel):
     palm_clearance_m: float = Field(0.005, ge=0)  # design: the palm stays this far from the object's solid
     palm_backoff_max_m: float = Field(0.05, ge=0)  # design: at most this far back
     min_cloud_points: int = Field(3, ge=1)  # design: fewer object points between the jaws is no usable cloud
+    pitch_upward_approach: bool = True  # design: pitch a mode whose approach axis points up at its onset (the hand comes from under its grasp point) about its closing line until it points at least upward_approach_below_deg down, further down in table_turn_step_deg steps where that needs less lift (replay: s0041 regrasp's second grasp, 17° upward, 0 of 10 verified: its carry left the demonstrated path)
+    upward_approach_below_deg: float = Field(15.0, ge=0.0, le=90.0)  # design: ... this far below level (one table_turn step), so that the retreat rises off the object it set down (level: s0022's retreat dragged the bottle 2.6 cm along the table)
     table_turn: bool = True  # design: turn a mode about the table normal through its object's centre when its gripper would go under the table during the segment (replay: lay_down 0 of 40, all lifted 4-8 cm off the demonstrated path)
     table_turn_step_deg: float = Field(15.0, gt=0, le=180)  # design: the turns tried, in steps of this many degrees
     table_turn_min_lift_m: float = Field(0.005, ge=0)  # design: a mode that needs no more lift than this over the segment keeps the demonstrated grasp

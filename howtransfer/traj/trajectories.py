@@ -197,6 +197,39 @@ def level_closing_axis(g: GraspTrack, table_normal: np.ndarray, min_tilt: float 
     return GraspTrack(g.mode, g.support, g.frames, g.position_m, quat_normalize(quat_from_matrix(R)))
 
 
+def pitch_upward_approach(g: GraspTrack, table_normal: np.ndarray, table_height_m: float, below_deg: float,
+                          step_deg: float) -> tuple[GraspTrack, float]:
+    """(the mode, its pitch [deg]) (design, ``pitch_upward_approach``): a mode whose approach axis
+    (+z) points up at its onset comes at the object from under its grasp point (a person's wrist
+    can be lower than the fingertips), which a gripper over a table should not: its pre-grasp and
+    approach lie below the grasp, towards the table, and its retreat (along −approach) runs back
+    down along the object it has just set down. The mode is turned about its own closing line
+    (the TCP's +y through the TCP: the pads keep their contact points) so that its approach points
+    ``below_deg`` below level, or further down in steps of ``step_deg`` up to straight down: the
+    first of these that needs the least gripper lift over the segment (:func:`gripper_lift_needed`;
+    a flat object is best taken from straight above). The turn is carried with the wrist as
+    :func:`turned` does (the object the mode holds keeps the demonstrated path). A level or
+    downward approach is kept (pitch 0)."""
+    n = np.asarray(table_normal, float) / np.linalg.norm(table_normal)
+    R0 = quat_to_matrix(g.quat_xyzw[0])
+    zn, xn = float(R0[:, 2] @ n), float(R0[:, 0] @ n)
+    if zn <= 0.0:
+        return g, 0.0
+    # about +y by phi: z' = z cos(phi) + x sin(phi), so z'·n = A cos(phi - a) with A = |(z·n, x·n)| (1 when y is
+    # level); z'·n = -sin(target) has two roots, the one nearer 0 is the smaller turn
+    A, a = float(np.hypot(zn, xn)), float(np.arctan2(xn, zn))
+    targets = [*np.arange(below_deg, 90.0, step_deg), 90.0]
+    best, best_need, best_deg = g, np.inf, 0.0
+    for tgt in targets:
+        c = float(np.arccos(np.clip(-np.sin(np.radians(tgt)) / A, -1.0, 1.0)))
+        phi = min((((r + np.pi) % (2 * np.pi)) - np.pi for r in (a + c, a - c)), key=abs)
+        t = turned(g, g.position_m[0], R0[:, 1], phi)
+        need = gripper_lift_needed(t, n, table_height_m)
+        if need < best_need - 1e-3:
+            best, best_need, best_deg = t, need, float(np.degrees(phi))
+    return best, best_deg
+
+
 def gripper_lift_needed(g: GraspTrack, table_normal: np.ndarray, table_height_m: float) -> float:
     """How far [m] the mode's gripper (the episodes' two Franka boxes, fingers at the full
     stroke) must be lifted at its worst frame to stay ``min_gripper_height_m`` over the table."""
@@ -434,6 +467,11 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
     if cfg.level_closing_axis:
         seg = SegmentGrasps(seg.segment, seg.onset, seg.release,
                             tuple(level_closing_axis(g, inputs.table_normal) for g in seg.modes))
+    if cfg.pitch_upward_approach:
+        seg = SegmentGrasps(seg.segment, seg.onset, seg.release,
+                            tuple(pitch_upward_approach(g, inputs.table_normal, inputs.table_height_m, cfg.upward_approach_below_deg,
+                                                        cfg.table_turn_step_deg)[0]
+                                  for g in seg.modes))
     turns: tuple[float, ...] = ()
     if cfg.table_turn:
         tt = [table_turn(g, obj.centre_m if obj is not None else g.position_m[0], inputs, cfg) for g in seg.modes]

@@ -306,6 +306,67 @@ def test_a_side_pinch_closing_top_to_bottom_is_turned_level_about_its_approach_a
     np.testing.assert_array_equal(lev.position_m, g.position_m)
 
 
+def _side_grasp_track(elevation_deg: float, n: int = 40, height_m: float = 0.04):
+    """A side grasp of a mug (TCP ``height_m`` over the table at x = 0.3, closing axis world y) whose
+    approach axis is ``elevation_deg`` above level (positive: the wrist lower than the fingertips,
+    the hand comes from under the grasp point), then carried 10 cm up and 20 cm along x."""
+    e = np.radians(elevation_deg)
+    z = np.array([np.cos(e), 0.0, np.sin(e)])
+    y = np.array([0.0, 1.0, 0.0])
+    R = np.stack([np.cross(y, z), y, z], axis=1)
+    s = np.linspace(0, 1, n)
+    pos = np.c_[0.3 + 0.2 * s, np.zeros(n), height_m + 0.1 * np.sin(np.pi * s / 2)]
+    return TR.GraspTrack(0, 4, np.arange(n), pos, np.tile(quat_from_matrix(R), (n, 1)))
+
+
+@pytest.mark.parametrize("elevation_deg", [17.0, 40.0, 89.0])
+def test_an_approach_from_below_is_pitched_about_the_closing_line_to_point_down(elevation_deg):
+    """s0041's second grasp came 17° upward (its pre-grasp 8 cm back lies 2.3 cm lower, towards
+    the table; 0 of 10 episodes verified): the mode is pitched about its closing line through the
+    TCP until its approach points upward_approach_below_deg down; the TCP, the closing axis and
+    the object it carries (rigidly from the onset) stay as they were."""
+    cfg = TrajectoriesConfig()
+    g = _side_grasp_track(elevation_deg)
+    t, deg = TR.pitch_upward_approach(g, UP, 0.0, cfg.upward_approach_below_deg, cfg.table_turn_step_deg)
+    R0, R1 = quat_to_matrix(g.quat_xyzw[0]), quat_to_matrix(t.quat_xyzw[0])
+    assert R1[:, 2] @ UP == pytest.approx(-np.sin(np.radians(cfg.upward_approach_below_deg)), abs=1e-9)
+    assert abs(deg) == pytest.approx(elevation_deg + cfg.upward_approach_below_deg, abs=1e-6)  # the smaller turn
+    np.testing.assert_allclose(R1[:, 1], R0[:, 1], atol=1e-9)
+    np.testing.assert_allclose(t.position_m[0], g.position_m[0], atol=1e-12)
+    T = lambda trk, i: se3.make(quat_to_matrix(trk.quat_xyzw[i]), trk.position_m[i])  # noqa: E731
+    mug = se3.make(np.eye(3), [0.33, 0.0, 0.045])
+    for i in range(len(g.frames)):
+        np.testing.assert_allclose(T(t, i) @ se3.inverse(T(t, 0)) @ mug, T(g, i) @ se3.inverse(T(g, 0)) @ mug, atol=1e-9)
+    # and run() applies it (the refined trajectory's onset approaches downward), unless switched off
+    seg = TR.SegmentGrasps(0, 0, len(g.frames) - 1, (g,))
+    inputs = TR.TrajectoriesInputs((seg,), (), np.zeros((0, 3)), UP, 0.0)
+    on = TR.run(inputs, TrajectoriesConfig(augment=False, table_turn=False)).candidates[0]
+    off = TR.run(inputs, TrajectoriesConfig(augment=False, table_turn=False, pitch_upward_approach=False)).candidates[0]
+    assert quat_to_matrix(on.quat_xyzw[0])[:, 2] @ UP < 0.0
+    assert quat_to_matrix(off.quat_xyzw[0])[:, 2] @ UP == pytest.approx(np.sin(np.radians(elevation_deg)))
+
+
+@pytest.mark.parametrize("elevation_deg", [0.0, -10.0, -60.0])
+def test_a_level_or_downward_approach_keeps_the_demonstrated_grasp(elevation_deg):
+    g = _side_grasp_track(elevation_deg)
+    t, deg = TR.pitch_upward_approach(g, UP, 0.0, 15.0, 15.0)
+    assert t is g and deg == 0.0
+
+
+def test_an_approach_from_below_low_over_the_table_is_pitched_to_straight_down():
+    """The make-demo eraser (1.6 cm tall): the hand reached it 20° upward with the TCP 8 mm over the
+    table. Pitched to 15° down, the 6 cm deep hand body would go 2 cm into the table (lift, the
+    pads off the object); from straight above it needs none, so that is the pitch chosen."""
+    g = _side_grasp_track(20.0, height_m=0.008)
+    t, deg = TR.pitch_upward_approach(g, UP, 0.0, 15.0, 15.0)
+    assert quat_to_matrix(t.quat_xyzw[0])[:, 2] @ UP == pytest.approx(-1.0, abs=1e-9)
+    y0 = quat_to_matrix(g.quat_xyzw[0])[:, 1]
+    shallow = [TR.turned(g, g.position_m[0], y0, np.radians(d)) for d in (-35.0, 35.0)]
+    shallow = min(shallow, key=lambda k: abs(quat_to_matrix(k.quat_xyzw[0])[:, 2] @ UP + np.sin(np.radians(15.0))))
+    assert quat_to_matrix(shallow.quat_xyzw[0])[:, 2] @ UP == pytest.approx(-np.sin(np.radians(15.0)), abs=1e-9)
+    assert TR.gripper_lift_needed(shallow, UP, 0.0) > 0.01 > TR.gripper_lift_needed(t, UP, 0.0)
+
+
 def test_per_mode_correction_centres_every_mode_on_the_object_the_mean_only_on_average():
     """Two modes 2 cm apart along the closing axis: App. D's δ̄ (their mean) leaves each 1 cm off the
     object's centre; correction=per_mode moves each onto it."""
