@@ -136,6 +136,6 @@ def compute_replay(ctx: StageContext) -> pa.Table:
     return with_note(tab, NO_SEGMENTS, "the episodes artifact has no episode")
 
 
-REPLAY = Stage("replay", "5", ("calibration", "wrist_track", "contacts", "scene_geometry", "trajectories", "episodes"), REPLAY_SCHEMA,
+REPLAY = Stage("replay", "6", ("calibration", "wrist_track", "contacts", "scene_geometry", "trajectories", "episodes"), REPLAY_SCHEMA,
                compute_replay, config_section="replay", backend=replay_backend)
 REPLAY_STAGES = (REPLAY,)

@@ -22,8 +22,11 @@ class ReplayConfig(BaseModel):
     object_match_s: float = Field(0.5, ge=0)  # design: a cloud bound by a grasp candidate this close to the segment's onset comes first (44 demos: all within 0.4 s)
     min_object_size_m: float = Field(0.005, gt=0)  # design: a cloud radius or centroid height above the table under 5 mm is no object model
     density_kg_m3: float = Field(G.DEFAULT_DENSITY, gt=0)  # design (gripper.DEFAULT_DENSITY): water, a household object's order of magnitude
-    object_friction: tuple[float, float, float] = G.DEFAULT_FRICTION  # MuJoCo's default sliding, torsional, rolling friction
-    object_condim: Literal[3, 4, 6] = 4  # design: the objects' contact dimensionality (4: sliding and torsional friction; 6 also rolling, object_friction's third term). Tried, not kept (docs/RESULTS.md session 10): 6 with rolling friction 1 cm stops a laid-down cylinder model rolling away (seed 9100: lay_down 39 -> 40 / 40) but also keeps the gripper from tipping a box onto its side (seed 4242: lay_down 20 -> 14 / 20)
+    object_friction: tuple[float, float, float] = (1.0, 0.005, 0.01)  # MuJoCo's default sliding and torsional friction; design: rolling friction 1 cm (a box of 1 cm half width resists rolling so; the cylinder model of a box laid down or dropped on its side rolled away: docs/RESULTS.md session 12)
+    object_condim: Literal[3, 4, 6] = 6  # design: the objects' contact dimensionality (6: sliding, torsional and rolling friction, object_friction's terms; 4: no rolling friction). Session 10 (soft pads): 6 kept the gripper from tipping a box onto its side (seed 4242 lay_down 20 -> 14 / 20); with the stiff pads of session 12 it does not (20 / 20)
+    pad_solref: tuple[float, float] = G.GripperParams().pad_solref  # robosuite's fingertip pads' contact time constant [s] and damping ratio
+    pad_solimp: tuple[float, float, float, float, float] = G.GripperParams().pad_solimp  # the pads' contact impedance
+    pad_solmix: float = Field(G.GripperParams().pad_solmix, gt=0)  # the pads' weight in a pad-object contact's mixed solref / solimp
     grip_force_n: float = Field(G.GripperParams().max_force_n, gt=0)  # Franka Hand datasheet: 70 N continuous grasping force
     # checks (howtransfer/replay/checks.py)
     slip_m: float = Field(0.01, gt=0)  # design (issue 12): the object moves at most 1 cm in the TCP frame while carried

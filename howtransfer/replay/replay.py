@@ -137,12 +137,18 @@ def physics_commands(time_s: np.ndarray, position_m: np.ndarray, quat_xyzw: np.n
 
 
 # ---- scene --------------------------------------------------------------------------------------
+def gripper_params(cfg: ReplayConfig) -> G.GripperParams:
+    """The floating gripper's physics as the replay configures it."""
+    return G.GripperParams(max_force_n=cfg.grip_force_n, pad_solref=tuple(cfg.pad_solref), pad_solimp=tuple(cfg.pad_solimp),
+                           pad_solmix=cfg.pad_solmix)
+
+
 def build_scene(inputs: ReplayInputs, objects: tuple[ObjectModel, ...], ep: E.Episode, cfg: ReplayConfig
                 ) -> G.GripperScene:
     """The table (centred under the episode's mean TCP), the gripper and the episode's objects."""
     n = np.asarray(inputs.table_normal, float)
     known = ep.position_m[np.isfinite(ep.position_m).all(axis=1)]
-    spec = G.scene_spec(inputs.asset_dir, params=G.GripperParams(max_force_n=cfg.grip_force_n),
+    spec = G.scene_spec(inputs.asset_dir, params=gripper_params(cfg),
                         table_height_m=inputs.table_height_m, table_normal=n,
                         table_center=known.mean(axis=0) if len(known) else None)
     for o in objects:
@@ -356,7 +362,7 @@ def replay_episode(ep: E.Episode, inputs: ReplayInputs, cfg: ReplayConfig) -> Ep
 
 def gripper_info(asset_dir: Path | str, cfg: ReplayConfig) -> dict:
     """What a later re-rendering needs to know about the simulated gripper."""
-    sc = G.compile_scene(G.scene_spec(asset_dir, params=G.GripperParams(max_force_n=cfg.grip_force_n)))
+    sc = G.compile_scene(G.scene_spec(asset_dir, params=gripper_params(cfg)))
     return {"model": GRIPPER_MODEL, "embodiment": cfg.embodiment, "tcp_offset_m": sc.tcp_offset_m, "gap_at_zero_m": sc.gap_at_zero_m,
             "timestep_s": sc.timestep_s, "max_force_n": cfg.grip_force_n, "mujoco": mujoco.__version__}
 

@@ -302,6 +302,47 @@ def test_tcp_beside_the_object_grasps_nothing(assets, shape):
     assert abs(rise) < 0.001
 
 
+def test_a_flat_light_disc_held_by_the_top_half_of_its_side_stays_in_the_grip_through_a_tilting_carry(assets):
+    """The make-demo eraser's model (a 4.4 cm disc, 1.6 cm tall, 24 g): a top-down grasp cannot go
+    lower than the fingertips 3 mm over the table, so the 1.6 cm pads hold only the top half of its
+    side. The pads press it with 70 N; its contacts must stay stiff enough that it is not pressed
+    into them (robosuite's pad contacts, mixed with the object's, let it sink 7 mm per side and it
+    popped out upwards as soon as the carry tilted: 12 cm of slip), and it rides through a carry
+    that lifts it 12 cm and tilts it 30° about the hand's depth axis in 0.5 s."""
+    spec = G.scene_spec(assets)
+    radius, half_h = 0.022, 0.008
+    mass = G.add_cylinder(spec, "obj", radius, half_h, [0, 0, half_h])
+    assert mass < 0.03
+    sc = G.compile_scene(spec)
+    q0 = so3.quat_from_matrix(R_DOWN)
+    p = np.array([0.0, 0.0, 0.0128 + 0.003])  # the fingertips (1.28 cm past the TCP) 3 mm over the table
+    sc.reset(p + [0, 0, 0.05], q0, 2 * radius + 0.02)
+    dt = sc.timestep_s
+    k = int(0.5 / dt)
+    for i in range(k):
+        sc.set_tcp_target(p + [0, 0, 0.05 * (1 - (i + 1) / k)], q0)
+        sc.step()
+    for i in range(k):
+        sc.set_gripper_opening((2 * radius + 0.02) * (1 - (i + 1) / k))
+        sc.step()
+    sc.step(int(0.2 / dt))
+    sc.forward()
+    assert sc.opening_m() > 2 * radius - 0.003  # pressed less than 1.5 mm into each pad
+    rel0 = se3.inverse(sc.T_world_tcp()) @ np.r_[sc.object_pose("obj")[0], 1]
+    slip = 0.0
+    for i in range(k):
+        s = (i + 1) / k
+        s = 10 * s**3 - 15 * s**4 + 6 * s**5
+        sc.set_tcp_target(p + [0.15 * s, 0, 0.12 * s], so3.quat_from_matrix(so3.exp(np.array([0.5 * s, 0, 0])) @ R_DOWN))
+        sc.step()
+        if i % 10 == 0:
+            sc.forward()
+            rel = se3.inverse(sc.T_world_tcp()) @ np.r_[sc.object_pose("obj")[0], 1]
+            slip = max(slip, float(np.linalg.norm(rel[:3] - rel0[:3])))
+    assert slip < 0.005, f"the disc moved {slip * 100:.1f} cm in the grip"
+    assert set(G.PADS) <= sc.touching("obj")
+
+
 def test_rollout_matches_stepping(assets):
     def scene():
         spec = G.scene_spec(assets)

@@ -288,9 +288,10 @@ def test_auto_takes_the_cylinder_and_the_hull_box_where_the_cylinder_is_degenera
 
 def test_a_weak_grip_on_a_heavy_object_slips_and_is_not_lifted():
     ep = replay(scenario(), grip_force_n=5.0, density_kg_m3=20000.0)  # 3.1 kg held by 5 N per pad (friction 2): 20 N < 31 N
-    assert ep.reason == C.SLIP, ep.failures
+    # the pads slide off the object as the gripper rises: slip, or (stiff pads: it leaves them at once) dropped
+    assert ep.reason in (C.SLIP, C.DROPPED), ep.failures
     assert C.NOT_LIFTED in _codes(ep) and ep.metrics["sim_lift_min_m"] < 0.02
-    assert _codes(ep).index(C.SLIP) < _codes(ep).index(C.NOT_LIFTED)  # time order
+    assert _codes(ep).index(ep.reason) < _codes(ep).index(C.NOT_LIFTED)  # time order
 
 
 def test_a_grip_that_lets_go_while_carrying_is_a_drop():
@@ -484,9 +485,9 @@ def test_a_low_centroid_does_not_widen_the_cylinder_past_the_measured_footprint(
 
 
 def test_rolling_friction_keeps_a_laid_down_object_model_from_rolling_away():
-    """replay.object_condim=6 with a rolling friction (object_friction's third term): a 5 cm
-    wide cylinder laid on its side and let go rolling at 7.5 cm/s (as a laid-down object leaves
-    the fingers) stops within 1 cm; with the default (condim 4) it rolls 10 cm."""
+    """The default replay.object_condim=6 with a rolling friction (object_friction's third term):
+    a 5 cm wide cylinder laid on its side and let go rolling at 7.5 cm/s (as a laid-down object
+    leaves the fingers) stops within 1 cm; without it (condim 4, MuJoCo's friction) it rolls 10 cm."""
     import mujoco
 
     def rolled(cfg: ReplayConfig) -> float:
@@ -504,5 +505,5 @@ def test_rolling_friction_keeps_a_laid_down_object_model_from_rolling_away():
             mujoco.mj_step(m, d)
         return float(np.linalg.norm(d.qpos[:2]))
 
-    assert rolled(ReplayConfig(object_condim=6, object_friction=(1.0, 0.005, 0.01))) < 0.01
-    assert rolled(ReplayConfig()) > 0.05
+    assert rolled(ReplayConfig()) < 0.01
+    assert rolled(ReplayConfig(object_condim=4, object_friction=G.DEFAULT_FRICTION)) > 0.05
