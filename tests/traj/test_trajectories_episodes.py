@@ -367,6 +367,23 @@ def test_an_approach_from_below_low_over_the_table_is_pitched_to_straight_down()
     assert TR.gripper_lift_needed(shallow, UP, 0.0) > 0.01 > TR.gripper_lift_needed(t, UP, 0.0)
 
 
+def test_a_tcp_far_past_the_solids_centre_is_brought_back_onto_it():
+    """s0008 regrasp: the propagated TCP ended 6.7 cm past the centre of the replay's solid along
+    the approach axis; the onset correction brings it back (up to the 8 cm pre-grasp distance), not
+    5 cm of it (the pads 1.7 cm off the centre pushed the 7.5 cm model as they closed)."""
+    rng = np.random.default_rng(3)
+    g = _grasp_track(rng)  # approach world −z
+    x0 = g.position_m[0]
+    centre = x0 + np.array([0.0, 0.0, 0.067])  # 6.7 cm back up the approach axis
+    shape = TR.ObjectShape("cylinder", (0.0375, 0.0225), centre, np.eye(3))
+    cloud = TR.ObjectCloud(20, centre, shape.surface_points(), shape)
+    delta, width, how = TR.onset_correction(g, cloud, TrajectoriesConfig())
+    assert how == "solid"
+    np.testing.assert_allclose(x0 + delta, centre, atol=1e-3)
+    short, _, _ = TR.onset_correction(g, cloud, TrajectoriesConfig(approach_max_m=0.05))
+    assert np.linalg.norm(x0 + short - centre) == pytest.approx(0.017, abs=1e-3)
+
+
 def test_per_mode_correction_centres_every_mode_on_the_object_the_mean_only_on_average():
     """Two modes 2 cm apart along the closing axis: App. D's δ̄ (their mean) leaves each 1 cm off the
     object's centre; correction=per_mode moves each onto it."""
