@@ -24,9 +24,9 @@ class ReplayConfig(BaseModel):
     density_kg_m3: float = Field(G.DEFAULT_DENSITY, gt=0)  # design (gripper.DEFAULT_DENSITY): water, a household object's order of magnitude
     object_friction: tuple[float, float, float] = (1.0, 0.005, 0.01)  # MuJoCo's default sliding and torsional friction; design: rolling friction 1 cm (a box of 1 cm half width resists rolling so; the cylinder model of a box laid down or dropped on its side rolled away: docs/RESULTS.md session 12)
     object_condim: Literal[3, 4, 6] = 6  # design: the objects' contact dimensionality (6: sliding, torsional and rolling friction, object_friction's terms; 4: no rolling friction). Session 10 (soft pads): 6 kept the gripper from tipping a box onto its side (seed 4242 lay_down 20 -> 14 / 20); with the stiff pads of session 12 it does not (20 / 20)
-    pad_solref: tuple[float, float] = G.GripperParams().pad_solref  # robosuite's fingertip pads' contact time constant [s] and damping ratio
-    pad_solimp: tuple[float, float, float, float, float] = G.GripperParams().pad_solimp  # the pads' contact impedance
-    pad_solmix: float = Field(G.GripperParams().pad_solmix, gt=0)  # the pads' weight in a pad-object contact's mixed solref / solimp
+    pad_solref: tuple[float, float] = G.GripperParams().pad_solref  # design (GripperParams.pad_solref): the fingertip pads' contact time constant [s] and damping ratio, 4 ms critically damped (robosuite's: [0.01, 0.5])
+    pad_solimp: tuple[float, float, float, float, float] = G.GripperParams().pad_solimp  # design (GripperParams.pad_solimp): the pads' contact impedance, 0.99 (MuJoCo's default: [0.9, 0.95, 0.001, 0.5, 2])
+    pad_solmix: float = Field(G.GripperParams().pad_solmix, gt=0)  # design (GripperParams.pad_solmix): the pads' weight in a pad-object contact's mixed solref / solimp, 100: the pads' values (MuJoCo's default 1: the mean)
     grip_force_n: float = Field(G.GripperParams().max_force_n, gt=0)  # Franka Hand datasheet: 70 N continuous grasping force
     # checks (howtransfer/replay/checks.py)
     slip_m: float = Field(0.01, gt=0)  # design (issue 12): the object moves at most 1 cm in the TCP frame while carried

@@ -66,7 +66,6 @@ PADS = (PREFIX + "finger1_pad_collision", PREFIX + "finger2_pad_collision")
 MAX_OPENING_M = 0.08  # Franka hand stroke: 2 x 40 mm finger travel (the joint ranges of the model)
 DEFAULT_FRICTION = (1.0, 0.005, 0.0001)  # MuJoCo's default sliding, torsional, rolling coefficients
 DEFAULT_DENSITY = 1000.0  # kg/m³: water, a plastic/wooden household object's order of magnitude
-DEFAULT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's default contact impedance (dmin, dmax, width [m], midpoint, power)
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS  # what rollout returns and set_state loads
 _CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
 
@@ -87,7 +86,7 @@ class GripperParams:
     pad_friction: tuple[float, float, float] = (2.0, 0.05, 0.0001)  # robosuite's fingertip pads
     pad_condim: int = 4  # design: torsional friction at the pads keeps a held object from spinning about +y
     pad_solref: tuple[float, float] = (0.004, 1.0)  # design: the pads' contact time constant [s] (two steps, MuJoCo's stable minimum) and damping ratio (critical). robosuite's (0.01, 0.5) mixed with an object's defaults let a 24 g disc sink 7 mm into each pad at 70 N (MuJoCo's soft contacts give way in proportion to 1 / mass) and pop out upwards when the carry tilted
-    pad_solimp: tuple[float, float, float, float, float] = (0.99, 0.99, 0.001, 0.5, 2.0)  # design: the pads' impedance near 1 (hard); with pad_solref a 24 g disc sinks 0.4 mm into each pad at 70 N, a rubber pad's order (MuJoCo's default 0.9-0.95: 4 mm)
+    pad_solimp: tuple[float, float, float, float, float] = (0.99, 0.99, 0.001, 0.5, 2.0)  # design: the pads' impedance (dmin, dmax, width [m], midpoint, power) near 1 (hard); with pad_solref a 24 g disc sinks 0.4 mm into each pad at 70 N (MuJoCo's default 0.9-0.95: 1.3 mm)
     pad_solmix: float = 100.0  # design: a pad-object contact takes the pads' solref / solimp (MuJoCo mixes the two geoms' by these weights; the objects keep MuJoCo's default against the table)
     weld_solref: tuple[float, float] = (0.01, 1.0)  # design: weld time constant [s] (>= 2 steps), damping ratio
     gravity_compensation: bool = True  # design: the arm carries the hand's weight, not the weld
