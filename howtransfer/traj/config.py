@@ -28,7 +28,7 @@ class TrajectoriesConfig(BaseModel):
     min_object_height_m: float = Field(0.005, ge=0)  # design: as replay.min_object_size_m, a cloud centred lower over the table is no object (the whole-demo track's cloud of a thin object lies under the table)
     level_closing_axis: bool = True  # design: turn each mode about its approach axis so the jaws close parallel to the table (replay: 39 % of closing axes were near vertical)
     approach_correction: bool = True  # design: also move the onset along the approach axis to the object's centre depth (replay: TCPs 2.9 cm past the object centre)
-    approach_max_m: float = Field(0.05, ge=0)  # design: at most this far along the approach axis
+    approach_max_m: float = Field(0.08, ge=0)  # design: at most this far along the approach axis: the pre-grasp distance (episodes.pregrasp_m). The propagated TCP can end up 6.7 cm past the solid's centre (s0008 regrasp); the former 5 cm left its pads 1.7 cm off it, the approach pushed the 7.5 cm model and set it down 2.4 cm from where the next grasp went (seed 9100 regrasp 20 -> 30 / 40)
     lateral_correction: bool = True  # design: also move the onset along the hand's depth axis (+x, across the pads) to the object's centre (replay: the object centre sat 1.3-4.9 cm off the 2 cm deep pads, a grip on a chord that slips)
     lateral_max_m: float = Field(0.05, ge=0)  # design: at most this far along the depth axis
     palm_clearance: Literal["off", "hanging", "always"] = "off"  # design: with the replay's solid of the object, back the TCP off along −z until the palm clears it ("always"), or only when the carry lifts the object without turning it ("hanging"); 44-demo benchmark, off -> always / hanging: 145 -> 111 / 148 of 236 verified, drop 22 -> 28 / 28 of 28, tool_use 6 -> 12 / 12, lay_down 37 -> 0 / 37 of 40 (the pads off the centre: a cup laid down turns in the grip), pick_place 18 -> 15 / 9 of 24 (a flat object is dropped)
@@ -41,6 +41,8 @@ class TrajectoriesConfig(BaseModel):
     palm_clearance_m: float = Field(0.005, ge=0)  # design: the palm stays this far from the object's solid
     palm_backoff_max_m: float = Field(0.05, ge=0)  # design: at most this far back
     min_cloud_points: int = Field(3, ge=1)  # design: fewer object points between the jaws is no usable cloud
+    pitch_upward_approach: bool = True  # design: pitch a mode whose approach axis points up at its onset (the hand comes from under its grasp point) about its closing line until it points at least upward_approach_below_deg down, further down in table_turn_step_deg steps where that needs less lift (replay: s0041 regrasp's second grasp, 17° upward, 0 of 10 verified: its carry left the demonstrated path)
+    upward_approach_below_deg: float = Field(15.0, ge=0.0, le=90.0)  # design: ... this far below level (one table_turn step), so that the retreat rises off the object it set down (level: s0022's retreat dragged the bottle 2.6 cm along the table)
     table_turn: bool = True  # design: turn a mode about the table normal through its object's centre when its gripper would go under the table during the segment (replay: lay_down 0 of 40, all lifted 4-8 cm off the demonstrated path)
     table_turn_step_deg: float = Field(15.0, gt=0, le=180)  # design: the turns tried, in steps of this many degrees
     table_turn_min_lift_m: float = Field(0.005, ge=0)  # design: a mode that needs no more lift than this over the segment keeps the demonstrated grasp
