@@ -23,25 +23,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path[:0] = [str(Path(__file__).resolve().parent.parent), str(Path(__file__).resolve().parent.parent / "tests")]
+
+from corpus_factory import orbit_camera  # noqa: E402
 
 from howtransfer.contact.binding import MIN_RAY_AXIS_SIN, triangulate_masks  # noqa: E402
 from howtransfer.geometry.camera import CameraModel  # noqa: E402
 
 RIGS = [(60, 30, 110, 55), (20, 45, 80, 62), (150, 28, 200, 40), (-30, 35, 30, 50), (0, 50, 60, 70)]  # azimuth, elevation per view [deg]
 SCALE = 0.5
-
-
-def camera(name: str, az_deg: float, el_deg: float, d: float = 0.8) -> CameraModel:
-    az, el = np.deg2rad(az_deg), np.deg2rad(el_deg)
-    t = np.array([0.0, 0.0, 0.05])
-    c = t + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    z = (t - c) / np.linalg.norm(t - c)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = np.stack([x, np.cross(z, x), z], axis=1), c
-    return CameraModel(name, np.array([[615.0, 0, 319.5], [0, 615.0, 239.5], [0, 0, 1]]), np.zeros(5), T, (640, 480))
 
 
 def silhouette(cam: CameraModel, pts: np.ndarray) -> np.ndarray:
@@ -142,7 +132,7 @@ def main() -> None:
     print("| rig (az, el, az, el) | object | true bottom | old | max | min | mincomp |")
     print("|---|---|---|---|---|---|---|")
     for rig in RIGS:
-        cams = [camera("left", rig[0], rig[1]), camera("right", rig[2], rig[3])]
+        cams = [orbit_camera("left", rig[0], rig[1]), orbit_camera("right", rig[2], rig[3])]
         for name, pts, bottom in objects:
             masks = [silhouette(c, pts()) for c in cams]
             X, _gap, rs = triangulate_masks(cams, masks, SCALE)

@@ -24,6 +24,19 @@ def look_at(eye, target, up=(0, 0, 1)) -> np.ndarray:
     return T
 
 
+def orbit_camera(name: str, azimuth_deg: float, elevation_deg: float, distance: float = 0.8,
+                 target=(0.0, 0.0, 0.05)):
+    """A 640x480 pinhole view (f 615 px, no distortion) of ``target`` [m] from (azimuth,
+    elevation) [deg] at ``distance`` [m], OpenCV axes."""
+    from howtransfer.geometry.camera import CameraModel
+
+    az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
+    t = np.asarray(target, float)
+    eye = t + distance * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    K = np.array([[615.0, 0, 319.5], [0, 615.0, 239.5], [0, 0, 1]])
+    return CameraModel(name, K, np.zeros(5), look_at(eye, t), (640, 480))
+
+
 def _frames(n: int, size: tuple[int, int], seed: int) -> list[np.ndarray]:
     rng = np.random.default_rng(seed)
     w, h = size

@@ -3,6 +3,7 @@ images and cues (interactions.py), and release snapping to the place rest (decod
 
 import numpy as np
 import pytest
+from corpus_factory import orbit_camera
 
 from howtransfer.contact.carry import WristPose, carried_object, continue_carries, place_arrival
 from howtransfer.contact.config import ContactsConfig, ObjectCapsuleConfig, ObjectProposalsConfig
@@ -322,19 +323,6 @@ def test_an_object_is_seen_where_it_was_set_down_once_the_hand_has_left(vm):
     assert not object_seen_at({"top": with_obj}, {"top": [hand] * T}, {"top": vm}, {"top": cam}, *args)
 
 
-def _look_at_camera(name, azimuth_deg, elevation_deg, distance=0.8):
-    """A 640x480 view of the table origin from (azimuth, elevation) [deg], OpenCV axes."""
-    az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
-    target = np.array([0.0, 0.0, 0.05])
-    c = target + distance * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    z = (target - c) / np.linalg.norm(target - c)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = np.stack([x, np.cross(z, x), z], axis=1), c
-    return CameraModel(name, np.array([[615.0, 0, 319.5], [0, 615.0, 239.5], [0, 0, 1]]), np.zeros(5), T, (640, 480))
-
-
 def _cylinder_mask(cam, base, radius, height, scale):
     """The silhouette (bool, at ``scale``) of an upright cylinder standing on ``base`` (3,) [m]."""
     import cv2
@@ -358,7 +346,7 @@ def _bind_cylinder(rig, base, radius, height, hand_over_lower=None):
     from howtransfer.contact.interactions import bind_masks
 
     scale = ObjectProposalsConfig().scale
-    cams = [_look_at_camera(name, *v) for name, v in zip(("left", "right"), rig)]
+    cams = [orbit_camera(name, *v) for name, v in zip(("left", "right"), rig)]
     masks = [_cylinder_mask(c, np.asarray(base, float), radius, height, scale) for c in cams]
     hidden = [np.zeros_like(m) for m in masks]
     if hand_over_lower is not None:
