@@ -38,6 +38,12 @@ from tasks.replay import augmentation_offsets, load_replay_inputs  # noqa: E402
 
 
 def main(argv: list[str]) -> None:
+    if any(a in ("-h", "--help") for a in argv):
+        print(__doc__.strip())
+        raise SystemExit(0)
+    if len(argv) < 2:
+        print(__doc__.strip(), file=sys.stderr)
+        raise SystemExit(2)
     store_p, corpus, which = argv[0], Path(argv[1]), argv[2] if len(argv) > 2 else "ALL"
     over: dict[str, dict] = {"traj": {}, "ep": {}, "rp": {}}
     for a in argv[3:]:
