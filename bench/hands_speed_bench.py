@@ -162,4 +162,9 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import tempfile
+
+    from flows.output import native_stderr_to_log
+
+    with native_stderr_to_log(Path(tempfile.gettempdir()) / "howtransfer-hands_speed_bench.log"):  # MediaPipe's C++ INFO lines
+        main()

@@ -78,3 +78,14 @@ def console(stream: TextIO | None = None):
 
     stream = stream if stream is not None else sys.stdout
     return Console(file=stream, width=table_width(stream), soft_wrap=False)
+
+
+@contextmanager
+def native_stderr_to_log(log_path: Path):
+    """For a bench script: what C/C++ libraries write to fd 2 (MediaPipe/LiteRT INFO lines) goes
+    to ``log_path``; Python's ``sys.stderr`` (argparse errors, warnings, tracebacks) stays the
+    terminal."""
+    with third_party_to_log(log_path, keep=False):
+        sys.stderr = user_err()
+        yield log_path
+
