@@ -7,8 +7,9 @@
    simulated detector with its metric 3D hand keypoints, ``keypoints_3d_hand``): wrist position
    error of the smoothed track [mm] against the ground truth, median / p90, in the frames measured
    in stereo, in the single-view frames, and over the occluded windows whatever measured them, for
-   ``wrist_track.single_view=false`` (the paper: interpolate), the default (``mono_pose=palm``) and
-   ``mono_pose=hand``; the same corpus without the occluder (single-view frames from dropouts).
+   ``wrist_track.single_view=false`` (the paper: interpolate), the default (``mono_pose=palm``), the
+   default without smoothing the view's 2D keypoints before the solve, and ``mono_pose=hand``; the
+   same corpus without the occluder (single-view frames from dropouts).
 2. ``--real``: the handpose3d two-view recording (../shared) with MediaPipe; 1 s windows (every
    2 s) cut out of one view, the other view alone measures them; error against the full stereo
    track in those windows (calibration units: the recording's calibration is ~4.4x too small,
@@ -36,6 +37,7 @@ from howtransfer.synth import TASK_FAMILIES, SynthConfig, generate_demo  # noqa:
 CONFIGS = {
     "interpolate (single_view=false)": WristTrackConfig(single_view=False),
     "mono, palm (default)": WristTrackConfig(),
+    "mono, palm, 2D not smoothed first (mono_keypoint_smooth_s=0)": WristTrackConfig(mono_keypoint_smooth_s=0.0),
     "mono, detector hand (mono_pose=hand)": WristTrackConfig(mono_pose="hand"),
 }
 

@@ -194,5 +194,7 @@ def hands_eval_input(hands: pa.Table, track: pa.Table, annotations: dict | None)
 
 HANDS_2D = Stage("hands_2d", "8", ("ingest", "calibration"), HANDS_2D_SCHEMA, compute_hands_2d,
                  config_section="hands_2d", backend=hands_2d_backend)
-WRIST_TRACK = Stage("wrist_track", "6", ("calibration", "hands_2d"), WRIST_TRACK_SCHEMA, compute_wrist_track,
+# wrist_track 8: a view's 2D keypoints smoothed in time before its single-view solve (7 was the
+# unmerged branch `mono`)
+WRIST_TRACK = Stage("wrist_track", "8", ("calibration", "hands_2d"), WRIST_TRACK_SCHEMA, compute_wrist_track,
                     config_section="wrist_track")

@@ -218,5 +218,12 @@ class WristTrackConfig(BaseModel):
     # (a few frames of lerp/slerp beat one view's size-based depth: on the simulated detector's
     # one-frame dropouts the metric frames made the carried grasp drift 4 cm, test_grasp_stage)
     mono_min_gap_s: float = Field(0.3, ge=0.0)
+    # design (issue 14): the view's 2D keypoints are smoothed in time before its single-view PnP,
+    # a local quadratic over +-this many seconds within a run of detected frames (0: off; below
+    # 1.5 frames a side it is off). Five nearly coplanar palm points make the solve non-linear in
+    # the pixels (2.5 px of noise: per-frame depth sd 20-88 mm), so noise lowered before it does
+    # more than the IEKF averaging its results: simulated detector, single-view wrist median
+    # 18.4 -> 12.5 mm (stress seed 9300); MediaPipe make-demo wrist RMSE 24.5 -> 24.6 mm
+    mono_keypoint_smooth_s: float = Field(0.1, ge=0.0)
     orientation: Literal["auto", "palm", "mano"] = "auto"  # auto: MANO fusion when given, else palm frame
     articulation: Literal["auto", "mano", "flexion"] = "auto"  # closure-cue vector (paper App. B.3)

@@ -252,6 +252,66 @@ def scale_from_stereo(mono: MonoView, cam: CameraModel, joints_world: np.ndarray
     return np.exp(w * inter + (1.0 - w) * g), float(np.exp(g))
 
 
+def _local_polynomial_weights(lo: int, hi: int, order: int) -> np.ndarray:
+    """Weights w (hi - lo + 1,) with w @ y = the value at offset 0 of the least-squares polynomial of
+    degree ``order`` through y at offsets lo..hi (Savitzky-Golay, shrunk near a run's ends)."""
+    x = np.arange(lo, hi + 1, dtype=np.float64)
+    V = np.vander(x, min(order, len(x) - 1) + 1, increasing=True)
+    return np.linalg.pinv(V)[0]
+
+
+def smooth_keypoints(uv: np.ndarray, detected: np.ndarray, half: int, order: int = 2,
+                     frames: np.ndarray | None = None, outlier_px: float = 10.0) -> np.ndarray:
+    """(T, 21, 2) keypoints [px], smoothed in time in ``frames`` ((T,) bool; default all): the
+    least-squares polynomial of ``order`` over +-``half`` frames of the same run of consecutive
+    detected frames, evaluated at the frame (Savitzky-Golay, shrunk at a run's ends).
+
+    A gross frame (its keypoints' median distance from the running median over +-``half``
+    frames exceeds ``outlier_px``: a detection that jumped) is neither smoothed nor used for its
+    neighbours: it breaks the run, so one wrong frame cannot spread, and the later gates still see
+    it. Frames not detected, or in runs too short for the polynomial, are returned unchanged."""
+    uv = np.asarray(uv, dtype=np.float64)
+    out = uv.copy()
+    det = np.asarray(detected, dtype=bool) & np.isfinite(uv).all(axis=(1, 2))
+    todo = det if frames is None else det & np.asarray(frames, dtype=bool)
+    if half < 1 or not todo.any():
+        return out
+    T = len(uv)
+    start, end = _runs(det)
+    gross = np.zeros(T, dtype=bool)
+    near = np.flatnonzero(det & (np.convolve(todo, np.ones(4 * half + 1), mode="same") > 0))
+    for f in near:  # only frames that can enter a smoothed frame's window
+        a, b = max(start[f], f - half), min(end[f], f + half)
+        if b - a >= 2:
+            med = np.median(uv[a: b + 1], axis=0)
+            gross[f] = float(np.median(np.linalg.norm(uv[f] - med, axis=1))) > outlier_px
+    start, end = _runs(det & ~gross)
+    cache: dict[tuple[int, int], np.ndarray] = {}
+    for f in np.flatnonzero(todo & ~gross):
+        lo, hi = max(start[f], f - half) - f, min(end[f], f + half) - f
+        if hi - lo < order + 1:  # too few frames to smooth with this polynomial
+            continue
+        w = cache.get((lo, hi))
+        if w is None:
+            w = cache[(lo, hi)] = _local_polynomial_weights(lo, hi, order)
+        out[f] = np.tensordot(w, uv[f + lo: f + hi + 1], axes=1)
+    return out
+
+
+def _runs(on: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(start, end) (T,) int: the first and last frame of each frame's run of consecutive ``on``."""
+    T = len(on)
+    start = np.arange(T)
+    end = np.arange(T)
+    for t in range(1, T):
+        if on[t] and on[t - 1]:
+            start[t] = start[t - 1]
+    for t in range(T - 2, -1, -1):
+        if on[t] and on[t + 1]:
+            end[t] = end[t + 1]
+    return start, end
+
+
 def joints_world(mono: MonoView, cam: CameraModel, scale: float | np.ndarray = 1.0) -> np.ndarray:
     """(T, 21, 3) the view's metric hand in the world [m]: T_world_camera (scale J_camera);
     scale: a number or (T,) per frame."""

@@ -25,7 +25,8 @@ Steps (paper App. A):
 Fusion by what is seen (issue 14; ``single_view``): a frame that only one view sees (the other
 has no detection) is measured by that view's metric hand (mono.py: PnP of the detector's 3D hand
 keypoints, its pose refined on the demo's rigid palm measured in stereo, ``mono_pose="palm"``, or
-the detector's hand rescaled to the stereo frames), its joints taken into the world; its wrist pose then
+the detector's hand rescaled to the stereo frames; the view's 2D keypoints smoothed in time over
++-``mono_keypoint_smooth_s`` first), its joints taken into the world; its wrist pose then
 comes from steps 4-5 like a stereo frame's, with its own measurement noise in the IEKF (depth
 ``mono_noise_depth`` along the camera ray, ``mono_noise_lateral`` across). Per frame ``source``
 says ``stereo``, ``mono:<view>`` or ``interpolated`` (None outside the valid range). Only when no
@@ -37,7 +38,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -330,7 +331,12 @@ def reconstruct_wrist_track(
             want = det[i] & (alone | (stereo if tpl is None else False))
             if not want.any() or not np.isfinite(views[v].hand_3d()[want]).all(axis=(1, 2)).any():
                 continue
-            mv = mono.mono_view(cams[i], views[v], max_reproj_px=config.gross_reproj_px, frames=want,
+            vh = views[v]
+            half = int(round(config.mono_keypoint_smooth_s * fps))
+            if half >= 2:  # the 2D noise lowered before the non-linear single-view solve (config)
+                vh = replace(vh, keypoints_2d=mono.smooth_keypoints(vh.keypoints_2d, vh.detected, half, frames=want,
+                                                                  outlier_px=config.gross_keypoint_px))
+            mv = mono.mono_view(cams[i], vh, max_reproj_px=config.gross_reproj_px, frames=want,
                                 palm_template=tpl)
             take = alone & det[i] & mv.ok
             if not take.any():

@@ -137,3 +137,44 @@ def test_only_view_with_degenerate_intrinsics_is_a_reason_not_a_crash():
     cams = {"left": broken, "right": next(c for c in scene.cameras if c.name == "right")}
     with pytest.raises(HandsError, match=r"\[hands\.no_valid_frames\]"):
         reconstruct_wrist_track(views, cams, 30.0, WristTrackConfig())
+
+
+def _quadratic_track(T: int = 40) -> np.ndarray:
+    t = np.arange(T, dtype=np.float64)[:, None, None]
+    base = np.random.default_rng(0).uniform(100, 500, (1, 21, 2))
+    return base + 9.0 * t - 0.2 * t**2  # a hand moving ~9 px a frame and slowing down
+
+
+def test_keypoint_smoothing_follows_the_motion_and_lowers_the_noise():
+    clean = _quadratic_track()
+    T = len(clean)
+    det = np.ones(T, dtype=bool)
+    np.testing.assert_allclose(mono.smooth_keypoints(clean, det, 3), clean, atol=1e-9)  # no lag, no bias
+    rms = []
+    for seed in range(5):
+        noisy = clean + np.random.default_rng(seed).normal(0.0, 2.5, clean.shape)
+        sm = mono.smooth_keypoints(noisy, det, 3)
+        rms.append((np.sqrt(np.mean((sm - clean) ** 2)), np.sqrt(np.mean((noisy - clean) ** 2))))
+    # a 7-frame quadratic keeps 1/3 of the noise variance inside a run (more at its ends)
+    assert all(a < 0.75 * b for a, b in rms), rms
+    only = np.zeros(T, dtype=bool)
+    only[10:15] = True
+    sm = mono.smooth_keypoints(noisy, det, 3, frames=only)
+    assert np.array_equal(sm[~only], noisy[~only]) and not np.array_equal(sm[only], noisy[only])
+
+
+def test_keypoint_smoothing_does_not_cross_a_gap_or_spread_a_jump():
+    clean = _quadratic_track()
+    det = np.ones(len(clean), dtype=bool)
+    det[20] = False  # a missed frame: two runs
+    moved = clean.copy()
+    moved[21:] += 60.0  # the detector jumped to another place after the gap: no smoothing across it
+    np.testing.assert_allclose(mono.smooth_keypoints(moved, det, 3)[det], moved[det], atol=1e-9)
+    gross = clean.copy()
+    gross[8] += np.array([70.0, -40.0])  # one wrong frame inside a run
+    sm = mono.smooth_keypoints(gross, np.ones(len(clean), dtype=bool), 3)
+    assert np.array_equal(sm[8], gross[8])  # left as it is, for the later gates
+    np.testing.assert_allclose(np.delete(sm, 8, axis=0), np.delete(clean, 8, axis=0), atol=1e-6)  # not spread
+    short = np.zeros(len(clean), dtype=bool)
+    short[3:6] = True  # a 3-frame run: too short for a quadratic fit, unchanged
+    np.testing.assert_array_equal(mono.smooth_keypoints(gross, short, 3)[3:6], gross[3:6])
