@@ -110,6 +110,7 @@ def compute(ctx: StageContext) -> StageOutput:
     return to_output(run(load_inputs(ctx), cfg), cfg)
 
 
-OBJECT_CAPSULE = Stage("object_capsule", "11", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
+# object_capsule 12: V_t is not read where the table around the rest place changed too (place_ring)
+OBJECT_CAPSULE = Stage("object_capsule", "12", ("ingest", "calibration", "wrist_track", "hand_cues", "object_proposals"),
                        OBJECT_CAPSULE_SCHEMA, compute, config_section="object_capsule",
                        extras=(("interactions", OBJECT_INTERACTIONS_SCHEMA), ("reference_masks", OBJECT_REFERENCE_MASKS_SCHEMA)))

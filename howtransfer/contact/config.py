@@ -112,6 +112,9 @@ class ObjectCapsuleConfig(_Section):
     search_radius_rel: float = 0.8  # design: the reference mask is searched within this × hand size of the grasp point
     displacement_pad_s: float = 1.0  # design: V_t is evaluated until this long after a candidate ends (a wiped object's place is seen once the hand has left)
     min_visible_rel: float = 0.25  # design: V_t needs this fraction of the rest place outside the actor region
+    # design (issue 14): V_t is not read where more than this fraction of the table around the place
+    # changed as well (something in front of the place, not a vacated place; 1.0: off)
+    ring_max_changed: float = 0.5
     grasp_rest_speed_mps: float = 0.05  # design: the wrist dwells at the grasp pose below this speed (as contacts.rest_speed_mps) ...
     grasp_rest_min_s: float = 0.15  # design: ... for at least this long: such rests are grasp hypotheses besides the κ rise
     reclose_min_s: float = 0.15  # design: a re-closure inside an episode (κ back above candidate_on after this long below) is a grasp hypothesis

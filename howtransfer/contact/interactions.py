@@ -195,12 +195,28 @@ def reference_mask(vm: ViewModel, rgb_ref: np.ndarray, actor_ref: np.ndarray, ac
     return best
 
 
+def place_ring(mask: np.ndarray, gap_rel: float = 0.25) -> np.ndarray:
+    """(h, w) bool: the table around a rest place, a band from ``gap_rel`` to 2 ``gap_rel`` of
+    the place's equivalent radius outside the mask (the gap keeps the object's own edge out)."""
+    r = float(np.sqrt(mask.sum() / np.pi))
+    k = max(1, int(round(gap_rel * r)))
+    m = mask.astype(np.uint8)
+    inner = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1)))
+    outer = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (4 * k + 1, 4 * k + 1)))
+    return outer.astype(bool) & ~inner.astype(bool)
+
+
 def displacement(vm: ViewModel, lab_ref: np.ndarray, rgb_t: np.ndarray, actor_t: np.ndarray, mask: np.ndarray,
-                 pcfg: ObjectProposalsConfig, min_visible: float) -> float:
+                 pcfg: ObjectProposalsConfig, min_visible: float, ring: np.ndarray | None = None,
+                 ring_max_changed: float = 1.0) -> float:
     """V of one view at one frame: the fraction of the visible rest-place pixels (reference
     mask outside the actor region at t) that changed against the reference frame *to the
     table's colour* (the place is vacated; a hand or another object over it is not table).
-    NaN when less than ``min_visible`` of the place is visible."""
+    NaN when less than ``min_visible`` of the place is visible, or, with ``ring`` (the table
+    around the place, :func:`place_ring`), when more than ``ring_max_changed`` of the ring's
+    visible pixels changed too: a lifted object leaves the table around its place as it was,
+    something passing in front of the place (another object, a panel, a sleeve outside the
+    hand's hull) covers the ring as well, and a table-coloured cover would read as vacated."""
     vis = mask & ~actor_t
     n = int(vis.sum())
     if n < max(4, min_visible * mask.sum()):
@@ -211,6 +227,15 @@ def displacement(vm: ViewModel, lab_ref: np.ndarray, rgb_t: np.ndarray, actor_t:
     sub = vis[y0:y1, x0:x1]
     d = np.linalg.norm(lab_t[sub] - lab_ref[y0:y1, x0:x1][sub], axis=-1)
     table = ~object_coloured(vm, lab_t)[sub]
+    if ring is not None and ring_max_changed < 1.0:
+        rv = ring & ~actor_t
+        if rv.sum() >= max(4, min_visible * ring.sum()):
+            ys, xs = np.nonzero(rv)
+            y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+            rsub = rv[y0:y1, x0:x1]
+            dr = np.linalg.norm(to_lab(rgb_t[y0:y1, x0:x1])[rsub] - lab_ref[y0:y1, x0:x1][rsub], axis=-1)
+            if float(np.mean(dr > pcfg.change_threshold)) > ring_max_changed:
+                return np.nan
     return float(np.mean((d > pcfg.change_threshold) & table))
 
 
@@ -516,10 +541,12 @@ def _bind_one(c: _Ctx, span: Interval, tg: int, prev_end: int, stop: int) -> Int
         d = np.linalg.norm(tips[ok_t] - X, axis=-1).min(axis=1) - r
         prox = float(np.min(d))
     if masks:
+        rings = {v: place_ring(masks[v]) for v in masks} if cfg.ring_max_changed < 1.0 else {}
         for t in range(tg, min(T, stop)):
             if not known[t]:  # where the hand is unknown, so is the actor region
                 continue
-            vals = [displacement(c.vms[v], labs[v], c.frames_small[v][t], c.actors[v][t], masks[v], pcfg, cfg.min_visible_rel) for v in masks]
+            vals = [displacement(c.vms[v], labs[v], c.frames_small[v][t], c.actors[v][t], masks[v], pcfg, cfg.min_visible_rel,
+                                 rings.get(v), cfg.ring_max_changed) for v in masks]
             vals = [x for x in vals if np.isfinite(x)]
             if vals:
                 disp[t] = float(np.max(vals))

@@ -17,6 +17,7 @@ from howtransfer.contact.interactions import (
     grasp_hypotheses,
     last_rise_before_move,
     object_seen_at,
+    place_ring,
     reference_frame,
     reference_mask,
     rest_spans,
@@ -81,6 +82,25 @@ def test_an_occluder_over_the_place_is_not_a_vacated_place(vm):
     assert displacement(vm, ref, covered, actor, _place(), pcfg, 0.25) < 0.2
     actor[10:40, 20:50] = True
     assert np.isnan(displacement(vm, ref, covered, actor, _place(), pcfg, 0.25))
+
+
+def test_a_table_coloured_panel_in_front_of_the_place_is_not_a_vacated_place(vm):
+    """A panel whose colour the table model takes for table (issue 14's stress corpus: a
+    cardboard panel hides the hand from one view) covers the rest place and the table around
+    it: without the ring test it reads as a vacated place; with it the place is not observed.
+    A lifted object leaves the ring as it was, so it still reads as vacated."""
+    rng = np.random.default_rng(5)
+    pcfg = ObjectProposalsConfig()
+    ref = to_lab(_scene(rng, obj_at=(30, 20)))
+    panel = _scene(rng, obj_at=(30, 20))
+    panel[10:45, 20:55] = (228, 170, 94)  # 34 Lab units from the table, inside its colour model
+    none = np.zeros((60, 80), bool)
+    ring = place_ring(_place())
+    assert ring.any() and not (ring & _place()).any()
+    assert displacement(vm, ref, panel, none, _place(), pcfg, 0.25) > 0.9  # the weakness the ring removes
+    assert np.isnan(displacement(vm, ref, panel, none, _place(), pcfg, 0.25, ring, 0.5))
+    moved = _scene(rng, obj_at=(55, 40))
+    assert displacement(vm, ref, moved, none, _place(), pcfg, 0.25, ring, 0.5) > 0.9
 
 
 def test_candidates_grasp_frame_and_reference_frame():
