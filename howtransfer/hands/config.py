@@ -223,7 +223,7 @@ class WristTrackConfig(BaseModel):
     # 1.5 frames a side it is off). Five nearly coplanar palm points make the solve non-linear in
     # the pixels (2.5 px of noise: per-frame depth sd 20-88 mm), so noise lowered before it does
     # more than the IEKF averaging its results: simulated detector, single-view wrist median
-    # 18.4 -> 12.5 mm (stress seed 9300); MediaPipe make-demo wrist RMSE 24.5 -> 24.6 mm
+    # 18.4 -> 12.5 mm (stress seed 9300); MediaPipe make-demo wrist RMSE 24.5 -> 24.8 mm
     mono_keypoint_smooth_s: float = Field(0.1, ge=0.0)
     orientation: Literal["auto", "palm", "mano"] = "auto"  # auto: MANO fusion when given, else palm frame
     articulation: Literal["auto", "mano", "flexion"] = "auto"  # closure-cue vector (paper App. B.3)
