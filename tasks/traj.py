@@ -110,7 +110,7 @@ def compute_episodes(ctx: StageContext) -> pa.Table:
     return tab
 
 
-TRAJECTORIES = Stage("trajectories", "10", ("calibration", "contacts", "grasps", "scene_geometry"), TRAJECTORIES_SCHEMA,
+TRAJECTORIES = Stage("trajectories", "11", ("calibration", "contacts", "grasps", "scene_geometry"), TRAJECTORIES_SCHEMA,
                      compute_trajectories, config_section="trajectories")
 EPISODES = Stage("episodes", "4", ("calibration", "wrist_track", "contacts", "trajectories", "scene_geometry"),
                  EPISODES_SCHEMA, compute_episodes, config_section="episodes")

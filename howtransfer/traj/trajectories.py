@@ -33,6 +33,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from howtransfer.geometry import se3
+from howtransfer.geometry import so3
 from howtransfer.geometry.so3 import quat_angle, quat_from_matrix, quat_normalize, quat_to_matrix
 from howtransfer.traj import lte
 from howtransfer.traj.config import EpisodesConfig, TrajectoriesConfig
@@ -441,12 +442,74 @@ def segment_cloud(seg: SegmentGrasps, clouds: tuple[ObjectCloud, ...], cfg: Traj
     return c, i
 
 
-def carry_cloud(obj: ObjectCloud, g: GraspTrack, inputs: TrajectoriesInputs) -> ObjectCloud:
+def rest_turn(kind: str, R: np.ndarray, normal: np.ndarray, max_deg: float, min_deg: float = 0.0) -> np.ndarray:
+    """(3,) rotation vector [rad], world: the smallest turn that brings a solid of rotation R
+    (body -> world) into a pose it can rest in on the table of normal ``normal``: a cylinder's
+    axis (body z) along ±normal or in the table plane, whichever is nearer; a box's body axis
+    nearest ±normal onto it. Zero when that needs more than ``max_deg`` or less than ``min_deg``."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    if kind == "cylinder":
+        a = R[:, 2]
+        s = float(a @ n)
+        side = a - s * n
+        if np.linalg.norm(side) > 1e-9 and abs(s) < np.sqrt(0.5):  # nearer lying than upright
+            target = side / np.linalg.norm(side)
+        else:
+            target = np.sign(s) * n if s != 0 else n
+    else:
+        k = int(np.argmax(np.abs(R.T @ n)))
+        a = R[:, k]
+        target = np.sign(float(a @ n)) * n
+    axis = np.cross(a, target)
+    ang = float(np.arctan2(np.linalg.norm(axis), float(a @ target)))
+    if ang < 1e-9 or np.degrees(ang) > max_deg or np.degrees(ang) < min_deg:
+        return np.zeros(3)
+    return axis / np.linalg.norm(axis) * ang
+
+
+def settle_release(X: np.ndarray, quat_xyzw: np.ndarray, shape: ObjectShape, inputs: TrajectoriesInputs,
+                   cfg: TrajectoriesConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(X (T, 3) [m], quat_xyzw (T, 4), turn (3,) rotation vector [rad]) of a carry whose solid,
+    held rigidly from the onset (as object_above_table holds it), is set down at the release (its
+    lowest point within ``settle_height_m`` of the table): the carry turned about the solid's
+    centre at every frame by a growing share (smoothstep over the segment, none at the onset) of
+    :func:`rest_turn` at the release, so the solid keeps its centre path and arrives in the pose
+    it can rest in, when that is between ``settle_min_deg`` and ``settle_max_deg`` away (design: a
+    hand track's rotation error lets the solid go tilted with one end on the table, and it falls
+    over away from where the demo set it down). Unchanged otherwise."""
+    n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
+    R = quat_to_matrix(quat_xyzw)
+    rel_c = R[0].T @ (shape.centre_m - X[0])  # the solid's centre in the onset TCP frame
+    R_s = R[-1] @ R[0].T @ shape.R  # the solid's rotation at the release
+    pts = (shape.surface_points(12) - X[0]) @ R[0] @ R[-1].T + X[-1]
+    low = float((pts @ n).min()) - inputs.table_height_m
+    phi = rest_turn(shape.kind, R_s, n, cfg.settle_max_deg, cfg.settle_min_deg)
+    if low > cfg.settle_height_m or not np.any(phi) or len(X) < 2:
+        return X, quat_xyzw, np.zeros(3)
+    u = np.linspace(0.0, 1.0, len(X))
+    w = u * u * (3.0 - 2.0 * u)  # smoothstep: no jump at either end
+    dR = so3.exp(w[:, None] * phi)  # (T, 3, 3)
+    c = X + np.einsum("tij,j->ti", R, rel_c)  # the solid's centre at each frame
+    X2 = c + np.einsum("tij,tj->ti", dR, X - c)
+    q2 = quat_normalize(quat_from_matrix(dR @ R))
+    return X2, q2, phi
+
+
+def carry_cloud(obj: ObjectCloud, g: GraspTrack, inputs: TrajectoriesInputs,
+                cfg: TrajectoriesConfig | None = None) -> ObjectCloud:
     """The object cloud moved rigidly with the (propagated) grasp from the segment's onset to its
     release and set back on the table at its rest height (where the replay puts the object the
-    demo set down, for a later segment of the same episode), grasp frame CARRIED_FRAME."""
-    T0 = se3.from_pos_quat(g.position_m[0], g.quat_xyzw[0])
-    T1 = se3.from_pos_quat(g.position_m[-1], g.quat_xyzw[-1])
+    demo set down, for a later segment of the same episode), grasp frame CARRIED_FRAME; turned
+    about its solid's centre as :func:`settle_release` turns the carry (``cfg.settle_release``)."""
+    quat = quat_normalize(g.quat_xyzw)
+    R = quat_to_matrix(quat)
+    c_end = g.position_m[-1] + R[-1] @ R[0].T @ (obj.shape.centre_m - g.position_m[0]) if obj.shape is not None else None
+    if cfg is not None and cfg.settle_release and obj.shape is not None:
+        _, quat, _ = settle_release(g.position_m, quat, obj.shape, inputs, cfg)
+    T0 = se3.from_pos_quat(g.position_m[0], quat[0])
+    T1 = se3.from_pos_quat(c_end if c_end is not None else g.position_m[-1], quat[-1])
+    if c_end is not None:  # the turn is about the solid's centre: it keeps the centre where the grasp carried it
+        T1[:3, 3] = c_end - T1[:3, :3] @ T0[:3, :3].T @ (obj.shape.centre_m - g.position_m[0])
     M = T1 @ se3.inverse(T0)
     pts = obj.points_m @ M[:3, :3].T + M[:3, 3]
     cen = M[:3, :3] @ obj.centroid_m + M[:3, 3]
@@ -504,6 +567,8 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
                 X = lte.carried(g.position_m, d, quat_to_matrix(quat))
             else:
                 X = lte.refine(g.position_m, d, cfg.lambda_c, cfg.lambda_e, cfg.lambda_p)
+            if obj is not None and obj.shape is not None and cfg.settle_release:
+                X, quat, _ = settle_release(X, quat, obj.shape, inputs, cfg)
             if obj is not None and obj.shape is not None and cfg.object_above_table:
                 X = object_above_table(X, quat, obj.shape, inputs, cfg)
             out.append(Candidate(seg.segment, g.mode, 1, REFINED, g.frames, X, quat, width))
@@ -542,7 +607,7 @@ def run(inputs: TrajectoriesInputs, config: TrajectoriesConfig) -> TrajectoriesR
             claimed.add(i)
         c, r = run_segment(seg, inputs, config, obj)
         if obj is not None:
-            carried = [o for o in carried if o is not obj] + [carry_cloud(obj, seg.modes[0], inputs)]
+            carried = [o for o in carried if o is not obj] + [carry_cloud(obj, seg.modes[0], inputs, config)]
         cands += c
         reports.append(r)
     order = {s.segment: i for i, s in enumerate(inputs.segments)}

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from howtransfer.geometry import se3
+from howtransfer.geometry import se3, so3
 from howtransfer.geometry.so3 import quat_from_matrix, quat_to_matrix
 from howtransfer.traj import episodes as E
 from howtransfer.traj import lte
@@ -653,3 +653,75 @@ def test_the_palm_backs_off_only_while_the_object_hangs_from_the_grip():
     assert not TR.palm_backoff_applies(lay, UP, cfg) and not TR.palm_backoff_applies(wipe, UP, cfg)
     assert TR.palm_backoff_applies(lay, UP, TrajectoriesConfig(palm_clearance="always"))
     assert not TR.palm_backoff_applies(pick, UP, TrajectoriesConfig(palm_clearance="off"))
+
+
+def _tilted_lay_down(over_deg: float, end_height_m: float, n: int = 40):
+    """An upright cylinder model (radius 3 cm, half-height 6.35 cm, centre 6.35 cm up) held by a
+    side grasp at its centre and laid down by turning the wrist about world y by 90° + ``over_deg``
+    (a hand track that over-rotates), the centre lowered to ``end_height_m``: with 24° too much
+    the lower end reaches the table while the centre is 6 cm up (make demo s0003)."""
+    c0 = np.array([0.1, 0.0, 0.0635])
+    shape = TR.ObjectShape("cylinder", (0.03, 0.0635), c0, np.eye(3))
+    R0 = np.stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], axis=1)  # approach world x, closing world y
+    ang = np.radians(np.linspace(0.0, 90.0 + over_deg, n))
+    Ry = np.stack([np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]) for a in ang])
+    centre = np.c_[np.linspace(0.1, 0.2, n), np.zeros(n), np.linspace(0.0635, end_height_m, n)]
+    X = centre  # the TCP at the solid's centre (pads on its middle)
+    return X, quat_from_matrix(Ry @ R0), shape
+
+
+def _carried_solid(X, quat, shape):
+    R = quat_to_matrix(quat)
+    rel = R[0].T @ (shape.centre_m - X[0])
+    return X + np.einsum("tij,j->ti", R, rel), np.einsum("tij,jk,kl->til", R, R[0].T, shape.R)
+
+
+def test_a_solid_set_down_tilted_arrives_in_the_pose_it_rests_in_on_the_same_centre_path():
+    """The carry turns 24° too far, so the cylinder would be let go with one end on the table and
+    fall over 2 cm away. Settled, it arrives lying (axis in the table plane), its centre path
+    is the demonstrated one at every frame, the onset grasp is unchanged and the turn grows
+    smoothly; with settle_release off (or a tilt beyond settle_max_deg) the carry is kept."""
+    X, q, shape = _tilted_lay_down(24.0, 0.06)
+    inputs = TR.TrajectoriesInputs((), (), np.zeros((0, 3)), UP, 0.0, FPS)
+    c_before, Rs_before = _carried_solid(X, q, shape)
+    assert np.degrees(np.arcsin(abs(Rs_before[-1][:, 2] @ UP))) > 23.0  # tilted 24° below the table plane
+    X2, q2, phi = TR.settle_release(X, q, shape, inputs, TrajectoriesConfig())
+    c_after, Rs_after = _carried_solid(X2, q2, shape)
+    assert abs(np.degrees(np.linalg.norm(phi)) - 24.0) < 0.5
+    assert abs(Rs_after[-1][:, 2] @ UP) < 1e-6  # lying
+    np.testing.assert_allclose(c_after, c_before, atol=1e-9)  # the object keeps the demonstrated centre path
+    np.testing.assert_allclose(X2[0], X[0], atol=1e-12)
+    np.testing.assert_allclose(q2[0], q[0], atol=1e-12)
+    def steps(Rs):
+        return np.degrees([np.linalg.norm(so3.log(a.T @ b)) for a, b in zip(Rs[:-1], Rs[1:])])
+    assert steps(Rs_after).max() < steps(Rs_before).max() + 1.5  # no jump: the turn is spread over the segment
+    Xoff, qoff, phioff = TR.settle_release(X, q, shape, inputs, TrajectoriesConfig(settle_max_deg=20.0))
+    assert not np.any(phioff) and np.array_equal(Xoff, X) and np.array_equal(qoff, q)
+
+
+@pytest.mark.parametrize("over_deg, end_height_m", [(24.0, 0.20), (10.0, 0.045)])
+def test_a_solid_let_go_high_over_the_table_or_nearly_at_rest_keeps_its_pose(over_deg, end_height_m):
+    """A drop (the solid's lowest point 10 cm over the table at the release) is not being set
+    down; a solid 10° off lying (under settle_min_deg) is let go as demonstrated."""
+    X, q, shape = _tilted_lay_down(over_deg, end_height_m)
+    inputs = TR.TrajectoriesInputs((), (), np.zeros((0, 3)), UP, 0.0, FPS)
+    X2, q2, phi = TR.settle_release(X, q, shape, inputs, TrajectoriesConfig())
+    assert not np.any(phi) and np.array_equal(X2, X) and np.array_equal(q2, q)
+
+
+@pytest.mark.parametrize("kind, tilt_deg, want_deg", [("cylinder", 20.0, 20.0), ("cylinder", 70.0, 20.0),
+                                                      ("cylinder", 40.0, 0.0), ("box", 10.0, 10.0), ("box", 80.0, 10.0)])
+def test_the_rest_turn_is_the_smallest_turn_to_a_resting_pose_within_the_limit(kind, tilt_deg, want_deg):
+    """Tilted about world x by tilt_deg from upright: a cylinder 20° off upright goes upright, 70°
+    off (20° off lying) goes lying, 40° (45° is the ambiguous middle) is beyond 30° either way; a
+    box goes onto its nearest face (80° off one face is 10° off the next)."""
+    t = np.radians(tilt_deg)
+    R = np.array([[1, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]])
+    phi = TR.rest_turn(kind, R, UP, 30.0)
+    assert abs(np.degrees(np.linalg.norm(phi)) - want_deg) < 1e-6
+    if want_deg:
+        R2 = so3.exp(phi) @ R
+        if kind == "box" or tilt_deg < 45.0:
+            assert np.isclose(np.abs(R2.T @ UP).max(), 1.0)  # a body axis along the normal
+        else:
+            assert abs(R2[:, 2] @ UP) < 1e-9  # the cylinder's axis in the table plane
