@@ -32,8 +32,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from howtransfer.geometry import se3
-from howtransfer.geometry import so3
+from howtransfer.geometry import se3, so3
 from howtransfer.geometry.so3 import quat_angle, quat_from_matrix, quat_normalize, quat_to_matrix
 from howtransfer.traj import lte
 from howtransfer.traj.config import EpisodesConfig, TrajectoriesConfig
