@@ -441,11 +441,11 @@ def segment_cloud(seg: SegmentGrasps, clouds: tuple[ObjectCloud, ...], cfg: Traj
     return c, i
 
 
-def rest_turn(kind: str, R: np.ndarray, normal: np.ndarray, max_deg: float, min_deg: float = 0.0) -> np.ndarray:
+def rest_turn(kind: str, R: np.ndarray, normal: np.ndarray, max_deg: float) -> np.ndarray:
     """(3,) rotation vector [rad], world: the smallest turn that brings a solid of rotation R
     (body -> world) into a pose it can rest in on the table of normal ``normal``: a cylinder's
     axis (body z) along ±normal or in the table plane, whichever is nearer; a box's body axis
-    nearest ±normal onto it. Zero when that needs more than ``max_deg`` or less than ``min_deg``."""
+    nearest ±normal onto it. Zero when that needs more than ``max_deg``."""
     n = np.asarray(normal, float) / np.linalg.norm(normal)
     if kind == "cylinder":
         a = R[:, 2]
@@ -461,30 +461,128 @@ def rest_turn(kind: str, R: np.ndarray, normal: np.ndarray, max_deg: float, min_
         target = np.sign(float(a @ n)) * n
     axis = np.cross(a, target)
     ang = float(np.arctan2(np.linalg.norm(axis), float(a @ target)))
-    if ang < 1e-9 or np.degrees(ang) > max_deg or np.degrees(ang) < min_deg:
+    if ang < 1e-9 or np.degrees(ang) > max_deg:
         return np.zeros(3)
     return axis / np.linalg.norm(axis) * ang
+
+
+RIM_STEPS = 48  # design: a cylinder's rims as 48-gons (7.5° apart: a lying cylinder's lowest rim points sag 0.06 mm, far under the contact tolerance)
+TIP_STEP_DEG = 0.1  # design: the tipping angle is found on a 0.1° grid (a 7 cm lever moves 0.12 mm per step)
+MAX_TIPS = 8  # design: a tumble of more tips than this is stopped where it is (a convex solid reaches a face within 3-4 tips)
+
+
+def _corners(shape: ObjectShape) -> np.ndarray:
+    """(m, 3) world [m]: the vertices of the solid's convex hull (a cylinder's two rims as RIM_STEPS-gons, a box's corners)."""
+    if shape.kind == "cylinder":
+        r, hh = shape.size_m
+        a = np.linspace(0.0, 2 * np.pi, RIM_STEPS, endpoint=False)
+        local = np.concatenate([np.c_[r * np.cos(a), r * np.sin(a), np.full(RIM_STEPS, z)] for z in (-hh, hh)])
+    else:
+        h = np.asarray(shape.size_m, float)
+        local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float) * h
+    return local @ np.asarray(shape.R, float).T + np.asarray(shape.centre_m, float)
+
+
+def _hull_nearest(P: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(2,): the point of the convex hull of the 2-D points P (m, 2) nearest to q (2,) (q itself inside)."""
+    pts = sorted(map(tuple, np.round(P, 9)))
+    def half(seq):
+        h: list = []
+        for p in seq:
+            while len(h) >= 2 and (h[-1][0] - h[-2][0]) * (p[1] - h[-2][1]) - (h[-1][1] - h[-2][1]) * (p[0] - h[-2][0]) <= 0:
+                h.pop()
+            h.append(p)
+        return h
+    hull = np.array(half(pts)[:-1] + half(pts[::-1])[:-1] if len(pts) > 2 else pts, float)
+    if len(hull) >= 3:  # counter-clockwise: inside when left of every edge
+        e = np.roll(hull, -1, axis=0) - hull
+        if np.all(e[:, 0] * (q[1] - hull[:, 1]) - e[:, 1] * (q[0] - hull[:, 0]) >= 0):
+            return q.copy()
+    best, bd = hull[0], np.inf
+    for a, b in zip(hull, np.roll(hull, -1, axis=0) if len(hull) > 1 else hull):
+        ab = b - a
+        t = 0.0 if not ab @ ab else float(np.clip((q - a) @ ab / (ab @ ab), 0.0, 1.0))
+        p = a + t * ab
+        if np.linalg.norm(q - p) < bd:
+            best, bd = p, float(np.linalg.norm(q - p))
+    return best
+
+
+def release_move(shape: ObjectShape, normal: np.ndarray, table_height_m: float, contact_m: float) -> tuple[float, np.ndarray]:
+    """(how far [m] in the table plane the solid's centre moves, its rest rotation (3, 3)) when the
+    solid, let go in ``shape``'s pose, comes to rest on the table, by quasi-static tipping (design:
+    the paper refines carries without a physics model; this is the least physics that says
+    whether a set-down pose holds the solid): it is lowered onto the table; while its centre
+    of mass (its centre: the replay's solids are uniform) is not over its support polygon (the
+    convex hull, in the table plane, of its vertices within ``contact_m`` of the table), it turns
+    about the polygon's point nearest to the centre's projection, about the horizontal axis along
+    which gravity turns it, until another vertex reaches the table. A solid let go on a face, or
+    tilted over a support that holds it, stays where it is; one let go on an edge or a rim point
+    falls over and its centre swings round the pivot."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    E = np.stack([e1, np.cross(n, e1)], axis=1)  # (3, 2) the table plane's basis
+    P = _corners(shape)
+    c = np.asarray(shape.centre_m, float).copy()
+    c0 = c.copy()
+    Rr = np.asarray(shape.R, float).copy()
+    betas = np.radians(np.arange(TIP_STEP_DEG, 180.0, TIP_STEP_DEG))
+    for _ in range(MAX_TIPS + 1):
+        d = float((P @ n).min()) - table_height_m  # lowered (or lifted) onto the table
+        P, c = P - d * n, c - d * n
+        touch = P[P @ n - table_height_m <= contact_m]
+        q = c @ E
+        near = _hull_nearest(touch @ E, q)
+        if np.linalg.norm(q - near) <= 1e-6:  # over the support (1 µm: numerical, a solid on its balance line stays)
+            break
+        p = E @ near + table_height_m * n
+        k = np.cross(n, c - p)
+        k /= np.linalg.norm(k)
+        V = P - p
+        off = np.linalg.norm(V - np.outer(V @ k, k), axis=1) > contact_m  # vertices not on the pivot axis
+        H = np.outer(np.cos(betas), V @ n) + np.outer(np.sin(betas), np.cross(k, V) @ n)
+        hit = np.flatnonzero((H[:, off] < 0.0).any(axis=1))
+        if not len(hit):
+            break
+        dR = so3.exp(k * betas[hit[0]])
+        P, c, Rr = p + V @ dR.T, p + dR @ (c - p), dR @ Rr
+    dc = c - c0
+    return float(np.linalg.norm(dc - (dc @ n) * n)), Rr
 
 
 def settle_release(X: np.ndarray, quat_xyzw: np.ndarray, shape: ObjectShape, inputs: TrajectoriesInputs,
                    cfg: TrajectoriesConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(X (T, 3) [m], quat_xyzw (T, 4), turn (3,) rotation vector [rad]) of a carry whose solid,
     held rigidly from the onset (as object_above_table holds it), is set down at the release (its
-    lowest point within ``settle_height_m`` of the table): the carry turned about the solid's
-    centre at every frame by a growing share (smoothstep over the segment, none at the onset) of
-    :func:`rest_turn` at the release, so the solid keeps its centre path and arrives in the pose
-    it can rest in, when that is between ``settle_min_deg`` and ``settle_max_deg`` away (design: a
-    hand track's rotation error lets the solid go tilted with one end on the table, and it falls
-    over away from where the demo set it down). Unchanged otherwise."""
+    lowest point within ``settle_height_m`` of the table) in a pose it would not rest in: let go as
+    demonstrated it would tip over and come to rest more than ``settle_move_m`` from where it was
+    let go (:func:`release_move`). Such a carry is turned about the solid's centre at every frame
+    by a growing share (smoothstep over the segment, none at the onset) of :func:`rest_turn` at the
+    release (at most ``settle_max_deg``), so the solid keeps its centre path and arrives in the
+    nearest pose it can rest in (design: a hand track's rotation error lets the solid go tilted
+    with one end on the table, and it falls over away from where the demo set it down). Unchanged
+    otherwise, and where the turned release would not move less."""
     n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
     R = quat_to_matrix(quat_xyzw)
     rel_c = R[0].T @ (shape.centre_m - X[0])  # the solid's centre in the onset TCP frame
     R_s = R[-1] @ R[0].T @ shape.R  # the solid's rotation at the release
+    c_s = X[-1] + R[-1] @ rel_c  # ... and its centre
     pts = (shape.surface_points(12) - X[0]) @ R[0] @ R[-1].T + X[-1]
     low = float((pts @ n).min()) - inputs.table_height_m
-    phi = rest_turn(shape.kind, R_s, n, cfg.settle_max_deg, cfg.settle_min_deg)
-    if low > cfg.settle_height_m or not np.any(phi) or len(X) < 2:
-        return X, quat_xyzw, np.zeros(3)
+    keep = X, quat_xyzw, np.zeros(3)
+    if low > cfg.settle_height_m or len(X) < 2:
+        return keep
+    phi = rest_turn(shape.kind, R_s, n, cfg.settle_max_deg)
+    if not np.any(phi):
+        return keep
+    move, _ = release_move(ObjectShape(shape.kind, shape.size_m, c_s, R_s), n, inputs.table_height_m, cfg.settle_contact_m)
+    if move <= cfg.settle_move_m:
+        return keep
+    turned, _ = release_move(ObjectShape(shape.kind, shape.size_m, c_s, so3.exp(phi) @ R_s), n, inputs.table_height_m,
+                             cfg.settle_contact_m)
+    if turned >= move:
+        return keep
     u = np.linspace(0.0, 1.0, len(X))
     w = u * u * (3.0 - 2.0 * u)  # smoothstep: no jump at either end
     dR = so3.exp(w[:, None] * phi)  # (T, 3, 3)

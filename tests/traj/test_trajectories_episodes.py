@@ -699,14 +699,83 @@ def test_a_solid_set_down_tilted_arrives_in_the_pose_it_rests_in_on_the_same_cen
     assert not np.any(phioff) and np.array_equal(Xoff, X) and np.array_equal(qoff, q)
 
 
-@pytest.mark.parametrize("over_deg, end_height_m", [(24.0, 0.20), (10.0, 0.045)])
-def test_a_solid_let_go_high_over_the_table_or_nearly_at_rest_keeps_its_pose(over_deg, end_height_m):
-    """A drop (the solid's lowest point 10 cm over the table at the release) is not being set
-    down; a solid 10° off lying (under settle_min_deg) is let go as demonstrated."""
-    X, q, shape = _tilted_lay_down(over_deg, end_height_m)
+def test_a_solid_let_go_high_over_the_table_keeps_its_pose():
+    """A drop (the solid's lowest point 10 cm over the table at the release) is not being set down."""
+    X, q, shape = _tilted_lay_down(24.0, 0.20)
     inputs = TR.TrajectoriesInputs((), (), np.zeros((0, 3)), UP, 0.0, FPS)
     X2, q2, phi = TR.settle_release(X, q, shape, inputs, TrajectoriesConfig())
     assert not np.any(phi) and np.array_equal(X2, X) and np.array_equal(q2, q)
+
+
+def _set_down(shape, turn_deg, axis, end_centre, n=40):
+    """A carry holding ``shape`` at its centre (the TCP there) from where it rests to end_centre,
+    turning it by turn_deg about the world ``axis`` on the way."""
+    phi = np.radians(turn_deg) * np.asarray(axis, float) / np.linalg.norm(axis)
+    u = np.linspace(0.0, 1.0, n)
+    X = shape.centre_m + u[:, None] * (np.asarray(end_centre) - shape.centre_m)
+    return X, quat_from_matrix(np.stack([so3.exp(t * phi) for t in u]))
+
+
+@pytest.mark.parametrize("kind, size, R0, tilt_deg, axis, end_z, turned", [
+    # a 4 cm disc (the make-demo spatula's model) set down 12° off flat: its rim pivot is level with its centre, so it falls flat 1.2 mm over
+    ("cylinder", (0.02, 0.003), np.eye(3), 12.0, [1.0, 0.0, 0.0], 0.0075, False),
+    # a tall cylinder set down 12° off lying: the end it lands on is 6 cm from its centre, which swings 7.6 mm as it falls flat
+    ("cylinder", (0.03, 0.0635), so3.exp(np.radians(90.0) * np.array([0.0, 1.0, 0.0])), 12.0, [0.0, 1.0, 0.0], 0.045, True),
+    # a box standing 6° off upright rocks back onto its face, its centre 6 cm up swings 6.4 mm
+    ("box", (0.022, 0.022, 0.059), np.eye(3), 6.0, [1.0, 0.0, 0.0], 0.064, True),
+    # ... 2° off, 2.1 mm
+    ("box", (0.022, 0.022, 0.059), np.eye(3), 2.0, [1.0, 0.0, 0.0], 0.060, False),
+])
+def test_a_set_down_is_turned_where_letting_go_as_demonstrated_would_tumble_the_solid_away(kind, size, R0, tilt_deg,
+                                                                                         axis, end_z, turned):
+    """Whether the set-down is turned follows the quasi-static tumble of the solid let go as
+    demonstrated (release_move, against settle_move_m), not the tilt: a thin disc 12° off keeps
+    its pose and a tall cylinder 12° off is turned; turned, the solid arrives where it rests."""
+    hz = size[1] if kind == "cylinder" else size[2]
+    shape = TR.ObjectShape(kind, size, np.array([0.1, 0.0, 0.0]) + [0.0, 0.0, hz if kind == "box" or R0[2, 2] else size[0]], R0)
+    X, q = _set_down(shape, tilt_deg, axis, [0.2, 0.0, end_z])
+    inputs = TR.TrajectoriesInputs((), (), np.zeros((0, 3)), UP, 0.0, FPS)
+    cfg = TrajectoriesConfig()
+    _, Rs = _carried_solid(X, q, shape)
+    c_end = _carried_solid(X, q, shape)[0][-1]
+    move, _ = TR.release_move(TR.ObjectShape(kind, size, c_end, Rs[-1]), UP, 0.0, cfg.settle_contact_m)
+    assert (move > cfg.settle_move_m) == turned
+    X2, q2, phi = TR.settle_release(X, q, shape, inputs, cfg)
+    assert bool(np.any(phi)) == turned
+    if turned:
+        _, Rs2 = _carried_solid(X2, q2, shape)
+        after, _ = TR.release_move(TR.ObjectShape(kind, size, c_end, Rs2[-1]), UP, 0.0, cfg.settle_contact_m)
+        assert after < 1e-4 and abs(np.degrees(np.linalg.norm(phi)) - tilt_deg) < 0.5
+    else:
+        assert np.array_equal(X2, X) and np.array_equal(q2, q)
+    kept = TR.settle_release(X, q, shape, inputs, TrajectoriesConfig(settle_move_m=0.05))[2]
+    assert not np.any(kept)  # no tumble here moves it 5 cm
+
+
+def _rot_y(deg):
+    return so3.exp(np.radians(deg) * np.array([0.0, 1.0, 0.0]))
+
+
+@pytest.mark.parametrize("case", ["lying_tilted", "box_rocks_back", "box_falls_over", "on_a_face", "lying"])
+def test_a_solid_let_go_comes_to_rest_as_it_tips_about_its_support(case):
+    """release_move against the rigid-body geometry: a cylinder let go 20° off lying with one end on
+    the table falls flat about that end's rim, its centre moving hh (1 - cos a) + r sin a; a box
+    (half 2.2 x 5.9 cm) let go on an edge 15° off upright (under its 20.4° balance angle) rocks back,
+    w (1 - cos a) + h sin a, and 25° off falls onto its side, h (1 - sin a) + w cos a, its long
+    axis then in the table plane; a solid on a face, or lying, stays."""
+    c = np.array([0.1, 0.0, 0.3])
+    r, hh, w, h = 0.03, 0.0635, 0.022, 0.059
+    a = np.radians({"lying_tilted": 20.0, "box_rocks_back": 15.0, "box_falls_over": 25.0}.get(case, 0.0))
+    shape, want, upright_after = {
+        "lying_tilted": (TR.ObjectShape("cylinder", (r, hh), c, _rot_y(90.0 + 20.0)), hh * (1 - np.cos(a)) + r * np.sin(a), False),
+        "box_rocks_back": (TR.ObjectShape("box", (w, w, h), c, _rot_y(15.0)), w * (1 - np.cos(a)) + h * np.sin(a), True),
+        "box_falls_over": (TR.ObjectShape("box", (w, w, h), c, _rot_y(25.0)), h * (1 - np.sin(a)) + w * np.cos(a), False),
+        "on_a_face": (TR.ObjectShape("box", (w, w, h), c, np.eye(3)), 0.0, True),
+        "lying": (TR.ObjectShape("cylinder", (r, hh), c, _rot_y(90.0)), 0.0, False),
+    }[case]
+    move, R_rest = TR.release_move(shape, UP, 0.0, 0.001)
+    assert abs(move - want) < 3e-4  # the 0.1° tipping grid, the 48-gon rims
+    assert abs(abs(R_rest[:, 2] @ UP) - (1.0 if upright_after else 0.0)) < 5e-3
 
 
 @pytest.mark.parametrize("kind, tilt_deg, want_deg", [("cylinder", 20.0, 20.0), ("cylinder", 70.0, 20.0),
