@@ -157,6 +157,8 @@ class SegmentReport:
     accepted: tuple[bool, ...] = ()
     table_turn_deg: tuple[float, ...] = ()  # per mode: its turn about the table normal (table_turn), 0 kept as demonstrated
     dropped_modes: tuple[int, ...] = ()  # modes left out: the object's solid between their fingers is wider than the stroke (drop_wide_modes)
+    release_move_mm: tuple[float, ...] = ()  # per refined mode: how far its solid, let go as the refined carry sets it down, tumbles (release_check; NaN not set down or no rest pose in reach)
+    settle_turn_deg: tuple[float, ...] = ()  # per refined mode: the carry's turn into a rest pose (settle_release), 0 none
 
     def to_json(self) -> dict:
         return {"segment": self.segment, "onset": self.onset, "release": self.release, "modes": self.modes,
@@ -165,7 +167,9 @@ class SegmentReport:
                 "augmentations_accepted": int(sum(self.accepted)),
                 "augmentations_rejected": int(len(self.accepted) - sum(self.accepted)),
                 "clearance_counts": list(self.clearance_counts), "accepted": list(self.accepted),
-                "table_turn_deg": list(self.table_turn_deg), "dropped_modes": list(self.dropped_modes)}
+                "table_turn_deg": list(self.table_turn_deg), "dropped_modes": list(self.dropped_modes),
+                "release_move_mm": [None if v != v else round(v, 2) for v in self.release_move_mm],
+                "settle_turn_deg": [round(v, 2) for v in self.settle_turn_deg]}
 
 
 @dataclass(frozen=True)
@@ -551,38 +555,43 @@ def release_move(shape: ObjectShape, normal: np.ndarray, table_height_m: float, 
     return float(np.linalg.norm(dc - (dc @ n) * n)), Rr
 
 
-def settle_release(X: np.ndarray, quat_xyzw: np.ndarray, shape: ObjectShape, inputs: TrajectoriesInputs,
-                   cfg: TrajectoriesConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(X (T, 3) [m], quat_xyzw (T, 4), turn (3,) rotation vector [rad]) of a carry whose solid,
-    held rigidly from the onset (as object_above_table holds it), is set down at the release (its
-    lowest point within ``settle_height_m`` of the table) in a pose it would not rest in: let go as
-    demonstrated it would tip over and come to rest more than ``settle_move_m`` from where it was
-    let go (:func:`release_move`). Such a carry is turned about the solid's centre at every frame
-    by a growing share (smoothstep over the segment, none at the onset) of :func:`rest_turn` at the
-    release (at most ``settle_max_deg``), so the solid keeps its centre path and arrives in the
-    nearest pose it can rest in (design: a hand track's rotation error lets the solid go tilted
-    with one end on the table, and it falls over away from where the demo set it down). Unchanged
-    otherwise, and where the turned release would not move less."""
+def release_check(X: np.ndarray, quat_xyzw: np.ndarray, shape: ObjectShape, inputs: TrajectoriesInputs,
+                  cfg: TrajectoriesConfig) -> tuple[float, float, np.ndarray]:
+    """(how far [m] the solid, held rigidly from the onset (as object_above_table holds it) and let
+    go at the release as demonstrated, moves as it comes to rest (:func:`release_move`); as far
+    when let go turned by :func:`rest_turn`; that turn (3,) rotation vector [rad]). NaN, NaN, zero
+    where it is not set down (its lowest point more than ``settle_height_m`` over the table) or no
+    rest pose is within ``settle_max_deg``."""
     n = np.asarray(inputs.table_normal, float) / np.linalg.norm(inputs.table_normal)
     R = quat_to_matrix(quat_xyzw)
-    rel_c = R[0].T @ (shape.centre_m - X[0])  # the solid's centre in the onset TCP frame
     R_s = R[-1] @ R[0].T @ shape.R  # the solid's rotation at the release
-    c_s = X[-1] + R[-1] @ rel_c  # ... and its centre
+    c_s = X[-1] + R[-1] @ R[0].T @ (shape.centre_m - X[0])  # ... and its centre
     pts = (shape.surface_points(12) - X[0]) @ R[0] @ R[-1].T + X[-1]
     low = float((pts @ n).min()) - inputs.table_height_m
-    keep = X, quat_xyzw, np.zeros(3)
-    if low > cfg.settle_height_m or len(X) < 2:
-        return keep
     phi = rest_turn(shape.kind, R_s, n, cfg.settle_max_deg)
-    if not np.any(phi):
-        return keep
-    move, _ = release_move(ObjectShape(shape.kind, shape.size_m, c_s, R_s), n, inputs.table_height_m, cfg.settle_contact_m)
-    if move <= cfg.settle_move_m:
-        return keep
-    turned, _ = release_move(ObjectShape(shape.kind, shape.size_m, c_s, so3.exp(phi) @ R_s), n, inputs.table_height_m,
-                             cfg.settle_contact_m)
-    if turned >= move:
-        return keep
+    if low > cfg.settle_height_m or len(X) < 2 or not np.any(phi):
+        return float("nan"), float("nan"), np.zeros(3)
+    move = release_move(ObjectShape(shape.kind, shape.size_m, c_s, R_s), n, inputs.table_height_m, cfg.settle_contact_m)[0]
+    turned = release_move(ObjectShape(shape.kind, shape.size_m, c_s, so3.exp(phi) @ R_s), n, inputs.table_height_m,
+                          cfg.settle_contact_m)[0]
+    return move, turned, phi
+
+
+def settle_release(X: np.ndarray, quat_xyzw: np.ndarray, shape: ObjectShape, inputs: TrajectoriesInputs,
+                   cfg: TrajectoriesConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(X (T, 3) [m], quat_xyzw (T, 4), turn (3,) rotation vector [rad]) of a carry whose solid is
+    set down (:func:`release_check`) in a pose it would not rest in: let go as demonstrated it
+    would tip over and come to rest more than ``settle_move_m`` from where it was let go, and
+    less far turned. Such a carry is turned about the solid's centre at every frame by a growing
+    share (smoothstep over the segment, none at the onset) of :func:`rest_turn` at the release (at
+    most ``settle_max_deg``), so the solid keeps its centre path and arrives in the nearest pose it
+    can rest in (design: a hand track's rotation error lets the solid go tilted with one end on
+    the table, and it falls over away from where the demo set it down). Unchanged otherwise."""
+    move, turned, phi = release_check(X, quat_xyzw, shape, inputs, cfg)
+    if not (move > cfg.settle_move_m and turned < move):
+        return X, quat_xyzw, np.zeros(3)
+    R = quat_to_matrix(quat_xyzw)
+    rel_c = R[0].T @ (shape.centre_m - X[0])  # the solid's centre in the onset TCP frame
     u = np.linspace(0.0, 1.0, len(X))
     w = u * u * (3.0 - 2.0 * u)  # smoothstep: no jump at either end
     dR = so3.exp(w[:, None] * phi)  # (T, 3, 3)
@@ -653,6 +662,8 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
     out: list[Candidate] = []
     counts: list[int] = []
     accepted: list[bool] = []
+    moves: list[float] = []
+    settled: list[float] = []
     for g, c in zip(seg.modes, corr):
         quat = quat_normalize(g.quat_xyzw)
         width = c[1] if c is not None else float("nan")
@@ -664,8 +675,12 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
                 X = lte.carried(g.position_m, d, quat_to_matrix(quat))
             else:
                 X = lte.refine(g.position_m, d, cfg.lambda_c, cfg.lambda_e, cfg.lambda_p)
-            if obj is not None and obj.shape is not None and cfg.settle_release:
-                X, quat, _ = settle_release(X, quat, obj.shape, inputs, cfg)
+            if obj is not None and obj.shape is not None:
+                moves.append(1000.0 * release_check(X, quat, obj.shape, inputs, cfg)[0])
+                settled.append(0.0)
+                if cfg.settle_release:
+                    X, quat, phi = settle_release(X, quat, obj.shape, inputs, cfg)
+                    settled[-1] = float(np.degrees(np.linalg.norm(phi)))
             if obj is not None and obj.shape is not None and cfg.object_above_table:
                 X = object_above_table(X, quat, obj.shape, inputs, cfg)
             out.append(Candidate(seg.segment, g.mode, 1, REFINED, g.frames, X, quat, width))
@@ -688,7 +703,7 @@ def run_segment(seg: SegmentGrasps, inputs: TrajectoriesInputs, cfg: Trajectorie
     db = None if delta_bar is None else tuple(float(v) for v in delta_bar)
     return out, SegmentReport(seg.segment, seg.onset, seg.release, len(seg.modes), db, reason,
                               None if obj is None else obj.grasp_frame, tuple(c[2] if c else "" for c in corr),
-                              tuple(counts), tuple(accepted), turns, dropped)
+                              tuple(counts), tuple(accepted), turns, dropped, tuple(moves), tuple(settled))
 
 
 def run(inputs: TrajectoriesInputs, config: TrajectoriesConfig) -> TrajectoriesResult:
