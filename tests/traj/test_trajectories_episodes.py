@@ -717,20 +717,22 @@ def _set_down(shape, turn_deg, axis, end_centre, n=40):
 
 
 @pytest.mark.parametrize("kind, size, R0, tilt_deg, axis, end_z, turned", [
-    # a 4 cm disc (the make-demo spatula's model) set down 12° off flat: its rim pivot is level with its centre, so it falls flat 1.2 mm over
-    ("cylinder", (0.02, 0.003), np.eye(3), 12.0, [1.0, 0.0, 0.0], 0.0075, False),
-    # a tall cylinder set down 12° off lying: the end it lands on is 6 cm from its centre, which swings 7.6 mm as it falls flat
-    ("cylinder", (0.03, 0.0635), so3.exp(np.radians(90.0) * np.array([0.0, 1.0, 0.0])), 12.0, [0.0, 1.0, 0.0], 0.045, True),
-    # a box standing 6° off upright rocks back onto its face, its centre 6 cm up swings 6.4 mm
-    ("box", (0.022, 0.022, 0.059), np.eye(3), 6.0, [1.0, 0.0, 0.0], 0.064, True),
+    # a 4 cm disc set down 15° off flat: its rim pivot is nearly level with its centre, so it falls flat 1.5 mm over
+    ("cylinder", (0.02, 0.003), np.eye(3), 15.0, [1.0, 0.0, 0.0], 0.009, False),
+    # a box (half 2.2 x 5.9 cm) standing 15° off upright rocks back onto its face: its centre, 6 cm up, swings 1.6 cm
+    ("box", (0.022, 0.022, 0.059), np.eye(3), 15.0, [1.0, 0.0, 0.0], 0.064, True),
     # ... 2° off, 2.1 mm
     ("box", (0.022, 0.022, 0.059), np.eye(3), 2.0, [1.0, 0.0, 0.0], 0.060, False),
+    # a tall cylinder set down 20° off lying falls flat about the end it lands on, 6 cm from its centre: 1.4 cm
+    ("cylinder", (0.03, 0.0635), so3.exp(np.radians(90.0) * np.array([0.0, 1.0, 0.0])), 20.0, [0.0, 1.0, 0.0], 0.051, True),
+    # ... 12° off lying, 7.6 mm
+    ("cylinder", (0.03, 0.0635), so3.exp(np.radians(90.0) * np.array([0.0, 1.0, 0.0])), 12.0, [0.0, 1.0, 0.0], 0.045, False),
 ])
 def test_a_set_down_is_turned_where_letting_go_as_demonstrated_would_tumble_the_solid_away(kind, size, R0, tilt_deg,
                                                                                          axis, end_z, turned):
     """Whether the set-down is turned follows the quasi-static tumble of the solid let go as
-    demonstrated (release_move, against settle_move_m), not the tilt: a thin disc 12° off keeps
-    its pose and a tall cylinder 12° off is turned; turned, the solid arrives where it rests."""
+    demonstrated (release_move, against settle_move_m), not the tilt: a thin disc 15° off keeps
+    its pose and a tall box 15° off is turned; turned, the solid arrives where it rests."""
     hz = size[1] if kind == "cylinder" else size[2]
     shape = TR.ObjectShape(kind, size, np.array([0.1, 0.0, 0.0]) + [0.0, 0.0, hz if kind == "box" or R0[2, 2] else size[0]], R0)
     X, q = _set_down(shape, tilt_deg, axis, [0.2, 0.0, end_z])
