@@ -796,3 +796,23 @@ def test_the_rest_turn_is_the_smallest_turn_to_a_resting_pose_within_the_limit(k
             assert np.isclose(np.abs(R2.T @ UP).max(), 1.0)  # a body axis along the normal
         else:
             assert abs(R2[:, 2] @ UP) < 1e-9  # the cylinder's axis in the table plane
+
+
+def test_the_segment_report_says_how_far_the_set_down_would_tumble_and_how_far_it_was_turned():
+    """The trajectories stage's report (what a store keeps) gives each refined mode's predicted
+    tumble and its settle turn: the over-rotated lay-down of a tall cylinder reports a tumble of
+    more than settle_move_m and a turn of about the over-rotation; with settle_release off the
+    same tumble and no turn, and the refined carry is the demonstrated one."""
+    X, q, shape = _tilted_lay_down(24.0, 0.06)
+    cloud = TR.ObjectCloud(0, shape.centre_m, shape.surface_points(12), shape)
+    seg = TR.SegmentGrasps(0, 0, len(X) - 1, (TR.GraspTrack(0, 5, np.arange(len(X)), X, q),))
+    inputs = TR.TrajectoriesInputs((seg,), (cloud,), np.zeros((0, 3)), UP, 0.0, FPS)
+    on = TR.run(inputs, TrajectoriesConfig(augment=False, table_turn=False)).segments[0].to_json()
+    off_res = TR.run(inputs, TrajectoriesConfig(augment=False, table_turn=False, settle_release=False))
+    off = off_res.segments[0].to_json()
+    assert on["release_move_mm"][0] > 1000 * TrajectoriesConfig().settle_move_m
+    assert abs(on["settle_turn_deg"][0] - 24.0) < 1.0
+    assert off["release_move_mm"] == on["release_move_mm"] and off["settle_turn_deg"] == [0.0]
+    ref = next(c for c in off_res.candidates if c.kind == TR.REFINED)
+    _, Rs = _carried_solid(ref.position_m, ref.quat_xyzw, shape)
+    assert abs(np.degrees(np.arcsin(abs(Rs[-1][:, 2] @ UP))) - 24.0) < 1.0  # let go tilted as demonstrated
