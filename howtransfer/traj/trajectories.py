@@ -472,7 +472,7 @@ def rest_turn(kind: str, R: np.ndarray, normal: np.ndarray, max_deg: float) -> n
 
 RIM_STEPS = 48  # design: a cylinder's rims as 48-gons (7.5° apart: a lying cylinder's lowest rim points sag 0.06 mm, far under the contact tolerance)
 TIP_STEP_DEG = 0.1  # design: the tipping angle is found on a 0.1° grid (a 7 cm lever moves 0.12 mm per step)
-MAX_TIPS = 8  # design: a tumble of more tips than this is stopped where it is (a convex solid reaches a face within 3-4 tips)
+MAX_TIPS = 8  # design: a tumble of more tips than this is stopped where it is (bounds the work: a 48-gon cylinder on its side could roll on)
 
 
 def _corners(shape: ObjectShape) -> np.ndarray:
