@@ -22,31 +22,31 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from storage.runs import latest_run  # noqa: E402
+from storage.store import ArtifactStore  # noqa: E402
 
 
-def reports(store: str) -> dict[str, list[dict]]:
-    """demo -> its trajectories segment reports (newest run)."""
+def reports(store: ArtifactStore, run: dict) -> dict[str, list[dict]]:
+    """demo -> its trajectories segment reports (the run record ``run``)."""
     out = {}
-    for demo, st in sorted(latest_run(store)["demos"].items()):
+    for demo, st in sorted(run["demos"].items()):
         key = st.get("trajectories", {}).get("key")
         if key:
-            md = pq.read_schema(f"{store}/artifacts/{demo}/trajectories/{key}.parquet").metadata or {}
+            md = store.load(demo, "trajectories", key).schema.metadata or {}
             if b"trajectories" in md:
                 out[demo] = json.loads(md[b"trajectories"])["segments"]
     return out
 
 
-def replay_moves_mm(store: str, demo: str) -> list[float]:
+def replay_moves_mm(store: ArtifactStore, run: dict, demo: str) -> list[float]:
     """Per episode: how far [mm] the first object moves in the table plane from the first ``open`` step to the end."""
-    key = latest_run(store)["demos"].get(demo, {}).get("replay", {}).get("key")
+    key = run["demos"].get(demo, {}).get("replay", {}).get("key")
     if not key:
         return []
-    d = pq.read_table(f"{store}/artifacts/{demo}/replay/{key}.parquet", columns=["episode", "phase", "objects"]).to_pandas()
+    d = store.load(demo, "replay", key).select(["episode", "phase", "objects"]).to_pandas()
     out = []
     for ep in d.episode.unique():
         e = d[d.episode == ep]
@@ -63,7 +63,8 @@ def main() -> None:
     ap.add_argument("--before")
     ap.add_argument("--all", action="store_true")
     a = ap.parse_args()
-    rep = reports(a.store)
+    store = ArtifactStore(a.store)
+    rep = reports(store, latest_run(store))
     rows = [(demo, s["segment"], mv, tn) for demo, segs in rep.items() for s in segs
             for mv, tn in zip(s.get("release_move_mm", []), s.get("settle_turn_deg", []))]
     moves = [r[2] for r in rows if r[2] is not None]
@@ -76,10 +77,12 @@ def main() -> None:
         print("  predicted tumble [mm] median / p90 / max:", np.percentile(moves, [50, 90, 100]).round(2).tolist())
     if not a.before:
         return
+    before = ArtifactStore(a.before)
+    before_run = latest_run(before)
     pairs = []
     for demo, segs in rep.items():
         pred = [v for v in (segs[0].get("release_move_mm", []) if len(segs) == 1 else []) if v is not None]
-        sim = replay_moves_mm(a.before, demo)
+        sim = replay_moves_mm(before, before_run, demo)
         if pred and sim:
             pairs.append((demo, float(np.median(pred)), float(np.median(sim))))
             print(f"  {demo:22s} predicted {pairs[-1][1]:6.2f} mm  replay (no settle) {pairs[-1][2]:6.2f} mm")

@@ -221,21 +221,20 @@ def displacement(vm: ViewModel, lab_ref: np.ndarray, rgb_t: np.ndarray, actor_t:
     n = int(vis.sum())
     if n < max(4, min_visible * mask.sum()):
         return np.nan
-    ys, xs = np.nonzero(vis)
+    rv = ring & ~actor_t if ring is not None and ring_max_changed < 1.0 else None
+    if rv is not None and rv.sum() < max(4, min_visible * ring.sum()):
+        rv = None  # too little of the ring in sight to say
+    ys, xs = np.nonzero(vis if rv is None else vis | rv)  # one Lab conversion for the place and its ring
     y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
     lab_t = to_lab(rgb_t[y0:y1, x0:x1])
+    ref = lab_ref[y0:y1, x0:x1]
+    if rv is not None:
+        rsub = rv[y0:y1, x0:x1]
+        if float(np.mean(np.linalg.norm(lab_t[rsub] - ref[rsub], axis=-1) > pcfg.change_threshold)) > ring_max_changed:
+            return np.nan
     sub = vis[y0:y1, x0:x1]
-    d = np.linalg.norm(lab_t[sub] - lab_ref[y0:y1, x0:x1][sub], axis=-1)
+    d = np.linalg.norm(lab_t[sub] - ref[sub], axis=-1)
     table = ~object_coloured(vm, lab_t)[sub]
-    if ring is not None and ring_max_changed < 1.0:
-        rv = ring & ~actor_t
-        if rv.sum() >= max(4, min_visible * ring.sum()):
-            ys, xs = np.nonzero(rv)
-            y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
-            rsub = rv[y0:y1, x0:x1]
-            dr = np.linalg.norm(to_lab(rgb_t[y0:y1, x0:x1])[rsub] - lab_ref[y0:y1, x0:x1][rsub], axis=-1)
-            if float(np.mean(dr > pcfg.change_threshold)) > ring_max_changed:
-                return np.nan
     return float(np.mean((d > pcfg.change_threshold) & table))
 
 

@@ -116,6 +116,13 @@ def _wrist_in(box: np.ndarray, uv: np.ndarray) -> bool:
     return bool(x0 - m <= uv[0] <= x1 + m and y0 - m <= uv[1] <= y1 + m)
 
 
+def _same_hand(dets: list[HandDetection], last_box: np.ndarray) -> list[HandDetection]:
+    """The detections of a region searched around ``last_box`` that are the hand seen there (the
+    box holds the last wrist, or the last box holds this wrist)."""
+    centre = np.array([(last_box[0] + last_box[2]) / 2, (last_box[1] + last_box[3]) / 2])
+    return [d for d in dets if _wrist_in(d.bbox, centre) or _wrist_in(last_box, d.keypoints_2d[0])]
+
+
 class _RegionTracker:
     """A VIDEO-mode landmarker on a region that stays put while the hand stays in its middle
     half (so MediaPipe's frame-to-frame landmark tracking works in the region, as in a full
@@ -237,15 +244,12 @@ def detect_hands_mediapipe(
                 if use_roi and not mine(dets):
                     found: list[HandDetection] = []
                     if recent:  # the hand seen lately: track it in its region; any label there (flips)
-                        centre = np.array([(last_box[0] + last_box[2]) / 2, (last_box[1] + last_box[3]) / 2])
-                        got = regions.track(mp, rgb, last_box, index, ts, expected)
-                        found = [d for d in got if _wrist_in(d.bbox, centre) or _wrist_in(last_box, d.keypoints_2d[0])]
+                        found = _same_hand(regions.track(mp, rgb, last_box, index, ts, expected), last_box)
                         for s in config.region_scales(last_box, (W, H), expected)[1:]:  # small: the retry region
                             if found:
                                 break
-                            got = regions.search(mp, rgb, roi_mod.around(last_box, s, config.roi_min_px, (W, H)), index)
-                            found = [d for d in got
-                                     if _wrist_in(d.bbox, centre) or _wrist_in(last_box, d.keypoints_2d[0])]
+                            region = roi_mod.around(last_box, s, config.roi_min_px, (W, H))
+                            found = _same_hand(regions.search(mp, rgb, region, index), last_box)
                     elif work_area is not None and index % config.roi_search_every == 0:
                         for box in roi_mod.tiles(work_area[0], config.roi_tile_hands * work_area[1]):
                             found = mine(regions.search(mp, rgb, box, index))
