@@ -125,4 +125,10 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import tempfile
+
+    from flows.output import native_stderr_to_log
+
+    # Prefect's temporary server (flows run in-process) logs to fd 2, also while it shuts down
+    with native_stderr_to_log(Path(tempfile.gettempdir()) / "howtransfer-hands_stress_bench.log", keep=True):
+        main()

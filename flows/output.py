@@ -81,11 +81,12 @@ def console(stream: TextIO | None = None):
 
 
 @contextmanager
-def native_stderr_to_log(log_path: Path):
+def native_stderr_to_log(log_path: Path, *, keep: bool = False):
     """For a bench script: what C/C++ libraries write to fd 2 (MediaPipe/LiteRT INFO lines) goes
     to ``log_path``; Python's ``sys.stderr`` (argparse errors, warnings, tracebacks) stays the
-    terminal."""
-    with third_party_to_log(log_path, keep=False):
+    terminal. ``keep``: until the process ends (a bench that runs flows in-process: Prefect's
+    temporary server logs to fd 2 while it shuts down, as in the CLI)."""
+    with third_party_to_log(log_path, keep=keep):
         sys.stderr = user_err()
         yield log_path
 
